@@ -1,0 +1,50 @@
+"""Learned control-affine Gaussian dynamics ``p(y'|s, a) = N(f(s) + G(s) a, Q(s))``.
+
+The model (:class:`ControlAffineDynamics`) is an MLP with MC dropout that outputs the drift,
+the input matrix (full or low rank ``G = L R``) and a diagonal noise; its row space gives the
+JoSE action manifold via :meth:`ControlAffineDynamics.precoder`. Training
+(:class:`DynamicsTrainer`) is maximum likelihood (:func:`gaussian_nll`) on transitions from a
+:class:`TransitionBuffer`; :func:`save_dynamics` / :func:`load_dynamics` write and read one-file
+checkpoints.
+
+Example:
+    >>> import torch
+    >>> from jose_gym.dynamics import ControlAffineDynamics, DynamicsTrainer, TransitionBuffer
+    >>> model = ControlAffineDynamics(4, 6, 10, rank=3, hidden_sizes=(32,), dropout=(0.1,))
+    >>> buf = TransitionBuffer(1000, state_dim=4, action_dim=10, target_dim=6)
+    >>> buf.add(torch.randn(500, 4), torch.rand(500, 10) * 2 - 1, torch.randn(500, 6))
+    >>> losses = DynamicsTrainer(model, lr=1e-3, batch_size=64).fit(buf, 3)
+    >>> model.precoder(torch.randn(2, 4)).shape
+    torch.Size([2, 10, 3])
+"""
+
+from __future__ import annotations
+
+from jose_gym.dynamics.buffer import TransitionBuffer
+from jose_gym.dynamics.checkpoint import (
+    FORMAT_TAG,
+    FORMAT_VERSION,
+    DynamicsCheckpointError,
+    load_dynamics,
+    save_dynamics,
+)
+from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
+from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
+from jose_gym.dynamics.normalizer import RunningNormalizer
+from jose_gym.dynamics.trainer import DynamicsTrainer
+
+__all__ = [
+    "FORMAT_TAG",
+    "FORMAT_VERSION",
+    "ControlAffineDynamics",
+    "DynamicsCheckpointError",
+    "DynamicsParams",
+    "DynamicsTrainer",
+    "RunningNormalizer",
+    "TransitionBuffer",
+    "evaluate_nll",
+    "gaussian_nll",
+    "load_dynamics",
+    "save_dynamics",
+    "transition_nll",
+]

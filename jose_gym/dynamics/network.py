@@ -1,0 +1,317 @@
+"""Control-affine Gaussian dynamics network ``p(y'|s, a) = N(f(s) + G(s) a, Q(s))``.
+
+A multilayer perceptron ``psi`` maps the (running-normalised) state to the channel
+parameters: the drift ``f(s)``, the input matrix ``G(s)`` (directly, or as low-rank factors
+``L(s) R(s)``) and the diagonal noise ``Q(s) = diag(noise_std^2)`` with
+``noise_std = softplus(q~) + min_std``. The small floor ``min_std`` (default 1e-6) keeps the
+whitened channel ``Q^-1/2 G`` and the Gaussian log-density finite when ``softplus(q~)``
+underflows; it is far below any physical velocity noise.
+
+Dropout is Monte Carlo dropout (Gal and Ghahramani, 2016) and is controlled only by the
+``stochastic`` argument, never by ``module.train()`` / ``module.eval()``: each stochastic pass
+draws a fresh dropout mask per state, i.e. one sample of the dynamics parameters from the
+implicit posterior. Masks are drawn per sample in order, so ``sample_params(states, K)`` uses
+exactly the masks of ``K`` successive stochastic passes under the same random state, but
+evaluates the network in one batched pass over ``K * batch`` rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from jose_gym import precoding
+from jose_gym.dynamics.normalizer import RunningNormalizer
+
+
+class DynamicsParams(NamedTuple):
+    """Parameters of the Gaussian channel at a batch of states.
+
+    Attributes:
+        drift: ``f(s)``, shape ``[..., n]``.
+        input_matrix: ``G(s)``, shape ``[..., n, m]`` (``L @ R`` in the low-rank variant).
+        noise_std: Square root of the diagonal of ``Q(s)``, shape ``[..., n]``.
+        left: ``L(s)``, shape ``[..., n, k]``, or ``None`` for a full-rank model.
+        right: ``R(s)``, shape ``[..., k, m]``, or ``None`` for a full-rank model.
+    """
+
+    drift: Tensor
+    input_matrix: Tensor
+    noise_std: Tensor
+    left: Tensor | None = None
+    right: Tensor | None = None
+
+    def predict_mean(self, actions: Tensor) -> Tensor:
+        """Mean next target ``f + G a`` for actions of shape ``[..., m]``."""
+        return self.drift + (self.input_matrix @ actions.unsqueeze(-1)).squeeze(-1)
+
+    @property
+    def noise_var(self) -> Tensor:
+        """Diagonal of ``Q(s)``, shape ``[..., n]``."""
+        return self.noise_std**2
+
+
+def _as_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return value
+
+
+class ControlAffineDynamics(nn.Module):
+    """Learned control-affine Gaussian dynamics with MC dropout (paper appendix E-B).
+
+    Each hidden layer is ``Linear -> LayerNorm -> ReLU -> dropout``. The head outputs
+    ``f (n)``, then ``L (n x k)`` and ``R (k x m)`` when ``rank`` is an int (``G = L R``) or
+    ``G (n x m)`` when ``rank`` is ``None``, then ``q~ (n)``.
+
+    Args:
+        state_dim: Size of the state input ``s``.
+        target_dim: Size ``n`` of the predicted target ``y'`` (e.g. 23 joint velocities).
+        action_dim: Size ``m`` of the action ``a`` (e.g. 39 muscles).
+        rank: Rank ``k`` of the factorised input matrix, ``1 <= k <= min(n, m)``; ``None``
+            gives a full ``n x m`` input matrix.
+        hidden_sizes: Widths of the hidden layers (paper: ``(400, 300)``).
+        dropout: Dropout rate after each hidden layer, one per layer (paper: ``(0.5, 0.5)``).
+        clip: Clip of the normalised state (see :class:`RunningNormalizer`).
+        min_std: Floor added to ``softplus(q~)``.
+
+    Example:
+        >>> model = ControlAffineDynamics(4, 6, 10, rank=3, hidden_sizes=(32, 32))
+        >>> s, a = torch.randn(5, 4), torch.rand(5, 10) * 2 - 1
+        >>> params = model(s, stochastic=False)
+        >>> params.input_matrix.shape, params.right.shape
+        (torch.Size([5, 6, 10]), torch.Size([5, 3, 10]))
+        >>> model.sample_params(s, 7).drift.shape
+        torch.Size([7, 5, 6])
+        >>> model.precoder(s).shape
+        torch.Size([5, 10, 3])
+        >>> mean, var = model.predict(s, a, n_samples=20)
+        >>> mean.shape, bool((var > 0).all())
+        (torch.Size([5, 6]), True)
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        target_dim: int,
+        action_dim: int,
+        *,
+        rank: int | None = 15,
+        hidden_sizes: Sequence[int] = (400, 300),
+        dropout: Sequence[float] = (0.5, 0.5),
+        clip: float | None = 10.0,
+        min_std: float = 1e-6,
+    ) -> None:
+        super().__init__()
+        self.state_dim = _as_int("state_dim", state_dim)
+        self.target_dim = _as_int("target_dim", target_dim)
+        self.action_dim = _as_int("action_dim", action_dim)
+        if rank is not None:
+            rank = _as_int("rank", rank)
+            if rank > min(target_dim, action_dim):
+                raise ValueError(
+                    f"rank must be at most min(target_dim, action_dim) = "
+                    f"{min(target_dim, action_dim)}, got {rank}; use a smaller rank or rank=None "
+                    "for a full-rank input matrix"
+                )
+        self.rank = rank
+        hidden = [_as_int("hidden_sizes entry", h) for h in hidden_sizes]
+        rates = [float(p) for p in dropout]
+        if len(rates) != len(hidden):
+            raise ValueError(
+                f"dropout needs one rate per hidden layer: got {len(rates)} rates for "
+                f"{len(hidden)} layers {hidden}"
+            )
+        for p in rates:
+            if not 0.0 <= p < 1.0:
+                raise ValueError(f"dropout rates must lie in [0, 1), got {rates}")
+        if not min_std >= 0:
+            raise ValueError(f"min_std must be non-negative, got {min_std!r}")
+        self.hidden_sizes = tuple(hidden)
+        self.dropout = tuple(rates)
+        self.min_std = float(min_std)
+
+        self.normalizer = RunningNormalizer(state_dim, clip=clip)
+        self.linears = nn.ModuleList()
+        self.norms = nn.ModuleList()
+        width = state_dim
+        for h in hidden:
+            self.linears.append(nn.Linear(width, h))
+            self.norms.append(nn.LayerNorm(h))
+            width = h
+        n, m = target_dim, action_dim
+        g_size = n * m if rank is None else n * rank + rank * m
+        self._split = (n, g_size, n)
+        self.head = nn.Linear(width, sum(self._split))
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """Constructor keyword arguments as a JSON-able dict (``ControlAffineDynamics(**config)``)."""
+        return {
+            "state_dim": self.state_dim,
+            "target_dim": self.target_dim,
+            "action_dim": self.action_dim,
+            "rank": self.rank,
+            "hidden_sizes": list(self.hidden_sizes),
+            "dropout": list(self.dropout),
+            "clip": self.normalizer.clip,
+            "min_std": self.min_std,
+        }
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """Floating dtype of the network weights."""
+        return self.head.weight.dtype
+
+    def _check_states(self, states: Tensor) -> None:
+        if not isinstance(states, Tensor):
+            raise TypeError(
+                f"states must be a torch.Tensor, got {type(states).__name__}; use torch.as_tensor"
+            )
+        if states.ndim < 1 or states.shape[-1] != self.state_dim:
+            raise ValueError(
+                f"states must have shape [..., {self.state_dim}], got {tuple(states.shape)}"
+            )
+        if states.dtype != self.dtype:
+            raise TypeError(
+                f"states are {states.dtype} but the model is {self.dtype}; cast the states with "
+                f".to({self.dtype}) or the model with .to({states.dtype})"
+            )
+
+    def update_normalizer(self, states: Tensor) -> None:
+        """Merges ``states[..., state_dim]`` into the running input statistics."""
+        if not isinstance(states, Tensor):
+            raise TypeError(
+                f"states must be a torch.Tensor, got {type(states).__name__}; use torch.as_tensor"
+            )
+        self.normalizer.update(states)
+
+    def _masks(self, n_passes: int, rows: int, like: Tensor) -> list[Tensor | None]:
+        """Inverted-dropout masks ``[n_passes * rows, h]`` per layer, drawn pass by pass."""
+        per_pass: list[list[Tensor]] = [[] for _ in self.dropout]
+        for _ in range(n_passes):
+            for i, (p, h) in enumerate(zip(self.dropout, self.hidden_sizes, strict=True)):
+                if p > 0.0:
+                    u = torch.rand(rows, h, dtype=like.dtype, device=like.device)
+                    per_pass[i].append((u >= p).to(like.dtype) / (1.0 - p))
+        return [torch.cat(ms, dim=0) if ms else None for ms in per_pass]
+
+    def _params(self, flat: Tensor, masks: Sequence[Tensor | None]) -> DynamicsParams:
+        h = self.normalizer(flat)
+        for linear, norm, mask in zip(self.linears, self.norms, masks, strict=True):
+            h = F.relu(norm(linear(h)))
+            if mask is not None:
+                h = h * mask
+        out = self.head(h)
+        f, g, q = torch.split(out, self._split, dim=-1)
+        n, m, k = self.target_dim, self.action_dim, self.rank
+        noise_std = F.softplus(q) + self.min_std
+        if k is None:
+            return DynamicsParams(f, g.reshape(-1, n, m), noise_std)
+        left = g[:, : n * k].reshape(-1, n, k)
+        right = g[:, n * k :].reshape(-1, k, m)
+        return DynamicsParams(f, left @ right, noise_std, left, right)
+
+    @staticmethod
+    def _reshape(params: DynamicsParams, lead: Sequence[int]) -> DynamicsParams:
+        return DynamicsParams(
+            *(None if t is None else t.reshape(*lead, *t.shape[1:]) for t in params)
+        )
+
+    def forward(self, states: Tensor, *, stochastic: bool = True) -> DynamicsParams:
+        """Channel parameters at ``states[..., state_dim]``.
+
+        Args:
+            states: States with any leading dimensions; dtype must match the model.
+            stochastic: Draw one MC dropout mask per state (a posterior sample of the
+                parameters). ``False`` turns dropout off: the deterministic mode.
+
+        Returns:
+            :class:`DynamicsParams` with the leading dimensions of ``states``.
+        """
+        self._check_states(states)
+        lead = states.shape[:-1]
+        flat = states.reshape(-1, self.state_dim)
+        masks = self._masks(1, flat.shape[0], flat) if stochastic else [None] * len(self.dropout)
+        return self._reshape(self._params(flat, masks), lead)
+
+    def sample_params(self, states: Tensor, n_samples: int) -> DynamicsParams:
+        """``n_samples`` MC dropout samples of the parameters per state, in one batched pass.
+
+        Sample ``i`` uses the same masks as the ``i``-th of ``n_samples`` successive calls of
+        ``forward(states, stochastic=True)`` from the same random state.
+
+        Returns:
+            :class:`DynamicsParams` with shape ``[n_samples, *states.shape[:-1], ...]``.
+        """
+        n_samples = _as_int("n_samples", n_samples)
+        self._check_states(states)
+        lead = states.shape[:-1]
+        flat = states.reshape(-1, self.state_dim)
+        rows = flat.shape[0]
+        masks = self._masks(n_samples, rows, flat)
+        tiled = flat.unsqueeze(0).expand(n_samples, rows, self.state_dim).reshape(-1, self.state_dim)
+        return self._reshape(self._params(tiled, masks), (n_samples, *lead))
+
+    def precoder(self, states: Tensor, *, n_samples: int | None = None) -> Tensor:
+        """Manifold basis ``theta(s)``: unit-norm rows of ``R`` (low rank) or of ``Q^-1/2 G``.
+
+        Args:
+            states: States ``[..., state_dim]``.
+            n_samples: ``None`` for the deterministic precoder; an int for that many MC
+                dropout samples (Thompson sampling of the manifold).
+
+        Returns:
+            ``[..., m, k]`` (``k = n`` for a full-rank model), with a leading
+            ``n_samples`` dimension when sampling.
+        """
+        if n_samples is None:
+            params = self(states, stochastic=False)
+        else:
+            params = self.sample_params(states, n_samples)
+        if params.right is not None:
+            return precoding.normalized_row_basis(params.right)
+        whitened = precoding.whiten(params.input_matrix, params.noise_var)
+        return precoding.normalized_row_basis(whitened)
+
+    def predict(
+        self, states: Tensor, actions: Tensor, *, n_samples: int | None = 50
+    ) -> tuple[Tensor, Tensor]:
+        """Predictive mean and variance of ``y'`` under the MC dropout mixture.
+
+        With ``K`` samples ``mu_i = f_i + G_i a`` and ``sigma_i^2``: mean ``= mean_i mu_i``,
+        variance ``= mean_i sigma_i^2 + mean_i (mu_i - mean)^2`` (aleatoric + epistemic).
+        ``n_samples=None`` uses the deterministic parameters (variance ``= sigma^2``).
+
+        Args:
+            states: ``[..., state_dim]``.
+            actions: ``[..., action_dim]``, same leading dimensions as ``states``.
+            n_samples: Number ``K`` of dropout samples, or ``None``.
+
+        Returns:
+            ``(mean, variance)``, each ``[..., target_dim]``.
+        """
+        if actions.shape[:-1] != states.shape[:-1] or actions.shape[-1:] != (self.action_dim,):
+            raise ValueError(
+                f"actions must have shape {(*states.shape[:-1], self.action_dim)} to match the "
+                f"states, got {tuple(actions.shape)}"
+            )
+        if n_samples is None:
+            params = self(states, stochastic=False)
+            return params.predict_mean(actions), params.noise_var
+        params = self.sample_params(states, n_samples)
+        means = params.predict_mean(actions.unsqueeze(0))
+        mean = means.mean(dim=0)
+        variance = params.noise_var.mean(dim=0) + ((means - mean) ** 2).mean(dim=0)
+        return mean, variance
+
+    def extra_repr(self) -> str:
+        return (
+            f"state_dim={self.state_dim}, target_dim={self.target_dim}, "
+            f"action_dim={self.action_dim}, rank={self.rank}, dropout={self.dropout}, "
+            f"min_std={self.min_std}"
+        )

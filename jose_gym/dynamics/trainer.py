@@ -1,0 +1,163 @@
+"""Maximum-likelihood training of the dynamics model with Adam (paper appendix E-B4)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+from tqdm.auto import tqdm
+
+from jose_gym.dynamics.buffer import TransitionBuffer
+from jose_gym.dynamics.loss import gaussian_nll
+from jose_gym.dynamics.network import ControlAffineDynamics
+
+_SCHEDULES = ("constant", "linear")
+
+
+class DynamicsTrainer:
+    """Adam on the Gaussian NLL, with MC dropout on during training.
+
+    Paper defaults (Table II): lr 1e-5, linearly decayed to 0 when learned alongside the
+    policy (``lr_schedule="linear"``, ``total_steps`` = planned updates), constant when
+    learned from a static play buffer. A step whose loss or gradient norm is not finite is
+    skipped (no parameter or schedule update) and counted in :attr:`skipped_steps`.
+
+    Args:
+        model: The dynamics model to train (in place).
+        lr: Adam learning rate (the initial one for the linear schedule).
+        lr_schedule: ``"constant"`` or ``"linear"`` (decay to 0 at ``total_steps`` updates).
+        total_steps: Number of updates of the linear schedule; required for ``"linear"``.
+        batch_size: Batch size of :meth:`fit`.
+        max_grad_norm: Clip the global gradient norm to this value; ``None`` = no clipping.
+        update_normalizer: Merge each training batch's states into the model's running input
+            normaliser before the update. Set ``False`` to manage it yourself with
+            ``model.update_normalizer``.
+
+    Attributes:
+        skipped_steps: Number of skipped non-finite steps.
+        num_updates: Number of applied updates.
+
+    Example:
+        >>> model = ControlAffineDynamics(3, 2, 4, rank=2, hidden_sizes=(16,), dropout=(0.0,))
+        >>> buf = TransitionBuffer(100, state_dim=3, action_dim=4, target_dim=2)
+        >>> buf.add(torch.randn(100, 3), torch.rand(100, 4), torch.randn(100, 2))
+        >>> trainer = DynamicsTrainer(model, lr=1e-3, batch_size=32)
+        >>> losses = trainer.fit(buf, 5, generator=torch.Generator().manual_seed(0))
+        >>> len(losses), trainer.num_updates
+        (5, 5)
+    """
+
+    def __init__(
+        self,
+        model: ControlAffineDynamics,
+        *,
+        lr: float = 1e-5,
+        lr_schedule: str = "constant",
+        total_steps: int | None = None,
+        batch_size: int = 256,
+        max_grad_norm: float | None = None,
+        update_normalizer: bool = True,
+    ) -> None:
+        if not isinstance(model, ControlAffineDynamics):
+            raise TypeError(f"model must be a ControlAffineDynamics, got {type(model).__name__}")
+        if not lr > 0:
+            raise ValueError(f"lr must be positive, got {lr!r}")
+        if lr_schedule not in _SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {_SCHEDULES}, got {lr_schedule!r}")
+        if lr_schedule == "linear" and (
+            isinstance(total_steps, bool) or not isinstance(total_steps, int) or total_steps < 1
+        ):
+            raise ValueError(
+                f"lr_schedule='linear' needs total_steps, a positive int, got {total_steps!r}"
+            )
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive int, got {batch_size!r}")
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be positive or None, got {max_grad_norm!r}")
+        self.model = model
+        self.lr_schedule = lr_schedule
+        self.total_steps = total_steps
+        self.batch_size = batch_size
+        self.max_grad_norm = max_grad_norm
+        self.update_normalizer = update_normalizer
+        self.skipped_steps = 0
+        self.num_updates = 0
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+        if lr_schedule == "linear":
+            horizon = float(total_steps)  # type: ignore[arg-type]
+
+            def factor(step: int) -> float:
+                return max(0.0, 1.0 - step / horizon)
+        else:
+
+            def factor(step: int) -> float:
+                return 1.0
+
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, factor)
+
+    @property
+    def lr(self) -> float:
+        """Current learning rate."""
+        return float(self.optimizer.param_groups[0]["lr"])
+
+    def step(self, states: Tensor, actions: Tensor, targets: Tensor) -> float:
+        """One Adam update on a batch; returns the batch NLL (nats per transition).
+
+        Inputs are cast to the model's dtype and device. A non-finite loss or gradient
+        skips the update (returned loss may then be ``nan``/``inf``).
+        """
+        device, dtype = self.model.head.weight.device, self.model.dtype
+        s, a, y = (torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets))
+        if self.update_normalizer and torch.isfinite(s).all():
+            self.model.update_normalizer(s)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss = gaussian_nll(self.model(s, stochastic=True), a, y)
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            self.skipped_steps += 1
+            return value
+        loss.backward()
+        max_norm = math.inf if self.max_grad_norm is None else self.max_grad_norm
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), max_norm)
+        if not torch.isfinite(grad_norm):
+            self.optimizer.zero_grad(set_to_none=True)
+            self.skipped_steps += 1
+            return value
+        self.optimizer.step()
+        self.scheduler.step()
+        self.num_updates += 1
+        return value
+
+    def fit(
+        self,
+        buffer: TransitionBuffer,
+        n_steps: int,
+        *,
+        progress: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> list[float]:
+        """Runs ``n_steps`` updates on batches drawn uniformly from ``buffer``.
+
+        Args:
+            buffer: Source of transitions.
+            n_steps: Number of batches (skipped steps included).
+            progress: Show a tqdm progress bar with the running loss.
+            generator: Randomness of the batch draws (dropout masks use torch's global RNG).
+
+        Returns:
+            The loss of every step.
+        """
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 0:
+            raise ValueError(f"n_steps must be a non-negative int, got {n_steps!r}")
+        losses: list[float] = []
+        bar = tqdm(total=n_steps, desc="dynamics", disable=not progress, leave=False)
+        try:
+            for i in range(n_steps):
+                losses.append(self.step(*buffer.sample(self.batch_size, generator)))
+                bar.update(1)
+                if progress and (i % 50 == 0 or i == n_steps - 1):
+                    bar.set_postfix(nll=f"{losses[-1]:.3f}", lr=f"{self.lr:.2e}")
+        finally:
+            bar.close()
+        return losses

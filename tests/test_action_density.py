@@ -1,0 +1,131 @@
+"""Manifold action density against autograd Jacobians and Monte Carlo estimates."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from jose_gym.action_density import (
+    linear_manifold_log_prob,
+    log_det_gram,
+    manifold_pre_activation,
+    squashed_manifold_action,
+    squashed_manifold_log_prob,
+)
+from jose_gym.grassmann import orthonormal_basis
+
+F64 = torch.float64
+SEEDS = st.integers(min_value=0, max_value=2**31 - 1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=SEEDS, m=st.integers(2, 8), data=st.data())
+def test_squashed_log_prob_matches_autograd_jacobian(seed, m, data):
+    k = data.draw(st.integers(1, m))
+    gen = torch.Generator().manual_seed(seed)
+    precoder = torch.randn(m, k, generator=gen, dtype=F64) * 0.7
+    z = torch.randn(k, generator=gen, dtype=F64)
+    jac = torch.autograd.functional.jacobian(lambda v: squashed_manifold_action(v, precoder), z)
+    reference = -0.5 * torch.logdet(jac.T @ jac)
+    u = manifold_pre_activation(z, precoder)
+    got = squashed_manifold_log_prob(torch.tensor(0.0, dtype=F64), precoder, u, jitter=0.0)
+    assert torch.isclose(got, reference, atol=1e-9)
+    jac_lin = torch.autograd.functional.jacobian(lambda v: precoder @ v, z)
+    got_lin = linear_manifold_log_prob(torch.tensor(0.0, dtype=F64), precoder)
+    assert torch.isclose(got_lin, -0.5 * torch.logdet(jac_lin.T @ jac_lin), atol=1e-9)
+
+
+def test_batched_shapes_and_float32_path():
+    gen = torch.Generator().manual_seed(0)
+    precoder = torch.randn(5, 7, 3, generator=gen)
+    z = torch.randn(5, 3, generator=gen)
+    log_pz = torch.distributions.Normal(0.0, 1.0).log_prob(z).sum(-1)
+    u = manifold_pre_activation(z, precoder)
+    got = squashed_manifold_log_prob(log_pz, precoder, u)
+    assert got.shape == (5,) and got.dtype == torch.float32
+    ref = squashed_manifold_log_prob(log_pz.double(), precoder.double(), u.double())
+    assert torch.allclose(got.double(), ref, atol=1e-5)
+    singles = torch.stack(
+        [squashed_manifold_log_prob(log_pz[i], precoder[i], u[i]) for i in range(5)]
+    )
+    assert torch.allclose(singles, got)
+
+
+def test_linear_density_equals_gaussian_density_in_manifold_coordinates():
+    """a = theta z with z ~ N(0, I): in an orthonormal chart of range(theta) the coordinates are
+    Gaussian with covariance B^T theta theta^T B, an independent formula for the density."""
+    gen = torch.Generator().manual_seed(3)
+    precoder = torch.randn(6, 3, generator=gen, dtype=F64)
+    chart = orthonormal_basis(precoder)
+    coords = torch.distributions.MultivariateNormal(
+        torch.zeros(3, dtype=F64), covariance_matrix=chart.T @ precoder @ precoder.T @ chart
+    )
+    z = torch.randn(50, 3, generator=gen, dtype=F64)
+    actions = z @ precoder.T
+    log_pz = torch.distributions.Normal(0.0, 1.0).log_prob(z).sum(-1)
+    got = linear_manifold_log_prob(log_pz, precoder.expand(50, 6, 3))
+    assert torch.allclose(got, coords.log_prob(actions @ chart), atol=1e-10)
+
+
+def triangle_area(p: torch.Tensor, q: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+    u, v = q - p, r - p
+    return 0.5 * torch.sqrt((u * u).sum(-1) * (v * v).sum(-1) - (u * v).sum(-1) ** 2)
+
+
+def test_squashed_density_matches_monte_carlo_mass_over_mesh_area():
+    """Estimate the density of a = tanh(theta z) on its curved 2-d manifold in R^4 as
+    (Monte-Carlo fraction of samples whose z falls in a small cell) / (area of the cell's image,
+    from a fine triangle mesh in action space). Neither uses the Jacobian."""
+    gen = torch.Generator().manual_seed(11)
+    precoder = torch.tensor([[0.9, 0.2], [-0.4, 1.1], [0.6, 0.5], [0.3, -0.8]], dtype=F64)
+    n_samples = 4_000_000
+    z = torch.randn(n_samples, 2, generator=gen, dtype=F64)
+    width = 0.2
+    for centre in ([0.0, 0.0], [0.8, -0.5], [-1.0, 1.2]):
+        c = torch.tensor(centre, dtype=F64)
+        inside = ((z - c).abs() < width / 2).all(-1).double().mean()
+        grid = torch.linspace(-width / 2, width / 2, 41, dtype=F64)
+        gz = torch.stack(torch.meshgrid(grid, grid, indexing="ij"), -1) + c
+        ga = squashed_manifold_action(gz, precoder)
+        area = (
+            triangle_area(ga[:-1, :-1], ga[1:, :-1], ga[1:, 1:]).sum()
+            + triangle_area(ga[:-1, :-1], ga[:-1, 1:], ga[1:, 1:]).sum()
+        )
+        estimate = math.log(inside / area)
+        log_pz = torch.distributions.Normal(0.0, 1.0).log_prob(c).sum()
+        density = squashed_manifold_log_prob(
+            log_pz, precoder, manifold_pre_activation(c, precoder), jitter=0.0
+        )
+        # Cell averaging and Monte-Carlo noise (about 0.3 % relative here) bound the agreement.
+        assert density.item() == pytest.approx(estimate, abs=0.02)
+
+
+def test_saturation_is_floored_by_jitter_not_infinite():
+    precoder = torch.eye(3, dtype=F64)[:, :2]
+    u = torch.tensor([400.0, -400.0, 0.0], dtype=F64)  # sech^2 underflows to 0
+    got = squashed_manifold_log_prob(torch.tensor(0.0, dtype=F64), precoder, u, jitter=1e-6)
+    assert torch.isfinite(got)
+    assert got.item() == pytest.approx(-0.5 * 2 * math.log(1e-6))
+
+
+def test_failed_factorisation_falls_back_to_clamped_eigenvalues():
+    bad = torch.full((2, 3, 2), float("nan"), dtype=F64)
+    bad[1] = torch.eye(3, dtype=F64)[:, :2]
+    got = log_det_gram(bad, jitter=1e-6)
+    assert torch.isfinite(got).all()
+    assert got[1].item() == pytest.approx(2 * math.log(1 + 1e-6))
+
+
+def test_bad_inputs_name_the_problem():
+    with pytest.raises(ValueError, match="columns"):
+        manifold_pre_activation(torch.ones(3), torch.ones(4, 2))
+    with pytest.raises(ValueError, match="k <= m"):
+        log_det_gram(torch.ones(2, 3))
+    with pytest.raises(ValueError, match="non-negative"):
+        log_det_gram(torch.ones(3, 2), jitter=-1.0)
+    with pytest.raises(ValueError, match="rows"):
+        squashed_manifold_log_prob(torch.tensor(0.0), torch.ones(4, 2), torch.ones(3))
