@@ -268,12 +268,11 @@ def _act_slots(model: mujoco.MjModel, actuator_ids: np.ndarray | None) -> np.nda
     """Indices into ``data.act`` of the given actuators (all of ``act`` when None)."""
     if actuator_ids is None:
         return np.arange(model.na)
-    slots = [
-        np.arange(model.actuator_actadr[i], model.actuator_actadr[i] + model.actuator_actnum[i])
-        for i in actuator_ids
-        if model.actuator_actadr[i] >= 0
-    ]
-    return np.concatenate(slots).astype(np.int64) if slots else np.zeros(0, dtype=np.int64)
+    start = model.actuator_actadr[actuator_ids].astype(np.int64)
+    count = np.where(start >= 0, model.actuator_actnum[actuator_ids], 0).astype(np.int64)
+    # slot k of actuator j is start[j] + k, for k < count[j]
+    offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    return np.repeat(start, count) + offset
 
 
 def physics_state(

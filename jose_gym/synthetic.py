@@ -10,9 +10,11 @@ The state is ``s = c + w * u`` with ``u ~ U(-1, 1)^d`` and fixed random offsets 
 scales ``w`` spanning a factor of 25, so input normalisation matters. With fixed random
 matrices ``W.`` and phases ``b.`` (all drawn from ``seed``):
 
-- ``L(s) = (L0 + beta tanh(u W_L + b_L) / sqrt(k)) diag(gains)``, ``n x k``, where ``gains``
-  decay geometrically from 1 to ``gain_ratio`` (a spread of singular values as in a real hand);
-- ``R(s) = R0 + beta sin(u W_R + b_R) / sqrt(m)``, ``k x m``;
+- ``L(s) = (L0 + beta tanh(u W_L + b_L) / sqrt(k)) diag(gains) / sqrt(1 + beta^2)``,
+  ``n x k``, where ``gains`` decay geometrically from 1 to ``gain_ratio`` (a spread of
+  singular values as in a real hand);
+- ``R(s) = (R0 + beta sin(u W_R + b_R) / sqrt(m)) / sqrt(1 + beta^2 / 2)``, ``k x m``
+  (the divisors keep the gain of ``G`` about independent of ``beta``);
 - ``G(s) = L(s) R(s)``: rank ``k``, smooth in ``s``, row space ``row(R(s))`` moving with ``s``;
 - ``f(s) = A tanh(u W_f)``;
 - ``noise_std(s) = noise_std * exp(noise_modulation * tanh(u W_q + b_q))`` per target dimension.
@@ -73,7 +75,7 @@ class SyntheticControlAffineSystem:
         *,
         noise_std: float = 0.1,
         noise_modulation: float = 0.3,
-        modulation: float = 0.75,
+        modulation: float = 1.0,
         frequency: float = 1.0,
         gain_ratio: float = 0.3,
         seed: int = 0,
@@ -83,7 +85,9 @@ class SyntheticControlAffineSystem:
         m = self.action_dim = _positive_int("action_dim", action_dim)
         k = self.rank = _positive_int("rank", rank)
         if k > min(n, m):
-            raise ValueError(f"rank must be at most min(target_dim, action_dim) = {min(n, m)}, got {k}")
+            raise ValueError(
+                f"rank must be at most min(target_dim, action_dim) = {min(n, m)}, got {k}"
+            )
         if not noise_std > 0:
             raise ValueError(f"noise_std must be positive, got {noise_std!r}")
         if not 0.0 < gain_ratio <= 1.0:
@@ -132,9 +136,9 @@ class SyntheticControlAffineSystem:
         lead, n, m, k = u.shape[:-1], self.target_dim, self.action_dim, self.rank
         beta = self.modulation
         mod_l = torch.tanh(u @ self._w_l + self._b_l).reshape(*lead, n, k) / math.sqrt(k)
-        left = (self._l0 + beta * mod_l) * self._gains
+        left = (self._l0 + beta * mod_l) * (self._gains / math.sqrt(1.0 + beta**2))
         mod_r = torch.sin(u @ self._w_r + self._b_r).reshape(*lead, k, m) / math.sqrt(m)
-        right = self._r0 + beta * mod_r
+        right = (self._r0 + beta * mod_r) / math.sqrt(1.0 + 0.5 * beta**2)
         drift = torch.tanh(u @ self._w_f) @ self._a_f.T
         noise_std = self.noise_std * torch.exp(
             self.noise_modulation * torch.tanh(u @ self._w_q + self._b_q)
@@ -152,7 +156,7 @@ class SyntheticControlAffineSystem:
         return states, actions, p.predict_mean(actions) + p.noise_std * noise
 
     def noise_entropy(self, states: Tensor) -> Tensor:
-        """Entropy of ``y' | s, a`` in nats, ``0.5 sum_j log(2 pi e sigma_j^2)``, shape ``[...]``."""
+        """Entropy of ``y' | s, a`` in nats, ``0.5 sum_j log(2 pi e sigma_j^2)``, ``[...]``."""
         sigma = self.params(states).noise_std
         return (0.5 * math.log(2.0 * math.pi * math.e) + torch.log(sigma)).sum(dim=-1)
 

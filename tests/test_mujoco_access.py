@@ -29,9 +29,11 @@ from jose_gym.mujoco_access import (
 
 # A planar 2-joint arm (shoulder, elbow) with 4 muscles, a wrist driven by one motor (listed
 # between the muscles) and an unactuated slider. Muscle "m_wrap" runs on a spatial tendon whose
-# shoulder moment arm is exactly zero at shoulder = 0 (tendon along the upper arm).
+# shoulder moment arm is exactly zero at shoulder = 0 (tendon along the upper arm); it needs an
+# explicit force, as MuJoCo's default peak force (scale / acc0) is infinite there.
 ARM_XML = """
 <mujoco model="arm">
+  <compiler angle="radian"/>
   <option timestep="0.005"/>
   <default><geom contype="0" conaffinity="0"/></default>
   <worldbody>
@@ -41,7 +43,7 @@ ARM_XML = """
       <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"/>
       <site name="upper_mid" pos="0.1 0 0"/>
       <body name="fore" pos="0.3 0 0">
-        <joint name="elbow" type="hinge" axis="0 0 1" range="0 2.5" damping="0.05"/>
+        <joint name="elbow" type="hinge" axis="0 0 1" range="-2 2" damping="0.05"/>
         <geom type="capsule" fromto="0 0 0 0.3 0 0" size="0.02" mass="1"/>
         <body name="hand" pos="0.3 0 0">
           <joint name="wrist" type="hinge" axis="0 0 1" range="-1 1" damping="0.05"/>
@@ -61,12 +63,12 @@ ARM_XML = """
     </fixed>
   </tendon>
   <actuator>
-    <muscle name="m_wrap" tendon="t_wrap" ctrlrange="0 1" lengthrange="0.05 0.25"/>
-    <muscle name="m_elbow" joint="elbow" gear="0.02" ctrlrange="0 1" lengthrange="-0.01 0.06"/>
+    <muscle name="m_wrap" tendon="t_wrap" ctrlrange="0 1" lengthrange="0.05 0.25" force="20"/>
+    <muscle name="m_elbow" joint="elbow" gear="-0.02" ctrlrange="0 1" lengthrange="-0.04 0.04"/>
     <motor name="wrist_motor" joint="wrist" ctrlrange="-1 1" gear="0.1"/>
-    <muscle name="m_bi" tendon="t_biarticular" ctrlrange="0 1" lengthrange="-0.04 0.08"/>
+    <muscle name="m_bi" tendon="t_biarticular" ctrlrange="0 1" lengthrange="-0.07 0.07"/>
     <muscle name="m_shoulder" joint="shoulder" gear="-0.02" ctrlrange="0 1"
-            lengthrange="-0.04 0.04"/>
+            lengthrange="-0.03 0.03"/>
   </actuator>
 </mujoco>
 """

@@ -27,7 +27,10 @@ _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 class DynamicsCheckpointError(ValueError):
-    """A dynamics checkpoint is missing, unreadable or does not fit the caller's sizes."""
+    """A dynamics checkpoint is missing, unreadable or does not fit the caller's sizes.
+
+    Subclasses ``ValueError``; the message names the problem and what to do about it.
+    """
 
 
 def _check_metadata(value: Any, where: str = "metadata") -> None:
@@ -162,12 +165,21 @@ def load_dynamics(
     Raises:
         DynamicsCheckpointError: Missing or unreadable file, wrong format tag, unknown version,
             or sizes that differ from the expected ones.
+
+    Example:
+        >>> try:
+        ...     load_dynamics("no/such/file.pt", state_dim=24)
+        ... except DynamicsCheckpointError as err:
+        ...     print(str(err).split(":")[0])
+        no dynamics checkpoint at no/such/file.pt
     """
     path = Path(path)
     payload = _read(path, map_location)
     config = payload["config"]
     if not isinstance(config, dict):
-        raise DynamicsCheckpointError(f"{path} has a malformed config; re-save it with save_dynamics")
+        raise DynamicsCheckpointError(
+            f"{path} has a malformed config; re-save it with save_dynamics"
+        )
     expected = {"state_dim": state_dim, "target_dim": target_dim, "action_dim": action_dim}
     problems = [
         f"{name}: expected {want}, found {config.get(name)!r}"

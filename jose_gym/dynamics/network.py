@@ -37,6 +37,11 @@ class DynamicsParams(NamedTuple):
         noise_std: Square root of the diagonal of ``Q(s)``, shape ``[..., n]``.
         left: ``L(s)``, shape ``[..., n, k]``, or ``None`` for a full-rank model.
         right: ``R(s)``, shape ``[..., k, m]``, or ``None`` for a full-rank model.
+
+    Example:
+        >>> p = DynamicsParams(torch.zeros(2), torch.eye(2, 3), torch.full((2,), 0.5))
+        >>> p.predict_mean(torch.tensor([1.0, 2.0, 3.0])).tolist(), p.noise_var.tolist()
+        ([1.0, 2.0], [0.25, 0.25])
     """
 
     drift: Tensor
@@ -150,7 +155,7 @@ class ControlAffineDynamics(nn.Module):
 
     @property
     def config(self) -> dict[str, Any]:
-        """Constructor keyword arguments as a JSON-able dict (``ControlAffineDynamics(**config)``)."""
+        """Constructor kwargs as a JSON-able dict: ``ControlAffineDynamics(**config)`` rebuilds."""
         return {
             "state_dim": self.state_dim,
             "target_dim": self.target_dim,
@@ -254,7 +259,9 @@ class ControlAffineDynamics(nn.Module):
         flat = states.reshape(-1, self.state_dim)
         rows = flat.shape[0]
         masks = self._masks(n_samples, rows, flat)
-        tiled = flat.unsqueeze(0).expand(n_samples, rows, self.state_dim).reshape(-1, self.state_dim)
+        tiled = (
+            flat.unsqueeze(0).expand(n_samples, rows, self.state_dim).reshape(-1, self.state_dim)
+        )
         return self._reshape(self._params(tiled, masks), (n_samples, *lead))
 
     def precoder(self, states: Tensor, *, n_samples: int | None = None) -> Tensor:

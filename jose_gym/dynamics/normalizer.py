@@ -59,7 +59,9 @@ class RunningNormalizer(nn.Module):
 
     def _check(self, x: Tensor) -> None:
         if not isinstance(x, Tensor):
-            raise TypeError(f"expected a torch.Tensor, got {type(x).__name__}; wrap it in torch.as_tensor")
+            raise TypeError(
+                f"expected a torch.Tensor, got {type(x).__name__}; wrap it in torch.as_tensor"
+            )
         if x.shape[-1:] != (self.size,):
             raise ValueError(
                 f"expected inputs with last dimension {self.size}, got shape {tuple(x.shape)}"
@@ -103,7 +105,7 @@ class RunningNormalizer(nn.Module):
         return out
 
     def _apply(self, fn: Callable[[Tensor], Tensor], recurse: bool = True) -> RunningNormalizer:
-        # Keep the statistics in float64 under .float()/.half()/.to(dtype); device moves still apply.
+        # Stats stay float64 under .float()/.half()/.to(dtype); device moves still apply.
         saved = {name: getattr(self, name) for name in _STAT_NAMES}
         super()._apply(fn, recurse)
         for name, old in saved.items():

@@ -20,8 +20,8 @@ class DynamicsTrainer:
 
     Paper defaults (Table II): lr 1e-5, linearly decayed to 0 when learned alongside the
     policy (``lr_schedule="linear"``, ``total_steps`` = planned updates), constant when
-    learned from a static play buffer. A step whose loss or gradient norm is not finite is
-    skipped (no parameter or schedule update) and counted in :attr:`skipped_steps`.
+    learned from a static play buffer. A step whose batch, loss or gradient norm is not finite
+    is skipped (no parameter or schedule update) and counted in :attr:`skipped_steps`.
 
     Args:
         model: The dynamics model to train (in place).
@@ -104,12 +104,19 @@ class DynamicsTrainer:
     def step(self, states: Tensor, actions: Tensor, targets: Tensor) -> float:
         """One Adam update on a batch; returns the batch NLL (nats per transition).
 
-        Inputs are cast to the model's dtype and device. A non-finite loss or gradient
-        skips the update (returned loss may then be ``nan``/``inf``).
+        Inputs are cast to the model's dtype and device. A batch with a non-finite entry is
+        skipped untouched (returns ``nan``); a non-finite loss or gradient norm (overflow)
+        skips the parameter update (returns that loss). Skips are counted in
+        :attr:`skipped_steps`.
         """
         device, dtype = self.model.head.weight.device, self.model.dtype
-        s, a, y = (torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets))
-        if self.update_normalizer and torch.isfinite(s).all():
+        s, a, y = (
+            torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
+        )
+        if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
+            self.skipped_steps += 1
+            return math.nan
+        if self.update_normalizer:
             self.model.update_normalizer(s)
         self.optimizer.zero_grad(set_to_none=True)
         loss = gaussian_nll(self.model(s, stochastic=True), a, y)

@@ -1,0 +1,441 @@
+"""The ``jose`` command.
+
+``jose pretrain TASK`` learns the control-affine dynamics of a MuJoCo body from play: it
+drives the muscles of a Gymnasium env with coloured noise, fits
+:class:`~jose_gym.dynamics.ControlAffineDynamics` by maximum likelihood, reports the held-out
+likelihood against a baseline and the singular spectrum of the learned channel, and saves a
+checkpoint that :func:`~jose_gym.dynamics.load_dynamics` reads.
+
+Example:
+    $ jose pretrain myoHandPenTwirlRandom-v0 --out pen.pt
+    >>> main(["pretrain", "NoSuchTask-v0"])  # doctest: +SKIP
+    2
+"""
+
+from __future__ import annotations
+
+import argparse
+import difflib
+import math
+import shlex
+import sys
+import textwrap
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import torch
+
+from jose_gym import __version__
+from jose_gym.dynamics import (
+    ControlAffineDynamics,
+    DynamicsTrainer,
+    TransitionBuffer,
+    evaluate_nll,
+    save_dynamics,
+)
+from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco, muscle_actuators
+from jose_gym.play import collect_play_data
+from jose_gym.precoding import whiten
+
+__all__ = ["baseline_nll", "main", "whitened_spectrum"]
+
+# Defaults of `jose pretrain`, measured on myoHandPenTwirlRandom-v0 (2-core CPU, 1 thread):
+# 20k pink-noise play steps take ~25 s and 5000 updates at lr 3e-3 ~100 s, reaching a held-out
+# NLL well below the Gaussian baseline (paper lr 1e-5 is meant for ~1M iterations x 20 steps).
+DEFAULT_PLAY_STEPS = 20_000
+DEFAULT_TRAIN_STEPS = 5_000
+DEFAULT_LR = 3e-3
+MC_SAMPLES = 20
+
+
+def baseline_nll(train_targets: np.ndarray, held_out_targets: np.ndarray) -> float:
+    """Held-out NLL (nats per transition) of a per-dimension Gaussian fitted to train targets.
+
+    The baseline ignores state and action: it predicts the training mean with the training
+    standard deviation, so a dynamics model must beat it to have learned anything.
+
+    Args:
+        train_targets: ``[N, n]`` training targets.
+        held_out_targets: ``[M, n]`` held-out targets.
+
+    Returns:
+        Mean over held-out rows of ``sum_j log N(y_j; mean_j, std_j^2)``, negated.
+
+    Example:
+        >>> y = np.array([[0.0], [2.0]])
+        >>> round(baseline_nll(y, y), 4)  # std 1: 0.5 + log(2 pi) / 2
+        1.4189
+    """
+    train = np.asarray(train_targets, dtype=np.float64)
+    held = np.asarray(held_out_targets, dtype=np.float64)
+    mean, std = train.mean(axis=0), np.maximum(train.std(axis=0), 1e-12)
+    z = (held - mean) / std
+    return float(np.mean(np.sum(0.5 * z**2 + np.log(std) + 0.5 * math.log(2 * math.pi), axis=1)))
+
+
+@torch.no_grad()
+def whitened_spectrum(
+    model: ControlAffineDynamics, states: torch.Tensor, *, batch_size: int = 1024
+) -> np.ndarray:
+    """Mean normalised singular values ``s_i / s_1`` of ``G~ = Q^-1/2 G`` over states.
+
+    Uses the deterministic model (dropout off); the whitening divides each row of ``G`` by
+    its noise standard deviation.
+
+    Args:
+        model: A :class:`~jose_gym.dynamics.ControlAffineDynamics`.
+        states: ``[N, state_dim]`` states.
+        batch_size: States per forward pass.
+
+    Returns:
+        Float64 array of ``min(target_dim, action_dim)`` values, the first equal to 1.
+
+    Example:
+        >>> model = ControlAffineDynamics(3, 2, 4, rank=1, hidden_sizes=(8,), dropout=(0.0,))
+        >>> whitened_spectrum(model, torch.randn(5, 3)).round(3).tolist()
+        [1.0, 0.0]
+    """
+    total = None
+    for start in range(0, states.shape[0], batch_size):
+        batch = states[start : start + batch_size].to(model.dtype)
+        params = model(batch, stochastic=False)
+        values = torch.linalg.svdvals(whiten(params.input_matrix, params.noise_var))
+        ratio = (values / values[..., :1]).sum(dim=0).double()
+        total = ratio if total is None else total + ratio
+    return (total / states.shape[0]).numpy()
+
+
+# ------------------------------------------------------------------------- arguments
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _fraction(low_closed: bool):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (0 <= value < 1 if low_closed else 0 < value < 1):
+            interval = "[0, 1)" if low_closed else "(0, 1)"
+            raise argparse.ArgumentTypeError(f"must lie in {interval}, got {text}")
+        return value
+
+    return parse
+
+
+def _rank(text: str) -> int | None:
+    if text.lower() == "full":
+        return None
+    return _positive_int(text)
+
+
+def _hidden(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated layer widths such as 400,300, got {text!r}"
+        ) from None
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"layer widths must be positive integers, got {text!r}")
+    return sizes
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jose", description="Joint-Space Empowerment (JoSE) tools for MuJoCo bodies."
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    pretrain = commands.add_parser(
+        "pretrain",
+        help="learn a body's control-affine dynamics from play and save a checkpoint",
+        description=(
+            "Drive the muscles of a MuJoCo Gymnasium env with random commands (play), fit the "
+            "control-affine Gaussian dynamics p(y'|s,a) = N(f(s) + G(s) a, Q(s)) of the next "
+            "joint velocities, print the held-out NLL against a baseline and the singular "
+            "spectrum of the whitened input matrix, and save the model."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    pretrain.add_argument(
+        "task", metavar="TASK", help="a registered Gymnasium id, e.g. myoHandPenTwirlRandom-v0"
+    )
+    pretrain.add_argument(
+        "--play-steps", type=_positive_int, default=DEFAULT_PLAY_STEPS, help="play transitions"
+    )
+    pretrain.add_argument(
+        "--noise", choices=("pink", "uniform"), default="pink", help="play command noise"
+    )
+    pretrain.add_argument(
+        "--actuators",
+        choices=("muscles", "all"),
+        default="muscles",
+        help='actuators to explore and model ("all" for motor-driven robots such as Adroit)',
+    )
+    pretrain.add_argument(
+        "--train-steps", type=_positive_int, default=DEFAULT_TRAIN_STEPS, help="Adam updates"
+    )
+    pretrain.add_argument(
+        "--rank",
+        type=_rank,
+        default=15,
+        help='rank k of G = L R, at most min(#DoFs, #actuators); "full" for a full-rank G',
+    )
+    pretrain.add_argument(
+        "--lr",
+        type=_positive_float,
+        default=DEFAULT_LR,
+        help=(
+            "Adam learning rate. The paper's 1e-5 is meant for ~1M iterations; this default "
+            "learns in the default number of steps (measured on PenTwirl)"
+        ),
+    )
+    pretrain.add_argument("--batch-size", type=_positive_int, default=256, help="batch size")
+    pretrain.add_argument(
+        "--hidden", type=_hidden, default=(400, 300), help="hidden layer widths, e.g. 400,300"
+    )
+    pretrain.add_argument(
+        "--dropout", type=_fraction(low_closed=True), default=0.5, help="MC dropout rate per layer"
+    )
+    pretrain.add_argument(
+        "--held-out",
+        type=_fraction(low_closed=False),
+        default=0.1,
+        help="fraction of the play transitions held out for evaluation",
+    )
+    pretrain.add_argument("--seed", type=int, default=0, help="seed of play, split and training")
+    pretrain.add_argument(
+        "--out", type=Path, default=None, help="checkpoint path (default: TASK.dynamics.pt)"
+    )
+    pretrain.add_argument(
+        "--threads",
+        type=_positive_int,
+        default=1,
+        help="torch threads (more gain little at these sizes and slow down a lot on busy cores)",
+    )
+    pretrain.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    pretrain.set_defaults(run=_pretrain)
+    return parser
+
+
+# -------------------------------------------------------------------------- pretrain
+
+
+class _UsageError(Exception):
+    """A bad command line detected after parsing; reported with exit code 2."""
+
+
+def _register_envs(task: str) -> None:
+    """Register the MyoSuite and jose_gym ids, and Gymnasium-Robotics' if needed and installed."""
+    import myosuite  # noqa: F401
+
+    import jose_gym.envs  # noqa: F401
+
+    if task not in gymnasium.registry:
+        try:
+            import gymnasium_robotics
+        except ImportError:
+            return
+        gymnasium.register_envs(gymnasium_robotics)
+
+
+def _check_task(task: str) -> None:
+    if ":" in task or task in gymnasium.registry:  # "module:Id" lets Gymnasium import it
+        return
+    ids = list(gymnasium.registry)
+    by_lower = {name.lower(): name for name in ids}
+    close = difflib.get_close_matches(task.lower(), list(by_lower), n=6, cutoff=0.6)
+    hint = (
+        "did you mean: " + ", ".join(by_lower[name] for name in close)
+        if close
+        else f"none of the {len(ids)} registered ids is close (list them with "
+        "python -c 'import gymnasium, myosuite; print(*gymnasium.registry, sep=chr(10))')"
+    )
+    raise _UsageError(f"unknown task {task!r}; {hint}")
+
+
+def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
+    for start in range(0, spectrum.size, per_row):
+        chunk = spectrum[start : start + per_row]
+        index = range(start + 1, start + 1 + chunk.size)
+        print("  i    " + "".join(f"{i:>7d}" for i in index))
+        print("  s/s1 " + "".join(f"{v:>7.3f}" for v in chunk))
+
+
+def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    _register_envs(args.task)
+    _check_task(args.task)
+    n_held = round(args.held_out * args.play_steps)
+    if not 0 < n_held < args.play_steps:
+        raise _UsageError(
+            f"--held-out {args.held_out} of --play-steps {args.play_steps} leaves no transition "
+            "to train on or to evaluate; collect more play steps or change the fraction"
+        )
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)  # dropout masks
+    progress = not args.no_progress
+
+    env = gymnasium.make(args.task)
+    try:
+        try:
+            model_mj, _ = find_mujoco(env)
+            if args.actuators == "muscles" and muscle_actuators(model_mj).size == 0:
+                raise _UsageError(
+                    f"{args.task} has no muscle actuators; for a motor- or tendon-driven body "
+                    "pass --actuators all"
+                )
+            layout = BodyLayout.from_env(env, actuators=args.actuators)
+        except (TypeError, ValueError) as error:
+            raise _UsageError(f"{args.task}: {error}") from error
+        max_rank = min(layout.target_dim, layout.action_dim)
+        if args.rank is not None and args.rank > max_rank:
+            raise _UsageError(
+                f"--rank {args.rank} exceeds min(DoFs={layout.target_dim}, "
+                f"actuators={layout.action_dim}) = {max_rank}; pick a rank <= {max_rank} or "
+                '"full"'
+            )
+        names = dof_names(model_mj, layout.dof_ids)
+        print(
+            f"{args.task}: {layout.action_dim} actuators ({args.actuators}) -> "
+            f"{layout.target_dim} DoFs, state (qpos, qvel, act) of size {layout.state_dim}"
+        )
+        print(textwrap.fill("DoFs: " + ", ".join(names), width=100, subsequent_indent="  "))
+        start = time.perf_counter()
+        play = collect_play_data(
+            env, args.play_steps, layout=layout, noise=args.noise, seed=args.seed, progress=progress
+        )
+        play_seconds = time.perf_counter() - start
+    finally:
+        env.close()
+    print(
+        f"play: {len(play)} transitions ({args.noise} noise, {play.dropped} unstable dropped) "
+        f"in {play_seconds:.1f} s"
+    )
+    train, held_out = play.split(args.held_out, seed=args.seed)
+
+    model = ControlAffineDynamics(
+        layout.state_dim,
+        layout.target_dim,
+        layout.action_dim,
+        rank=args.rank,
+        hidden_sizes=args.hidden,
+        dropout=(args.dropout,) * len(args.hidden),
+    )
+    model.update_normalizer(torch.as_tensor(train.states))  # the whole static play set, once
+    buffer = TransitionBuffer(len(train), layout.state_dim, layout.action_dim, layout.target_dim)
+    buffer.add(train.states, train.actions, train.targets)
+    trainer = DynamicsTrainer(
+        model, lr=args.lr, batch_size=args.batch_size, update_normalizer=False
+    )
+    start = time.perf_counter()
+    losses = trainer.fit(
+        buffer,
+        args.train_steps,
+        progress=progress,
+        generator=torch.Generator().manual_seed(args.seed),
+    )
+    train_seconds = time.perf_counter() - start
+    tail = losses[-min(100, len(losses)) :]
+    print(
+        f"train: {args.train_steps} steps (lr {args.lr:g}, batch {args.batch_size}, "
+        f"rank {'full' if args.rank is None else args.rank}) in {train_seconds:.1f} s, "
+        f"training NLL {np.mean(tail):.2f} (dropout on, mean of the last {len(tail)} steps)"
+    )
+    if trainer.skipped_steps:
+        print(f"train: {trainer.skipped_steps} non-finite steps skipped")
+
+    held = tuple(torch.as_tensor(x) for x in (held_out.states, held_out.actions, held_out.targets))
+    nll = evaluate_nll(model, *held)
+    nll_mc = evaluate_nll(model, *held, n_samples=MC_SAMPLES, batch_size=256)
+    nll_base = baseline_nll(train.targets, held_out.targets)
+    n = layout.target_dim
+    print(f"\nheld-out NLL, {len(held_out)} transitions (nats)   per transition   per target dim")
+    rows = (
+        ("model, dropout off", nll),
+        (f"model, MC dropout ({MC_SAMPLES} samples)", nll_mc),
+        ("baseline: Gaussian of train targets", nll_base),
+    )
+    for label, value in rows:
+        print(f"  {label:<40s}{value:>13.3f}{value / n:>17.3f}")
+
+    spectrum = whitened_spectrum(model, held[0])
+    print(
+        f"\nmanifold spectrum: mean s_i/s_1 of whitened G = G / noise_std over {len(held_out)} "
+        "held-out states (dropout off)"
+    )
+    _print_spectrum(spectrum)
+
+    out = args.out or Path(f"{args.task.replace(':', '_').replace('/', '_')}.dynamics.pt")
+    metadata = {
+        "task": args.task,
+        "actuators": args.actuators,
+        "actuator_ids": list(layout.actuator_ids),
+        "dof_ids": list(layout.dof_ids),
+        "dof_names": names,
+        "state": "concat(qpos, qvel, act of the actuators)",
+        "play_steps": len(play),
+        "play_noise": args.noise,
+        "play_dropped": play.dropped,
+        "train_steps": args.train_steps,
+        "lr": args.lr,
+        "batch_size": args.batch_size,
+        "seed": args.seed,
+        "held_out_transitions": len(held_out),
+        "held_out_nll": nll,
+        "held_out_nll_mc_dropout": nll_mc,
+        "baseline_nll": nll_base,
+        "spectrum": spectrum.tolist(),
+        "command": shlex.join(["jose", *argv]),
+        "jose_gym_version": __version__,
+    }
+    path = save_dynamics(model, out, metadata=metadata)
+    print(f"\nsaved dynamics checkpoint to {path.resolve()}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``jose`` command line; returns the exit code.
+
+    Args:
+        argv: Arguments without the program name; ``None`` reads ``sys.argv[1:]``.
+
+    Returns:
+        0 on success, 2 for a bad command line (unknown task, bad option value).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # argparse exits on --help (0) and on errors (2)
+        return int(exit_.code or 0)
+    try:
+        return args.run(args, argv)
+    except _UsageError as error:
+        print(f"jose {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
