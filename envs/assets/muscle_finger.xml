@@ -7,9 +7,9 @@
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" gravity="0 0 -9.81"/>
   <default>
-    <joint type="hinge" axis="0 1 0" damping="0.05" armature="0.0005" limited="true"/>
+    <joint type="hinge" axis="0 1 0" damping="0.004" armature="0.00002" limited="true"/>
     <geom type="capsule" size="0.008" rgba="0.85 0.7 0.6 1" density="1100" contype="0" conaffinity="0"/>
-    <muscle ctrllimited="true" ctrlrange="0 1" force="40"/>
+    <muscle ctrllimited="true" ctrlrange="0 1" force="3"/>
   </default>
   <worldbody>
     <light pos="0 -0.5 0.5" dir="0 1 -1"/>
@@ -30,23 +30,14 @@
     <site name="target" pos="0.06 0 -0.04" size="0.005" rgba="0.2 0.9 0.2 0.6"/>
   </worldbody>
   <tendon>
-    <fixed name="flexor_mcp"><joint joint="mcp" coef="0.010"/></fixed>
-    <fixed name="extensor_mcp"><joint joint="mcp" coef="-0.010"/></fixed>
-    <fixed name="flexor_digitorum_superficialis">
-      <joint joint="mcp" coef="0.009"/><joint joint="pip" coef="0.007"/>
-    </fixed>
-    <fixed name="flexor_digitorum_profundus">
-      <joint joint="mcp" coef="0.009"/><joint joint="pip" coef="0.007"/><joint joint="dip" coef="0.005"/>
-    </fixed>
-    <fixed name="extensor_digitorum">
-      <joint joint="mcp" coef="-0.008"/><joint joint="pip" coef="-0.005"/><joint joint="dip" coef="-0.004"/>
-    </fixed>
-    <fixed name="interosseous">
-      <joint joint="mcp" coef="0.006"/><joint joint="pip" coef="-0.004"/><joint joint="dip" coef="-0.003"/>
-    </fixed>
-    <fixed name="extensor_distal">
-      <joint joint="pip" coef="-0.004"/><joint joint="dip" coef="-0.005"/>
-    </fixed>
+    <!-- coef = -(flexion moment arm): a contracting muscle shortens its tendon -->
+    <fixed name="flexor_mcp"><joint joint="mcp" coef="-0.01"/></fixed>
+    <fixed name="extensor_mcp"><joint joint="mcp" coef="0.02"/></fixed>
+    <fixed name="flexor_digitorum_superficialis"><joint joint="mcp" coef="-0.006"/><joint joint="pip" coef="-0.007"/></fixed>
+    <fixed name="flexor_digitorum_profundus"><joint joint="mcp" coef="-0.005"/><joint joint="pip" coef="-0.005"/><joint joint="dip" coef="-0.007"/></fixed>
+    <fixed name="extensor_digitorum"><joint joint="mcp" coef="0.009"/><joint joint="pip" coef="0.006"/><joint joint="dip" coef="0.003"/></fixed>
+    <fixed name="interosseous"><joint joint="mcp" coef="-0.004"/><joint joint="pip" coef="0.003"/><joint joint="dip" coef="0.002"/></fixed>
+    <fixed name="extensor_distal"><joint joint="pip" coef="0.003"/><joint joint="dip" coef="0.002"/></fixed>
   </tendon>
   <actuator>
     <muscle name="flexor_mcp" tendon="flexor_mcp"/>
