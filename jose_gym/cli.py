@@ -7,8 +7,10 @@ likelihood against a baseline and the singular spectrum of the learned channel, 
 checkpoint that :func:`~jose_gym.dynamics.load_dynamics` reads.
 
 Example:
-    $ jose pretrain myoHandPenTwirlRandom-v0 --out pen.pt
-    >>> main(["pretrain", "NoSuchTask-v0"])  # doctest: +SKIP
+    From a shell: ``jose pretrain myoHandPenTwirlRandom-v0 --out pen.pt``. From Python (an
+    unknown id is a usage error, exit code 2, with close matches printed to stderr):
+
+    >>> main(["pretrain", "myoHandPenTwirl-v0"])
     2
 """
 

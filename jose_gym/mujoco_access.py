@@ -44,6 +44,7 @@ _MODEL_DATA_ATTRS: tuple[tuple[str, str], ...] = (
     ("mj_model", "mj_data"),
     ("sim.model", "sim.data"),
 )
+_LEGACY_ATTRS = ("mj_model", "mj_data")
 
 
 def _env_chain(env: Any) -> Iterator[Any]:
@@ -63,8 +64,8 @@ def _env_chain(env: Any) -> Iterator[Any]:
 def _get_dotted(obj: Any, dotted: str) -> Any:
     for name in dotted.split("."):
         with warnings.catch_warnings():
-            # Only reached for legacy names (mj_model/mj_data) when no ``model`` exists.
-            warnings.simplefilter("ignore", DeprecationWarning)
+            if name in _LEGACY_ATTRS:  # reached only when the env has no ``model``/``data``
+                warnings.simplefilter("ignore", DeprecationWarning)
             obj = getattr(obj, name, None)
         if obj is None:
             return None
@@ -220,10 +221,11 @@ def actuated_dofs(
     ``mujoco.mju_sparse2dense``), not from joint names. Its sparsity pattern lists every DoF
     on the kinematic path of a tendon, including DoFs that cannot change the tendon length
     (moment arms of order 1e-17, rounding noise): an entry counts as nonzero when it exceeds
-    ``rtol`` times the largest moment arm. A moment arm can also vanish at one posture (a
-    wrapping tendon leaving its wrap, a joint at its neutral angle), so the result is the
-    union over the current posture of ``data`` and ``n_postures`` postures with every limited
-    hinge and slide joint drawn uniformly from its range. ``data`` is not modified.
+    ``rtol`` times the largest moment arm of the given actuators at that posture. A moment
+    arm can also vanish at one posture (a wrapping tendon leaving its wrap, a joint at its
+    neutral angle), so the result is the union over the current posture of ``data`` and
+    ``n_postures`` postures with every limited hinge and slide joint drawn uniformly from its
+    range. ``data`` is not modified.
 
     Args:
         model: The MuJoCo model.
