@@ -26,6 +26,7 @@ import numpy as np
 __all__ = [
     "BodyLayout",
     "actuated_dofs",
+    "activation_slots",
     "actuator_moments",
     "dof_names",
     "find_mujoco",
@@ -266,8 +267,15 @@ def actuated_dofs(
     return np.flatnonzero(moved).astype(np.int64)
 
 
-def _act_slots(model: mujoco.MjModel, actuator_ids: np.ndarray | None) -> np.ndarray:
-    """Indices into ``data.act`` of the given actuators (all of ``act`` when None)."""
+def activation_slots(model: mujoco.MjModel, actuator_ids: np.ndarray | None) -> np.ndarray:
+    """Indices into ``data.act`` of the given actuators' activation states (all when None).
+
+    Example:
+        >>> import gymnasium as gym
+        >>> model, _ = find_mujoco(gym.make("InvertedPendulum-v5"))
+        >>> activation_slots(model, np.array([0])).size  # a motor has no activation state
+        0
+    """
     if actuator_ids is None:
         return np.arange(model.na)
     start = model.actuator_actadr[actuator_ids].astype(np.int64)
@@ -299,7 +307,7 @@ def physics_state(
         (4,)
     """
     ids = None if actuator_ids is None else _check_actuator_ids(model, actuator_ids)
-    return np.concatenate([data.qpos, data.qvel, data.act[_act_slots(model, ids)]])
+    return np.concatenate([data.qpos, data.qvel, data.act[activation_slots(model, ids)]])
 
 
 def dof_names(model: mujoco.MjModel, dof_ids: Sequence[int] | np.ndarray) -> list[str]:
@@ -442,7 +450,7 @@ class BodyLayout:
                 )
         if dof_ids.size == 0:
             raise ValueError("BodyLayout.from_env: the chosen actuators move no DoF.")
-        n_act = _act_slots(model, actuator_ids).size
+        n_act = activation_slots(model, actuator_ids).size
         return cls(
             actuator_ids=tuple(int(i) for i in actuator_ids),
             dof_ids=tuple(int(i) for i in dof_ids),

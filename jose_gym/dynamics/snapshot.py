@@ -1,0 +1,180 @@
+"""A frozen numpy copy of a dynamics model's precoder path, for acting step by step.
+
+Acting needs ``theta(s)`` for one state (or one per sub-env) at every env step. Through torch
+that costs hundreds of microseconds of per-operation overhead, a large share of a MyoHand step
+(about 1.4 ms here); the same arithmetic in numpy float32 costs a fraction of that. A
+:class:`PrecoderSnapshot` copies the weights once (again after each training round) and
+evaluates only what the precoder needs: the normaliser, the hidden layers and the ``R`` rows of
+the head (low rank), or the ``G`` and noise rows (full rank). It computes the same function as
+:meth:`ControlAffineDynamics.precoder`, checked against it in the tests.
+
+Example:
+    >>> import numpy as np, torch
+    >>> from jose_gym.dynamics import ControlAffineDynamics
+    >>> model = ControlAffineDynamics(5, 4, 8, rank=2, hidden_sizes=(16, 16))
+    >>> snap = PrecoderSnapshot.from_model(model)
+    >>> s = np.random.default_rng(0).normal(size=(3, 5)).astype(np.float32)
+    >>> ref = model.precoder(torch.from_numpy(s)).detach().numpy()
+    >>> bool(np.allclose(snap(s), ref, atol=1e-5))
+    True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from jose_gym.dynamics.network import ControlAffineDynamics
+
+__all__ = ["PrecoderSnapshot"]
+
+_ROW_NORM_FLOOR = 1e-12  # as jose_gym.precoding.normalized_row_basis
+
+
+def _numpy(tensor: torch.Tensor) -> np.ndarray:
+    return tensor.detach().to("cpu", torch.float32).numpy().copy()
+
+
+@dataclass(frozen=True, eq=False)
+class _Layer:
+    weight: np.ndarray  # (in, out), transposed for x @ W
+    bias: np.ndarray
+    ln_weight: np.ndarray
+    ln_bias: np.ndarray
+    ln_eps: float
+    dropout: float
+    averager: np.ndarray  # (out, 1) column of 1 / out
+
+
+class PrecoderSnapshot:
+    """Numpy float32 evaluator of ``model.precoder``, batched over states.
+
+    Build it with :meth:`from_model`; it does not follow later changes of the model's
+    weights, so rebuild it after training.
+
+    Attributes:
+        state_dim: Size of the state.
+        action_dim: Rows of the precoder (``m``).
+        latent_dim: Columns of the precoder (``k``, or ``n`` for a full-rank model).
+    """
+
+    def __init__(
+        self,
+        *,
+        mean: np.ndarray,
+        std: np.ndarray,
+        clip: float | None,
+        layers: Sequence[_Layer],
+        rows_weight: np.ndarray,
+        rows_bias: np.ndarray,
+        noise_weight: np.ndarray | None,
+        noise_bias: np.ndarray | None,
+        min_std: float,
+        latent_dim: int,
+        action_dim: int,
+    ) -> None:
+        self._mean, self._std, self._clip = mean, std, clip
+        self._layers = tuple(layers)
+        self._rows_weight, self._rows_bias = rows_weight, rows_bias
+        self._noise_weight, self._noise_bias = noise_weight, noise_bias
+        self._min_std = min_std
+        self.state_dim = mean.shape[0]
+        self.latent_dim = latent_dim
+        self.action_dim = action_dim
+
+    @classmethod
+    def from_model(cls, model: ControlAffineDynamics) -> PrecoderSnapshot:
+        """Copy the weights the precoder needs out of ``model``."""
+        norm = model.normalizer
+        layers = [
+            _Layer(
+                weight=_numpy(linear.weight).T.copy(),
+                bias=_numpy(linear.bias),
+                ln_weight=_numpy(ln.weight),
+                ln_bias=_numpy(ln.bias),
+                ln_eps=float(ln.eps),
+                dropout=p,
+                averager=np.full((linear.out_features, 1), 1.0 / linear.out_features, np.float32),
+            )
+            for linear, ln, p in zip(model.linears, model.norms, model.dropout, strict=True)
+        ]
+        n, m, k = model.target_dim, model.action_dim, model.rank
+        weight, bias = _numpy(model.head.weight).T, _numpy(model.head.bias)
+        if k is None:  # head: f (n), G (n*m), q~ (n); precoder rows: whitened G
+            rows = slice(n, n + n * m)
+            noise = slice(n + n * m, 2 * n + n * m)
+            noise_weight, noise_bias = weight[:, noise].copy(), bias[noise].copy()
+            latent = n
+        else:  # head: f (n), L (n*k), R (k*m), q~ (n); precoder rows: R
+            rows = slice(n + n * k, n + n * k + k * m)
+            noise_weight = noise_bias = None
+            latent = k
+        return cls(
+            mean=norm.mean.to(torch.float32).numpy().copy(),
+            std=torch.sqrt(norm.var + norm.eps).to(torch.float32).numpy().copy(),
+            clip=norm.clip,
+            layers=layers,
+            rows_weight=weight[:, rows].copy(),
+            rows_bias=bias[rows].copy(),
+            noise_weight=noise_weight,
+            noise_bias=noise_bias,
+            min_std=model.min_std,
+            latent_dim=latent,
+            action_dim=m,
+        )
+
+    def sample_masks(self, batch: int, rng: np.random.Generator) -> list[np.ndarray | None]:
+        """Inverted-dropout masks for ``batch`` states: one MC-dropout parameter sample each.
+
+        Returns:
+            One ``(batch, width)`` float32 array per hidden layer (``None`` where the rate is 0).
+        """
+        masks: list[np.ndarray | None] = []
+        for layer in self._layers:
+            if layer.dropout > 0.0:
+                keep = rng.random((batch, layer.bias.shape[0]), dtype=np.float32) >= layer.dropout
+                masks.append(keep.astype(np.float32) / np.float32(1.0 - layer.dropout))
+            else:
+                masks.append(None)
+        return masks
+
+    def __call__(
+        self, states: np.ndarray, masks: Sequence[np.ndarray | None] | None = None
+    ) -> np.ndarray:
+        """Precoders at ``states`` of shape ``(batch, state_dim)``.
+
+        Args:
+            states: Float array ``(batch, state_dim)``.
+            masks: Dropout masks from :meth:`sample_masks` (a parameter sample), or ``None``
+                for the deterministic precoder (dropout off).
+
+        Returns:
+            Float32 ``(batch, action_dim, latent_dim)`` with unit-norm columns.
+        """
+        h = (np.asarray(states, dtype=np.float32) - self._mean) / self._std
+        if self._clip is not None:
+            np.clip(h, -self._clip, self._clip, out=h)
+        for i, layer in enumerate(self._layers):
+            h = h @ layer.weight + layer.bias
+            # LayerNorm; means as products with a column of 1/width (numpy's mean() costs
+            # several microseconds of overhead per call at these sizes).
+            h -= h @ layer.averager
+            h /= np.sqrt(np.square(h) @ layer.averager + layer.ln_eps)
+            h *= layer.ln_weight
+            h += layer.ln_bias
+            np.maximum(h, 0.0, out=h)
+            if masks is not None and masks[i] is not None:
+                h *= masks[i]
+        rows = (h @ self._rows_weight + self._rows_bias).reshape(
+            h.shape[0], self.latent_dim, self.action_dim
+        )
+        if self._noise_weight is not None:
+            q = h @ self._noise_weight + self._noise_bias
+            std = np.logaddexp(np.float32(0.0), q) + np.float32(self._min_std)  # softplus
+            rows /= std[:, :, None]
+        norms = np.sqrt((rows * rows).sum(axis=-1, keepdims=True))
+        rows /= np.maximum(norms, np.float32(_ROW_NORM_FLOOR))
+        return rows.transpose(0, 2, 1)

@@ -1,0 +1,143 @@
+"""Learning the dynamics model while acting: replay memory, training cadence, snapshot.
+
+:class:`OnlineDynamics` owns a :class:`~jose_gym.dynamics.ControlAffineDynamics`, a
+:class:`~jose_gym.dynamics.TransitionBuffer` of the transitions ``(s, u, y')`` seen so far
+(``u`` in unit action coordinates, see :mod:`jose_gym.latent_action`) and a
+:class:`~jose_gym.dynamics.DynamicsTrainer`. Every ``train_every`` recorded transitions, once
+``learning_starts`` are stored, it runs ``gradient_steps`` updates and refreshes the numpy
+:class:`~jose_gym.dynamics.snapshot.PrecoderSnapshot` that acting reads.
+
+The default cadence, 10 updates every 500 transitions, is deliberately far below the paper's
+one update per env step: one update at batch 256 costs about ten MyoHand steps on a CPU, so
+the paper's cadence inside ``env.step`` would make a plain ``gymnasium.make`` user ten times
+slower. JoSEPi (which trains its SAC networks at that cadence anyway) trains the model at the
+paper's cadence itself; see ``benchmarks/RESULTS.md`` for the measured cost of each setting.
+
+Example:
+    >>> import numpy as np
+    >>> from jose_gym.dynamics import ControlAffineDynamics
+    >>> model = ControlAffineDynamics(4, 2, 5, rank=2, hidden_sizes=(16,), dropout=(0.1,))
+    >>> online = OnlineDynamics(model, train_every=10, gradient_steps=2, learning_starts=20,
+    ...                         batch_size=8, seed=0)
+    >>> rng = np.random.default_rng(0)
+    >>> for _ in range(30):
+    ...     _ = online.record(rng.normal(size=4), rng.uniform(-1, 1, 5), rng.normal(size=2))
+    >>> online.updates
+    4
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from jose_gym.dynamics import ControlAffineDynamics, DynamicsTrainer, TransitionBuffer
+from jose_gym.dynamics.snapshot import PrecoderSnapshot
+
+__all__ = ["OnlineDynamics"]
+
+
+def _positive(name: str, value: int, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class OnlineDynamics:
+    """A dynamics model that trains on the transitions it is shown, at a fixed cadence.
+
+    Args:
+        model: The model to train in place (new or pretrained).
+        learn: ``False`` freezes the model: transitions are neither stored nor trained on.
+        buffer_size: Capacity of the replay memory (oldest transitions are overwritten).
+        learning_starts: Transitions stored before the first update.
+        train_every: Recorded transitions between training rounds.
+        gradient_steps: Updates per training round.
+        batch_size: Transitions per update.
+        lr: Adam learning rate, constant. Higher than the paper's 1e-5 because the model sees
+            far fewer updates than at the paper's cadence.
+        seed: Seed of the batch sampling.
+    """
+
+    def __init__(
+        self,
+        model: ControlAffineDynamics,
+        *,
+        learn: bool = True,
+        buffer_size: int = 100_000,
+        learning_starts: int = 1_000,
+        train_every: int = 500,
+        gradient_steps: int = 10,
+        batch_size: int = 256,
+        lr: float = 1e-3,
+        seed: int | None = None,
+    ) -> None:
+        self.model = model
+        self.learn = bool(learn)
+        self.learning_starts = _positive("learning_starts", learning_starts, 0)
+        self.train_every = _positive("train_every", train_every)
+        self.gradient_steps = _positive("gradient_steps", gradient_steps, 0)
+        self.buffer = TransitionBuffer(
+            _positive("buffer_size", buffer_size), model.state_dim, model.action_dim,
+            model.target_dim,
+        )
+        self.trainer = DynamicsTrainer(model, lr=lr, batch_size=_positive("batch_size", batch_size))
+        self.generator = torch.Generator()
+        self.seed(seed)
+        self.updates = 0
+        self.dropped = 0
+        self.last_loss = math.nan
+        self._since_training = 0
+        self.snapshot = PrecoderSnapshot.from_model(model)
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the batch sampling (``None``: from fresh OS entropy)."""
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(int(seed))
+
+    def record(self, state: np.ndarray, unit_action: np.ndarray, target: np.ndarray) -> bool:
+        """Store one transition and train if the cadence says so.
+
+        A transition with a non-finite entry (an unstable simulation) is dropped and counted
+        in :attr:`dropped`.
+
+        Returns:
+            Whether a training round ran (and the snapshot changed).
+        """
+        if not self.learn:
+            return False
+        if not (np.isfinite(state).all() and np.isfinite(target).all()):
+            self.dropped += 1
+            return False
+        self.buffer.add(state[None], unit_action[None], target[None])
+        self._since_training += 1
+        if len(self.buffer) < max(self.learning_starts, 1) or self._since_training < self.train_every:
+            return False
+        self._since_training = 0
+        return self.train(self.gradient_steps)
+
+    def train(self, n_steps: int) -> bool:
+        """Run ``n_steps`` updates now and refresh the snapshot; ``False`` if nothing ran."""
+        if n_steps == 0 or len(self.buffer) == 0:
+            return False
+        losses = self.trainer.fit(self.buffer, n_steps, generator=self.generator)
+        finite = [loss for loss in losses if math.isfinite(loss)]
+        self.last_loss = float(np.mean(finite)) if finite else math.nan
+        self.updates = self.trainer.num_updates
+        self.snapshot = PrecoderSnapshot.from_model(self.model)
+        return True
+
+    def diagnostics(self) -> dict[str, float | int | None]:
+        """Model loss (mean NLL of the last round in nats, ``None`` before any finite one),
+        updates, skipped updates, stored and dropped transitions."""
+        return {
+            "model_loss": None if math.isnan(self.last_loss) else self.last_loss,
+            "updates": self.updates,
+            "skipped_updates": self.trainer.skipped_steps,
+            "transitions": len(self.buffer),
+            "dropped_transitions": self.dropped,
+        }
