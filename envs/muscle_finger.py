@@ -94,8 +94,9 @@ class MuscleFingerReachEnv(MujocoEnv, EzPickle):
         **kwargs: Any,
     ) -> None:
         EzPickle.__init__(
-            self, frame_skip, solve_threshold, ctrl_cost_weight, reset_noise_scale, render_mode,
-            **kwargs,
+            self, frame_skip=frame_skip, solve_threshold=solve_threshold,
+            ctrl_cost_weight=ctrl_cost_weight, reset_noise_scale=reset_noise_scale,
+            render_mode=render_mode, **kwargs,
         )
         if solve_threshold <= 0:
             raise ValueError(f"solve_threshold must be positive (metres), got {solve_threshold}")

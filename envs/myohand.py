@@ -3,16 +3,16 @@
 Each class subclasses the MyoSuite 3.0.0 env of its task and changes only what the paper
 (appendix F-A) changes; everything else (model, observation, physics) is MyoSuite's:
 
-| class | MyoSuite base (id) | changes |
+| class | MyoSuite 3.0.0 id it builds on | changes |
 |---|---|---|
-| :class:`JoSEBaodingEnv` | ``BaodingEnv`` (``myoChallengeBaodingP1-v1``) | Lattice reward (adds ``alive``) |
-| :class:`JoSEDieReorientEnv` | ``ReorientEnv`` (``myoChallengeDieReorientP2-v0``) | Lattice goals, no randomisation, Lattice reward |
-| :class:`JoSEPenTwirlEnv` | ``PenTwirlRandomEnvV0`` (``myoHandPenTwirlRandom-v0``) | none |
-| :class:`JoSEKeyTurnEnv` | ``KeyTurnEnvV0`` (``myoHandKeyTurnRandom-v0``) | none |
-| :class:`JoSEReorient8Env` | ``Geometries8EnvV0Gymnasium`` (``myoHandReorient8-v0``) | optional sparse reward |
-| :class:`JoSEReorient100Env` | ``Geometries100EnvV0Gymnasium`` (``myoHandReorient100-v0``) | optional sparse reward |
-| :class:`JoSEReorientIDEnv` | ``InDistribution`` (``myoHandReorientID-v0``) | optional sparse reward |
-| :class:`JoSEReorientOODEnv` | ``OutofDistribution`` (``myoHandReorientOOD-v0``) | optional sparse reward |
+| ``JoSEBaodingEnv`` | ``myoChallengeBaodingP1-v1`` | ``alive`` term, Lattice weights |
+| ``JoSEDieReorientEnv`` | ``myoChallengeDieReorientP2-v0`` | Lattice goals, terms, weights |
+| ``JoSEPenTwirlEnv`` | ``myoHandPenTwirlRandom-v0`` | none |
+| ``JoSEKeyTurnEnv`` | ``myoHandKeyTurnRandom-v0`` | none |
+| ``JoSEReorient8Env`` | ``myoHandReorient8-v0`` | ``reward_type="sparse"`` option |
+| ``JoSEReorient100Env`` | ``myoHandReorient100-v0`` | ``reward_type="sparse"`` option |
+| ``JoSEReorientIDEnv`` | ``myoHandReorientID-v0`` | ``reward_type="sparse"`` option |
+| ``JoSEReorientOODEnv`` | ``myoHandReorientOOD-v0`` | ``reward_type="sparse"`` option |
 
 Every env also guarantees ``info["solved"]`` is a Python ``bool`` after every ``step`` and
 ``reset`` (MyoSuite 3.0.0 returns ``int`` on PenTwirl and ``numpy.bool`` on the Reorient
@@ -648,7 +648,11 @@ class JoSEPenTwirlEnv(_SolvedFlagMixin, PenTwirlRandomEnvV0):
         **kwargs: Any,
     ) -> None:
         super().__init__(
-            seed=seed, model_recipe=model_recipe, frame_skip=frame_skip, normalize_act=True, **kwargs
+            seed=seed,
+            model_recipe=model_recipe,
+            frame_skip=frame_skip,
+            normalize_act=True,
+            **kwargs,
         )
         EzPickle.__init__(
             self, model_recipe=model_recipe, frame_skip=frame_skip, seed=seed, **kwargs
@@ -783,7 +787,11 @@ class _ReorientTaskMixin(_SolvedFlagMixin):
             )
         self.reward_type = reward_type
         super().__init__(
-            seed=seed, model_recipe=model_recipe, frame_skip=frame_skip, normalize_act=True, **kwargs
+            seed=seed,
+            model_recipe=model_recipe,
+            frame_skip=frame_skip,
+            normalize_act=True,
+            **kwargs,
         )
         # MyoSuite hard-codes these weights; pin the paper's so a MyoSuite change shows here.
         self.rwd_keys_wt = dict(REORIENT_REWARD_WEIGHTS)

@@ -25,7 +25,13 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 from gymnasium.envs.registration import WrapperSpec
 
-__all__ = ["INSTABILITY_WRAPPER", "MYOHAND_TASKS", "MyoHandTask", "raw_env_id", "register_jose_envs"]
+__all__ = [
+    "INSTABILITY_WRAPPER",
+    "MYOHAND_TASKS",
+    "MyoHandTask",
+    "raw_env_id",
+    "register_jose_envs",
+]
 
 _MODULE = "jose_gym.envs.myohand"
 
@@ -56,9 +62,7 @@ class MyoHandTask(NamedTuple):
     base_id: str
 
 
-def _task(
-    name: str, cls: str, steps: int, base_id: str, **kwargs: Any
-) -> MyoHandTask:
+def _task(name: str, cls: str, steps: int, base_id: str, **kwargs: Any) -> MyoHandTask:
     return MyoHandTask(name, f"{_MODULE}:{cls}", steps, MappingProxyType(kwargs), base_id)
 
 
@@ -68,9 +72,7 @@ MYOHAND_TASKS: tuple[MyoHandTask, ...] = (
     _task("PenTwirl", "JoSEPenTwirlEnv", 50, "myoHandPenTwirlRandom-v0"),
     _task("KeyTurn", "JoSEKeyTurnEnv", 200, "myoHandKeyTurnRandom-v0"),
     _task("Reorient8", "JoSEReorient8Env", 50, "myoHandReorient8-v0"),
-    _task(
-        "Reorient8Sparse", "JoSEReorient8Env", 50, "myoHandReorient8-v0", reward_type="sparse"
-    ),
+    _task("Reorient8Sparse", "JoSEReorient8Env", 50, "myoHandReorient8-v0", reward_type="sparse"),
     _task("Reorient100", "JoSEReorient100Env", 50, "myoHandReorient100-v0"),
     _task("ReorientID", "JoSEReorientIDEnv", 50, "myoHandReorientID-v0"),
     _task("ReorientOOD", "JoSEReorientOODEnv", 50, "myoHandReorientOOD-v0"),

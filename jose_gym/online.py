@@ -124,7 +124,12 @@ class OnlineDynamics:
         """Run ``n_steps`` updates now and refresh the snapshot; ``False`` if nothing ran."""
         if n_steps == 0 or len(self.buffer) == 0:
             return False
-        losses = self.trainer.fit(self.buffer, n_steps, generator=self.generator)
+        # Training dropout masks come from torch's global RNG: draw them from a stream seeded
+        # by this learner's generator, leaving the global state as it was.
+        stream_seed = int(torch.randint(2**62, (1,), generator=self.generator))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(stream_seed)
+            losses = self.trainer.fit(self.buffer, n_steps, generator=self.generator)
         finite = [loss for loss in losses if math.isfinite(loss)]
         self.last_loss = float(np.mean(finite)) if finite else math.nan
         self.updates = self.trainer.num_updates

@@ -15,6 +15,16 @@ from jose_gym.dynamics.network import ControlAffineDynamics
 _SCHEDULES = ("constant", "linear")
 
 
+class _LinearDecay:
+    """Learning-rate factor ``max(0, 1 - step / horizon)``; a class, so trainers pickle."""
+
+    def __init__(self, horizon: float) -> None:
+        self.horizon = horizon
+
+    def __call__(self, step: int) -> float:
+        return max(0.0, 1.0 - step / self.horizon)
+
+
 class DynamicsTrainer:
     """Adam on the Gaussian NLL, with MC dropout on during training.
 
@@ -84,16 +94,8 @@ class DynamicsTrainer:
         self.skipped_steps = 0
         self.num_updates = 0
         self.optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-        if lr_schedule == "linear":
-            horizon = float(total_steps)  # type: ignore[arg-type]
-
-            def factor(step: int) -> float:
-                return max(0.0, 1.0 - step / horizon)
-        else:
-
-            def factor(step: int) -> float:
-                return 1.0
-
+        horizon = float(total_steps) if lr_schedule == "linear" else math.inf  # type: ignore[arg-type]
+        factor = _LinearDecay(horizon)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, factor)
 
     @property
