@@ -191,12 +191,14 @@ def test_seeded_determinism(env_id):
         assert (rew_a, term_a, trunc_a) == (rew_b, term_b, trunc_b)
         if term_a or trunc_a:
             break
-    # Another seed gives another episode (the seed reaches the task draw or the dynamics).
+    # Another seed draws another task, except on Baoding, whose Lattice settings fix the
+    # task completely (one orbit, no object randomisation).
     env_b.reset(seed=8)
     obs_a, _ = env_a.reset(seed=7)
     traj_a = [env_a.step(a)[0] for a in _actions(3)]
     traj_b = [env_b.step(a)[0] for a in _actions(3)]
-    assert not all(np.array_equal(x, y) for x, y in zip(traj_a, traj_b, strict=True))
+    same = all(np.array_equal(x, y) for x, y in zip(traj_a, traj_b, strict=True))
+    assert same == (env_id == "JoSE-Baoding-Muscles-v0")
 
 
 @pytest.mark.parametrize("env_id", RAW_IDS)
