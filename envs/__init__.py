@@ -1,5 +1,18 @@
 """Environments shipped with jose_gym, importable as ``jose_gym.envs``.
 
-The registered JoSE tasks are added here by the wrapper work (see the project's issues); the
-package exists now so that the installed layout is final.
+Importing registers the JoSE ids with Gymnasium (see :mod:`jose_gym.envs.registration`):
+``JoSE-<task>-v0`` on the latent manifold action and ``JoSE-<task>-Muscles-v0`` on the raw
+muscle action, for the paper's MyoHand tasks and jose_gym's own ``MuscleFinger``.
 """
+
+from jose_gym.envs.registration import (
+    CUSTOM_TASKS,
+    MYOHAND_TASKS,
+    latent_env_id,
+    raw_env_id,
+    register_jose_envs,
+)
+
+__all__ = ["CUSTOM_TASKS", "MYOHAND_TASKS", "latent_env_id", "raw_env_id", "register_jose_envs"]
+
+register_jose_envs()

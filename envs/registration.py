@@ -1,18 +1,22 @@
-"""Gymnasium registration of the JoSE MyoHand tasks on the raw 39-d muscle action.
+"""Gymnasium registration of the JoSE tasks: raw muscle action and latent manifold action.
 
-:data:`MYOHAND_TASKS` lists the paper's tasks (name, entry point, episode length, kwargs);
-:func:`register_jose_envs` registers each as ``JoSE-<name>-Muscles-v0``. Entry points are
-strings, so registering imports neither MyoSuite nor MuJoCo; ``gymnasium.make`` does.
-Like MyoSuite's own ids, each id ends in MyoSuite's ``MjInstabilityTerminationWrapper``
-(MuJoCo divergence terminates the episode).
+:data:`MYOHAND_TASKS` lists the paper's MyoHand tasks and :data:`CUSTOM_TASKS` jose_gym's own
+muscle-driven envs (name, entry point, episode length, kwargs). :func:`register_jose_envs`
+registers each task twice: ``JoSE-<name>-Muscles-v0`` on the raw muscle action, and
+``JoSE-<name>-v0`` on the k-dimensional latent action of :class:`jose_gym.JoSEActionWrapper`
+around it, whose keyword arguments pass through ``gymnasium.make`` (see
+:func:`jose_gym.envs.latent.make_latent_env`). Entry points are strings, so registering imports
+neither MyoSuite, MuJoCo nor torch; ``gymnasium.make`` does. Like MyoSuite's own ids, each
+MyoHand id ends in MyoSuite's ``MjInstabilityTerminationWrapper`` (MuJoCo divergence
+terminates the episode).
 
 Example:
     >>> import gymnasium as gym
-    >>> from jose_gym.envs.registration import raw_env_id, register_jose_envs
+    >>> from jose_gym.envs.registration import latent_env_id, raw_env_id, register_jose_envs
     >>> ids = register_jose_envs()
-    >>> ids[0], raw_env_id("Baoding")
-    ('JoSE-Baoding-Muscles-v0', 'JoSE-Baoding-Muscles-v0')
-    >>> gym.spec("JoSE-PenTwirl-Muscles-v0").max_episode_steps
+    >>> raw_env_id("Baoding"), latent_env_id("Baoding")
+    ('JoSE-Baoding-Muscles-v0', 'JoSE-Baoding-v0')
+    >>> gym.spec("JoSE-PenTwirl-v0").max_episode_steps
     50
 """
 
@@ -26,9 +30,11 @@ import gymnasium as gym
 from gymnasium.envs.registration import WrapperSpec
 
 __all__ = [
+    "CUSTOM_TASKS",
     "INSTABILITY_WRAPPER",
     "MYOHAND_TASKS",
     "MyoHandTask",
+    "latent_env_id",
     "raw_env_id",
     "register_jose_envs",
 ]
@@ -52,18 +58,25 @@ class MyoHandTask(NamedTuple):
         entry_point: ``"module:Class"`` of the env.
         max_episode_steps: Episode length (REFERENCE §3 / paper appendix F-A).
         kwargs: Constructor kwargs of the id (the class defaults are the paper's settings).
-        base_id: The MyoSuite 3.0.0 id the task is built on.
+        base_id: The MyoSuite 3.0.0 id the task is built on (``None`` for jose_gym's own).
+        latent_kwargs: Default :class:`jose_gym.JoSEActionWrapper` kwargs of the latent id.
+        wrappers: Extra wrappers of the raw id.
     """
 
     name: str
     entry_point: str
     max_episode_steps: int
     kwargs: Mapping[str, Any]
-    base_id: str
+    base_id: str | None
+    latent_kwargs: Mapping[str, Any] = MappingProxyType({})
+    wrappers: tuple[WrapperSpec, ...] = ()
 
 
 def _task(name: str, cls: str, steps: int, base_id: str, **kwargs: Any) -> MyoHandTask:
-    return MyoHandTask(name, f"{_MODULE}:{cls}", steps, MappingProxyType(kwargs), base_id)
+    return MyoHandTask(
+        name, f"{_MODULE}:{cls}", steps, MappingProxyType(kwargs), base_id,
+        wrappers=(INSTABILITY_WRAPPER,),
+    )
 
 
 MYOHAND_TASKS: tuple[MyoHandTask, ...] = (
@@ -79,12 +92,30 @@ MYOHAND_TASKS: tuple[MyoHandTask, ...] = (
 )
 """The paper's MyoHand tasks, in the paper's order."""
 
+CUSTOM_TASKS: tuple[MyoHandTask, ...] = (
+    MyoHandTask(
+        "MuscleFinger",
+        "jose_gym.envs.muscle_finger:MuscleFingerReachEnv",
+        100,
+        MappingProxyType({}),
+        None,
+        latent_kwargs=MappingProxyType({"rank": 3}),
+    ),
+)
+"""jose_gym's own muscle-driven envs (a 3-joint, 7-muscle finger: manifold rank at most 3)."""
+
+_ALL_TASKS = MYOHAND_TASKS + CUSTOM_TASKS
+
+
+def _task_names() -> list[str]:
+    return [task.name for task in _ALL_TASKS]
+
 
 def raw_env_id(name: str) -> str:
-    """Gymnasium id of a task on the raw 39-d muscle action.
+    """Gymnasium id of a task on the raw muscle action.
 
     Args:
-        name: A task name of :data:`MYOHAND_TASKS`, e.g. ``"Baoding"``.
+        name: A task name of :data:`MYOHAND_TASKS` or :data:`CUSTOM_TASKS`, e.g. ``"Baoding"``.
 
     Returns:
         ``"JoSE-<name>-Muscles-v0"``.
@@ -96,42 +127,67 @@ def raw_env_id(name: str) -> str:
         >>> raw_env_id("Reorient8Sparse")
         'JoSE-Reorient8Sparse-Muscles-v0'
     """
-    names = [task.name for task in MYOHAND_TASKS]
-    if name not in names:
-        raise ValueError(f"unknown MyoHand task {name!r}; use one of {names}")
+    if name not in _task_names():
+        raise ValueError(f"unknown task {name!r}; use one of {_task_names()}")
     return f"JoSE-{name}-Muscles-v0"
 
 
+def latent_env_id(name: str) -> str:
+    """Gymnasium id of a task on the latent JoSE action: ``"JoSE-<name>-v0"``.
+
+    Example:
+        >>> latent_env_id("PenTwirl")
+        'JoSE-PenTwirl-v0'
+    """
+    raw_env_id(name)  # validates the name
+    return f"JoSE-{name}-v0"
+
+
+def _register_once(env_id: str, entry_point: str, steps: int, kwargs: dict, wrappers) -> None:
+    existing = gym.registry.get(env_id)
+    if (
+        existing is not None
+        and existing.entry_point == entry_point
+        and existing.max_episode_steps == steps
+        and existing.kwargs == kwargs
+    ):
+        return
+    gym.register(
+        id=env_id,
+        entry_point=entry_point,
+        max_episode_steps=steps,
+        kwargs=kwargs,
+        additional_wrappers=wrappers,
+    )
+
+
 def register_jose_envs() -> tuple[str, ...]:
-    """Register every task of :data:`MYOHAND_TASKS` with Gymnasium, once.
+    """Register every task, raw and latent, with Gymnasium, once.
 
     Idempotent: an id already registered with the same entry point, episode length and
     kwargs is left alone, so repeated calls (and repeated imports) warn about nothing.
 
     Returns:
-        The raw ids, in the order of :data:`MYOHAND_TASKS`.
+        The raw ids, then the latent ids, in task order.
 
     Example:
         >>> register_jose_envs() == register_jose_envs()
         True
     """
-    ids = []
-    for task in MYOHAND_TASKS:
-        env_id = raw_env_id(task.name)
-        kwargs = dict(task.kwargs)
-        existing = gym.registry.get(env_id)
-        if not (
-            existing is not None
-            and existing.entry_point == task.entry_point
-            and existing.max_episode_steps == task.max_episode_steps
-            and existing.kwargs == kwargs
-        ):
-            gym.register(
-                id=env_id,
-                entry_point=task.entry_point,
-                max_episode_steps=task.max_episode_steps,
-                kwargs=kwargs,
-                additional_wrappers=(INSTABILITY_WRAPPER,),
-            )
-        ids.append(env_id)
-    return tuple(ids)
+    raw, latent = [], []
+    for task in _ALL_TASKS:
+        raw_id = raw_env_id(task.name)
+        _register_once(
+            raw_id, task.entry_point, task.max_episode_steps, dict(task.kwargs), task.wrappers
+        )
+        latent_id = latent_env_id(task.name)
+        _register_once(
+            latent_id,
+            "jose_gym.envs.latent:make_latent_env",
+            task.max_episode_steps,
+            {"raw_id": raw_id, **task.latent_kwargs},
+            (),
+        )
+        raw.append(raw_id)
+        latent.append(latent_id)
+    return (*raw, *latent)
