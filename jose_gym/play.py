@@ -1,8 +1,8 @@
 """Play: explore a MuJoCo body with random muscle commands and record dynamics transitions.
 
 Each transition is ``(s, a, y')``: the physics state before the step
-(:func:`jose_gym.mujoco_access.physics_state`), the command of the layout's actuators in the
-env action space, and the next velocities of the layout's DoFs read from ``MjData`` after
+(:func:`jose_gym.mujoco_access.physics_state`), the command of the layout's actuators (rescaled
+from the env action bounds to ``[-1, 1]``), and the next velocities of the layout's DoFs read from ``MjData`` after
 ``env.step``. These are what the control-affine dynamics model is fitted to.
 
 Example:
@@ -49,7 +49,9 @@ class PlayData:
 
     Attributes:
         states: ``[N, state_dim]`` physics states before each step.
-        actions: ``[N, action_dim]`` commands of the layout's actuators, in env action units.
+        actions: ``[N, action_dim]`` commands of the layout's actuators in unit coordinates:
+            rescaled from the env action bounds to ``[-1, 1]``, the coordinates of the dynamics
+            model and of :mod:`jose_gym.latent_action` (for MyoSuite, the env action itself).
         targets: ``[N, target_dim]`` next ``qvel`` of the layout's DoFs.
         dropped: Transitions discarded while collecting because the simulation went unstable.
 
@@ -296,6 +298,8 @@ def collect_play_data(
     rng = np.random.default_rng(seed)
     commands = _CommandSource(noise, low[actuators], high[actuators], horizon, rng)
     action = ((low + high) / 2.0).astype(space.dtype)
+    centre = (low[actuators] + high[actuators]) / 2.0
+    half = (high[actuators] - low[actuators]) / 2.0
 
     states = np.empty((n_steps, layout.state_dim), dtype=np.float32)
     actions = np.empty((n_steps, layout.action_dim), dtype=np.float32)
@@ -329,7 +333,7 @@ def collect_play_data(
                 continue
             consecutive = 0
             states[row] = state
-            actions[row] = command
+            actions[row] = (command - centre) / half  # unit coordinates
             targets[row] = data.qvel[dofs]
             row += 1
             bar.update(1)
