@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import mujoco
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 

@@ -6,7 +6,7 @@ import math
 
 import torch
 from torch import Tensor
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.loss import gaussian_nll
