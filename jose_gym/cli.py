@@ -7,8 +7,10 @@ likelihood against a baseline and the singular spectrum of the learned channel, 
 checkpoint that :func:`~jose_gym.dynamics.load_dynamics` reads.
 
 Example:
-    From a shell: ``jose pretrain myoHandPenTwirlRandom-v0 --out pen.pt``. From Python (an
-    unknown id is a usage error, exit code 2, with close matches printed to stderr):
+    From a shell: ``jose pretrain JoSE-PenTwirl-Muscles-v0 --out pen.pt`` (any registered id
+    of a MuJoCo env works, e.g. ``myoHandPenTwirlRandom-v0``; a latent JoSE id such as
+    ``JoSE-PenTwirl-v0`` is mapped to its raw muscle id). From Python (an unknown id is a usage
+    error, exit code 2, with close matches printed to stderr):
 
     >>> main(["pretrain", "myoHandPenTwirl-v0"])
     2
@@ -182,7 +184,12 @@ def _build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     pretrain.add_argument(
-        "task", metavar="TASK", help="a registered Gymnasium id, e.g. myoHandPenTwirlRandom-v0"
+        "task",
+        metavar="TASK",
+        help=(
+            "a registered Gymnasium id, e.g. JoSE-PenTwirl-Muscles-v0 or "
+            "myoHandPenTwirlRandom-v0; a latent id (JoSE-PenTwirl-v0) means its raw muscle env"
+        ),
     )
     pretrain.add_argument(
         "--play-steps", type=_positive_int, default=DEFAULT_PLAY_STEPS, help="play transitions"
@@ -213,6 +220,12 @@ def _build_parser() -> argparse.ArgumentParser:
             "Adam learning rate. The paper's 1e-5 is meant for ~1M iterations; this default "
             "learns in the default number of steps (measured on PenTwirl)"
         ),
+    )
+    pretrain.add_argument(
+        "--lr-schedule",
+        choices=("constant", "linear"),
+        default="constant",
+        help='learning-rate schedule ("linear" decays it to 0 over --train-steps)',
     )
     pretrain.add_argument("--batch-size", type=_positive_int, default=256, help="batch size")
     pretrain.add_argument(
@@ -253,7 +266,7 @@ def _register_envs(task: str) -> None:
     """Register the MyoSuite and jose_gym ids, and Gymnasium-Robotics' if needed and installed."""
     import myosuite  # noqa: F401
 
-    import jose_gym.envs  # noqa: F401
+    import jose_gym  # noqa: F401  (registers the JoSE-<task>-v0 and -Muscles-v0 ids)
 
     if task not in gymnasium.registry:
         try:
@@ -278,6 +291,18 @@ def _check_task(task: str) -> None:
     raise _UsageError(f"unknown task {task!r}; {hint}")
 
 
+def _raw_task(task: str) -> str:
+    """The id to play on: a latent JoSE id (``JoSE-<task>-v0``) maps to its raw muscle id.
+
+    A latent id wraps its raw env in :class:`~jose_gym.JoSEActionWrapper`, whose action is the
+    k-d latent ``z``; play must drive the muscles themselves, so it uses the id recorded in the
+    latent spec's ``raw_id`` keyword. Any other id is returned unchanged.
+    """
+    spec = gymnasium.registry.get(task)
+    raw = None if spec is None else spec.kwargs.get("raw_id")
+    return raw if isinstance(raw, str) and raw in gymnasium.registry else task
+
+
 def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
     for start in range(0, spectrum.size, per_row):
         chunk = spectrum[start : start + per_row]
@@ -289,6 +314,9 @@ def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
 def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     _register_envs(args.task)
     _check_task(args.task)
+    task = _raw_task(args.task)
+    if task != args.task:
+        print(f"{args.task} is a latent JoSE id: playing on its raw muscle env {task}")
     n_held = round(args.held_out * args.play_steps)
     if not 0 < n_held < args.play_steps:
         raise _UsageError(
@@ -299,18 +327,18 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     torch.manual_seed(args.seed)  # dropout masks
     progress = not args.no_progress
 
-    env = gymnasium.make(args.task)
+    env = gymnasium.make(task)
     try:
         try:
             model_mj, _ = find_mujoco(env)
             if args.actuators == "muscles" and muscle_actuators(model_mj).size == 0:
                 raise _UsageError(
-                    f"{args.task} has no muscle actuators; for a motor- or tendon-driven body "
+                    f"{task} has no muscle actuators; for a motor- or tendon-driven body "
                     "pass --actuators all"
                 )
             layout = BodyLayout.from_env(env, actuators=args.actuators)
         except (TypeError, ValueError) as error:
-            raise _UsageError(f"{args.task}: {error}") from error
+            raise _UsageError(f"{task}: {error}") from error
         max_rank = min(layout.target_dim, layout.action_dim)
         if args.rank is not None and args.rank > max_rank:
             raise _UsageError(
@@ -320,7 +348,7 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
             )
         names = dof_names(model_mj, layout.dof_ids)
         print(
-            f"{args.task}: {layout.action_dim} actuators ({args.actuators}) -> "
+            f"{task}: {layout.action_dim} actuators ({args.actuators}) -> "
             f"{layout.target_dim} DoFs, state (qpos, qvel, act) of size {layout.state_dim}"
         )
         print(textwrap.fill("DoFs: " + ", ".join(names), width=100, subsequent_indent="  "))
@@ -349,7 +377,12 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     buffer = TransitionBuffer(len(train), layout.state_dim, layout.action_dim, layout.target_dim)
     buffer.add(train.states, train.actions, train.targets)
     trainer = DynamicsTrainer(
-        model, lr=args.lr, batch_size=args.batch_size, update_normalizer=False
+        model,
+        lr=args.lr,
+        lr_schedule=args.lr_schedule,
+        total_steps=args.train_steps,
+        batch_size=args.batch_size,
+        update_normalizer=False,
     )
     start = time.perf_counter()
     losses = trainer.fit(
@@ -361,7 +394,7 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     train_seconds = time.perf_counter() - start
     tail = losses[-min(100, len(losses)) :]
     print(
-        f"train: {args.train_steps} steps (lr {args.lr:g}, batch {args.batch_size}, "
+        f"train: {args.train_steps} steps (lr {args.lr:g} {args.lr_schedule}, batch {args.batch_size}, "
         f"rank {'full' if args.rank is None else args.rank}) in {train_seconds:.1f} s, "
         f"training NLL {np.mean(tail):.2f} (dropout on, mean of the last {len(tail)} steps)"
     )
@@ -391,7 +424,8 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     out = args.out or Path(f"{args.task.replace(':', '_').replace('/', '_')}.dynamics.pt")
     metadata = {
-        "task": args.task,
+        "task": task,
+        "requested_task": args.task,
         "actuators": args.actuators,
         "actuator_ids": list(layout.actuator_ids),
         "dof_ids": list(layout.dof_ids),
@@ -402,6 +436,7 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "play_dropped": play.dropped,
         "train_steps": args.train_steps,
         "lr": args.lr,
+        "lr_schedule": args.lr_schedule,
         "batch_size": args.batch_size,
         "seed": args.seed,
         "held_out_transitions": len(held_out),
@@ -410,6 +445,8 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "baseline_nll": nll_base,
         "spectrum": spectrum.tolist(),
         "command": shlex.join(["jose", *argv]),
+        "train_seconds": train_seconds,
+        "play_seconds": play_seconds,
         "jose_gym_version": __version__,
     }
     path = save_dynamics(model, out, metadata=metadata)

@@ -96,6 +96,9 @@ class LatentActionMap:
         self._centre = (low + high) / 2.0
         self._half = (high - low) / 2.0
         self._idle = self._centre.astype(self.dtype)
+        self._drives_all = np.array_equal(self.actuator_ids, np.arange(low.size))
+        self._centre_cast = self._centre.astype(np.float32)
+        self._half_cast = self._half.astype(np.float32)
 
     def to_inner(self, latent: np.ndarray, precoder: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Map latents ``(..., k)`` through precoders ``(..., m, k)``.
@@ -104,8 +107,15 @@ class LatentActionMap:
             ``(inner, unit)``: the inner actions ``(..., inner_dim)`` in the inner dtype, and
             the unit actions ``(..., m)`` of the layout's actuators (float32, model units).
         """
-        pre = self.latent_scale * (precoder @ latent[..., None])[..., 0]
-        unit = np.tanh(pre).astype(np.float32)
+        if latent.ndim == 1:
+            pre = precoder @ latent
+        else:
+            pre = (precoder @ latent[..., None])[..., 0]
+        pre *= np.float32(self.latent_scale)
+        unit = np.tanh(pre, dtype=np.float32)
+        if self._drives_all:
+            inner = self._centre_cast + self._half_cast * unit
+            return inner.astype(self.dtype, copy=False), unit
         inner = np.broadcast_to(self._idle, (*unit.shape[:-1], self._idle.size)).copy()
         ids = self.actuator_ids
         inner[..., ids] = (self._centre[ids] + self._half[ids] * unit).astype(self.dtype)

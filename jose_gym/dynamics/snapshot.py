@@ -76,7 +76,8 @@ class PrecoderSnapshot:
         latent_dim: int,
         action_dim: int,
     ) -> None:
-        self._mean, self._std, self._clip = mean, std, clip
+        self._mean, self._inv_std, self._clip = mean, (1.0 / std).astype(np.float32), clip
+        self._row_summer = np.ones((action_dim, 1), np.float32)
         self._layers = tuple(layers)
         self._rows_weight, self._rows_bias = rows_weight, rows_bias
         self._noise_weight, self._noise_bias = noise_weight, noise_bias
@@ -132,11 +133,15 @@ class PrecoderSnapshot:
         Returns:
             One ``(batch, width)`` float32 array per hidden layer (``None`` where the rate is 0).
         """
+        widths = [layer.bias.shape[0] for layer in self._layers]
+        uniform = rng.random((batch, sum(widths)), dtype=np.float32)  # one draw for all layers
         masks: list[np.ndarray | None] = []
-        for layer in self._layers:
+        start = 0
+        for layer, width in zip(self._layers, widths, strict=True):
+            u = uniform[:, start : start + width]
+            start += width
             if layer.dropout > 0.0:
-                keep = rng.random((batch, layer.bias.shape[0]), dtype=np.float32) >= layer.dropout
-                masks.append(keep.astype(np.float32) / np.float32(1.0 - layer.dropout))
+                masks.append((u >= layer.dropout) * np.float32(1.0 / (1.0 - layer.dropout)))
             else:
                 masks.append(None)
         return masks
@@ -154,27 +159,37 @@ class PrecoderSnapshot:
         Returns:
             Float32 ``(batch, action_dim, latent_dim)`` with unit-norm columns.
         """
-        h = (np.asarray(states, dtype=np.float32) - self._mean) / self._std
+        # Written op by op with in-place updates: at one state per call, numpy's per-call
+        # overhead (not arithmetic) dominates, so every temporary and reduction counts.
+        h = np.asarray(states, dtype=np.float32) - self._mean
+        h *= self._inv_std
         if self._clip is not None:
-            np.clip(h, -self._clip, self._clip, out=h)
+            np.minimum(h, self._clip, out=h)
+            np.maximum(h, -self._clip, out=h)
         for i, layer in enumerate(self._layers):
-            h = h @ layer.weight + layer.bias
-            # LayerNorm; means as products with a column of 1/width (numpy's mean() costs
-            # several microseconds of overhead per call at these sizes).
+            h = h @ layer.weight
+            h += layer.bias
+            # LayerNorm, with means as products with a column of 1 / width (numpy's mean()
+            # costs several microseconds per call at these sizes).
             h -= h @ layer.averager
-            h /= np.sqrt(np.square(h) @ layer.averager + layer.ln_eps)
+            scale = np.square(h) @ layer.averager
+            scale += layer.ln_eps
+            np.sqrt(scale, out=scale)
+            h /= scale
             h *= layer.ln_weight
             h += layer.ln_bias
             np.maximum(h, 0.0, out=h)
             if masks is not None and masks[i] is not None:
                 h *= masks[i]
-        rows = (h @ self._rows_weight + self._rows_bias).reshape(
-            h.shape[0], self.latent_dim, self.action_dim
-        )
+        rows = h @ self._rows_weight
+        rows += self._rows_bias
+        rows = rows.reshape(h.shape[0], self.latent_dim, self.action_dim)
         if self._noise_weight is not None:
             q = h @ self._noise_weight + self._noise_bias
             std = np.logaddexp(np.float32(0.0), q) + np.float32(self._min_std)  # softplus
             rows /= std[:, :, None]
-        norms = np.sqrt((rows * rows).sum(axis=-1, keepdims=True))
-        rows /= np.maximum(norms, np.float32(_ROW_NORM_FLOOR))
+        norms = np.square(rows) @ self._row_summer
+        np.sqrt(norms, out=norms)
+        np.maximum(norms, np.float32(_ROW_NORM_FLOOR), out=norms)
+        rows /= norms
         return rows.transpose(0, 2, 1)
