@@ -4,7 +4,9 @@ Variants, each stepped with random actions (latent ones for the wrapper), resett
 ends: the raw muscle env; the latent env frozen (``learn=False``, the cost of a pretrained
 manifold: state read, precoder evaluation with Thompson sampling, health check, squashing);
 the latent env learning online at its default cadence. Each is run in a single env and in a
-Gymnasium ``SyncVectorEnv``. Rounds alternate between variants so that machine noise hits all
+Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and frozen/online also through the
+batched vector path (:func:`jose_gym.vector.make_jose_vector_env`: one precoder pass for all
+sub-envs). Rounds alternate between variants so that machine noise hits all
 of them alike; the script prints the median time per env step and the ratio to raw.
 
 Usage:
@@ -21,11 +23,11 @@ from collections.abc import Callable
 from datetime import date
 
 import gymnasium as gym
-
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.envs import latent_env_id, raw_env_id
+from jose_gym.vector import make_jose_vector_env
 
 
 def make_single(env_id: str, **kwargs) -> Callable[[int], float]:
@@ -44,8 +46,13 @@ def make_single(env_id: str, **kwargs) -> Callable[[int], float]:
     return run
 
 
-def make_vector(env_id: str, num_envs: int, **kwargs) -> Callable[[int], float]:
-    envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", **kwargs)
+def make_vector(
+    env_id: str, num_envs: int, batched: bool = False, **kwargs
+) -> Callable[[int], float]:
+    if batched:
+        envs = make_jose_vector_env(env_id, num_envs, **kwargs)
+    else:
+        envs = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="sync", **kwargs)
     envs.reset(seed=0)
     envs.action_space.seed(0)
 
@@ -76,6 +83,10 @@ def main() -> None:
         f"raw x{args.num_envs} (sync vector)": make_vector(raw, args.num_envs),
         f"latent frozen x{args.num_envs}": make_vector(latent, args.num_envs, learn=False, seed=0),
         f"latent online x{args.num_envs}": make_vector(latent, args.num_envs, seed=0),
+        f"batched frozen x{args.num_envs}": make_vector(
+            raw, args.num_envs, batched=True, learn=False, seed=0
+        ),
+        f"batched online x{args.num_envs}": make_vector(raw, args.num_envs, batched=True, seed=0),
     }
     for run in variants.values():  # warm-up (and fill the online models past learning_starts)
         run(min(args.steps, 1200))
@@ -83,19 +94,26 @@ def main() -> None:
     for _ in range(args.rounds):
         for name, run in variants.items():
             times[name].append(run(args.steps))
-    print(f"# wrapper overhead on {args.task}, {date.today()}, {platform.processor() or 'cpu'}, "
-          f"{torch.get_num_threads()} torch thread(s), {args.rounds} rounds x {args.steps} steps")
+    print(
+        f"# wrapper overhead on {args.task}, {date.today()}, {platform.processor() or 'cpu'}, "
+        f"{torch.get_num_threads()} torch thread(s), {args.rounds} rounds x {args.steps} steps"
+    )
     print(f"{'variant':32s} {'us/step':>9s} {'vs raw':>8s}  (median; min..max)")
-    baseline = {"single": statistics.median(times["raw"]),
-                "vector": statistics.median(times[f"raw x{args.num_envs} (sync vector)"])}
+    baseline = {
+        "single": statistics.median(times["raw"]),
+        "vector": statistics.median(times[f"raw x{args.num_envs} (sync vector)"]),
+    }
     for name, values in times.items():
         median = statistics.median(values)
         ref = baseline["vector" if f"x{args.num_envs}" in name else "single"]
-        print(f"{name:32s} {median * 1e6:9.1f} {median / ref:8.3f}  "
-              f"({min(values) * 1e6:.0f}..{max(values) * 1e6:.0f})")
+        print(
+            f"{name:32s} {median * 1e6:9.1f} {median / ref:8.3f}  "
+            f"({min(values) * 1e6:.0f}..{max(values) * 1e6:.0f})"
+        )
     overhead = statistics.median(times["latent frozen"]) / baseline["single"] - 1.0
     print(f"frozen overhead, one env: {100 * overhead:+.1f} % of a raw step (target <= 5 %)")
-
+    batched = statistics.median(times[f"batched frozen x{args.num_envs}"]) / baseline["vector"]
+    print(f"frozen overhead, batched x{args.num_envs}: {100 * (batched - 1):+.1f} % of a raw step")
 
 
 if __name__ == "__main__":

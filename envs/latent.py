@@ -41,13 +41,15 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
     accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env"}
     wrapper_kwargs = {name: kwargs.pop(name) for name in list(kwargs) if name in accepted}
     dynamics = wrapper_kwargs.get("dynamics")
-    if dynamics is not None and not isinstance(dynamics, str | bytes) and not hasattr(
-        dynamics, "__fspath__"
+    if (
+        dynamics is not None
+        and not isinstance(dynamics, str | bytes)
+        and not hasattr(dynamics, "__fspath__")
     ):
         raise TypeError(
             "gymnasium.make records its keyword arguments in env.spec, so dynamics= must be a "
             "checkpoint path here: save the model with jose_gym.dynamics.save_dynamics and "
-            "pass the path, or wrap the raw env yourself with JoSEActionWrapper(env, dynamics=model)"
+            "pass the path, or wrap the raw env yourself: JoSEActionWrapper(env, dynamics=model)"
         )
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)

@@ -82,7 +82,10 @@ class MuscleFingerReachEnv(MujocoEnv, EzPickle):
         ['distance', 'solved']
     """
 
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 50}
+    metadata = {  # noqa: RUF012  (Gymnasium's convention: a class-level dict)
+        "render_modes": ["human", "rgb_array", "depth_array"],
+        "render_fps": 50,
+    }
 
     def __init__(
         self,
@@ -94,9 +97,13 @@ class MuscleFingerReachEnv(MujocoEnv, EzPickle):
         **kwargs: Any,
     ) -> None:
         EzPickle.__init__(
-            self, frame_skip=frame_skip, solve_threshold=solve_threshold,
-            ctrl_cost_weight=ctrl_cost_weight, reset_noise_scale=reset_noise_scale,
-            render_mode=render_mode, **kwargs,
+            self,
+            frame_skip=frame_skip,
+            solve_threshold=solve_threshold,
+            ctrl_cost_weight=ctrl_cost_weight,
+            reset_noise_scale=reset_noise_scale,
+            render_mode=render_mode,
+            **kwargs,
         )
         if solve_threshold <= 0:
             raise ValueError(f"solve_threshold must be positive (metres), got {solve_threshold}")
@@ -107,7 +114,7 @@ class MuscleFingerReachEnv(MujocoEnv, EzPickle):
         MujocoEnv.__init__(
             self, str(ASSET), frame_skip, observation_space, render_mode=render_mode, **kwargs
         )
-        self.metadata["render_fps"] = int(round(1.0 / self.dt))
+        self.metadata["render_fps"] = round(1.0 / self.dt)
         self._tip = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "fingertip")
         self._target_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "target")
         self._low, self._high = self.model.jnt_range[:, 0].copy(), self.model.jnt_range[:, 1].copy()

@@ -74,7 +74,11 @@ class MyoHandTask(NamedTuple):
 
 def _task(name: str, cls: str, steps: int, base_id: str, **kwargs: Any) -> MyoHandTask:
     return MyoHandTask(
-        name, f"{_MODULE}:{cls}", steps, MappingProxyType(kwargs), base_id,
+        name,
+        f"{_MODULE}:{cls}",
+        steps,
+        MappingProxyType(kwargs),
+        base_id,
         wrappers=(INSTABILITY_WRAPPER,),
     )
 

@@ -11,7 +11,7 @@ over any muscle-actuated MuJoCo env.
 
 __version__ = "0.1.0"
 
-import jose_gym.envs  # noqa: E402, F401  (registers the Gymnasium ids)
-from jose_gym.wrapper import JoSEActionWrapper  # noqa: E402
+import jose_gym.envs  # noqa: F401  (registers the Gymnasium ids)
+from jose_gym.wrapper import JoSEActionWrapper
 
 __all__ = ["JoSEActionWrapper", "__version__"]

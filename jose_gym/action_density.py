@@ -136,9 +136,7 @@ def squashed_manifold_log_prob(
     )
 
 
-def linear_manifold_log_prob(
-    log_prob_z: Tensor, precoder: Tensor, jitter: float = 0.0
-) -> Tensor:
+def linear_manifold_log_prob(log_prob_z: Tensor, precoder: Tensor, jitter: float = 0.0) -> Tensor:
     """Density of ``a = theta z`` on ``range(theta)``: ``log pi_z - 1/2 logdet(theta^T theta)``.
 
     Example:

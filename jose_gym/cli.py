@@ -394,8 +394,9 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     train_seconds = time.perf_counter() - start
     tail = losses[-min(100, len(losses)) :]
     print(
-        f"train: {args.train_steps} steps (lr {args.lr:g} {args.lr_schedule}, batch {args.batch_size}, "
-        f"rank {'full' if args.rank is None else args.rank}) in {train_seconds:.1f} s, "
+        f"train: {args.train_steps} steps (lr {args.lr:g} {args.lr_schedule}, "
+        f"batch {args.batch_size}, rank {'full' if args.rank is None else args.rank}) "
+        f"in {train_seconds:.1f} s, "
         f"training NLL {np.mean(tail):.2f} (dropout on, mean of the last {len(tail)} steps)"
     )
     if trainer.skipped_steps:

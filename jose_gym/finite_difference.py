@@ -23,6 +23,9 @@ changes ``qvel``, so the next velocities agree with ``env.step`` to the last bit
 counters, Baoding's goal clock, wrappers' step counts, observation and reward work); the
 scratch data leaves the env untouched.
 
+Actions here are always those of ``env.unwrapped`` (one command per actuator), so a wrapped
+env works too, a latent :class:`jose_gym.JoSEActionWrapper` included (pass its ``layout``).
+
 The matrix is the derivative with respect to the *unit command*: for MyoSuite it includes the
 slope ``5 s (1 - s)``, ``s = sigmoid(5 (u - 0.5))``, of the map to the muscle excitation, so
 it depends on the base command as well as on the state (a muscle commanded near -1 has a slope
@@ -61,12 +64,16 @@ DEFAULT_EPS = 1e-3
 """Default half-step of the central differences, in unit command coordinates."""
 
 
+def _base_env(env: Any) -> Any:
+    """The innermost env: its action drives the actuators (an action wrapper's does not)."""
+    return getattr(env, "unwrapped", env)
+
+
 def _ctrl_map(env: Any, data: mujoco.MjData) -> Callable[[np.ndarray], np.ndarray]:
     """The env's action-to-``ctrl`` map, as ``env.step`` applies it, leaving ``data`` as it was."""
-    unwrapped = getattr(env, "unwrapped", env)
-    space = env.action_space
-    low = np.asarray(space.low, dtype=np.float64)
-    high = np.asarray(space.high, dtype=np.float64)
+    unwrapped = _base_env(env)
+    space = unwrapped.action_space
+    low, high = space.low, space.high  # in their dtype, as MyoSuite clips
     apply_action = getattr(unwrapped, "_apply_action", None)
     if callable(apply_action) and hasattr(unwrapped, "normalize_act"):  # MyoSuite 3.0 CPU env
         stages = tuple(getattr(unwrapped, "ctrl_stages", ()))
@@ -99,10 +106,10 @@ class _Stepper:
 
     def __init__(self, env: Any) -> None:
         self.model, data = find_mujoco(env)
-        frame_skip = getattr(getattr(env, "unwrapped", env), "frame_skip", None)
+        frame_skip = getattr(_base_env(env), "frame_skip", None)
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int | np.integer):
             raise TypeError(
-                f"{type(env.unwrapped).__name__} has no integer frame_skip, so the number of "
+                f"{type(_base_env(env)).__name__} has no integer frame_skip, so the number of "
                 "MuJoCo substeps per env step is unknown."
             )
         self.frame_skip = int(frame_skip)
@@ -120,8 +127,12 @@ class _Stepper:
 
 
 def _env_action(env: Any, action: Any, name: str) -> np.ndarray:
-    shape = env.action_space.shape
-    value = np.asarray(action, dtype=np.float64)
+    """The action as ``env.step`` would get it: float dtype kept (MyoSuite maps float32
+    actions in float32), anything else as float64."""
+    shape = _base_env(env).action_space.shape
+    value = np.asarray(action)
+    if not np.issubdtype(value.dtype, np.floating):
+        value = value.astype(np.float64)
     if value.shape != shape:
         raise ValueError(f"{name} must be an env action of shape {shape}, got shape {value.shape}.")
     if not np.isfinite(value).all():
@@ -137,8 +148,9 @@ def next_qvel(env: Any, actions: Any) -> np.ndarray:
 
     Args:
         env: A (wrapped) MyoSuite 3.0 env or Gymnasium ``MujocoEnv``.
-        actions: One env action ``[action_dim]`` or a batch ``[N, action_dim]``, in env
-            coordinates (as passed to ``env.step``).
+        actions: One action of ``env.unwrapped`` ``[action_dim]`` or a batch
+            ``[N, action_dim]``, in env coordinates, as passed to ``env.step`` (the dtype
+            matters: MyoSuite computes its sigmoid in the action's dtype).
 
     Returns:
         Float64 ``[nv]`` or ``[N, nv]``.
@@ -156,7 +168,7 @@ def next_qvel(env: Any, actions: Any) -> np.ndarray:
         >>> bool(np.array_equal(qvel, env.data.qvel))
         True
     """
-    batch = np.asarray(actions, dtype=np.float64)
+    batch = np.asarray(actions)
     single = batch.ndim == 1
     batch = batch[None] if single else batch
     if batch.ndim != 2:
@@ -185,11 +197,12 @@ def finite_difference_input_matrix(
 
     Args:
         env: A (wrapped) MyoSuite 3.0 env or Gymnasium ``MujocoEnv``, at the state to measure.
-        layout: Actuators and DoFs; default ``BodyLayout.from_env(env)`` (the muscles).
+        layout: Actuators and DoFs; default ``BodyLayout.from_env(env.unwrapped)`` (the
+            muscles).
         eps: Half-step in unit coordinates, in ``(0, 0.5]``.
-        base_action: The env action to differentiate around (env coordinates, shape of the
-            action space); default the middle of the bounds. Each perturbed command must stay
-            within the bounds, which the env would clip.
+        base_action: The action of ``env.unwrapped`` to differentiate around (env
+            coordinates, shape of its action space); default the middle of the bounds.
+            Each perturbed command must stay within the bounds, which the env would clip.
 
     Returns:
         Float64 ``[layout.target_dim, layout.action_dim]``.
@@ -210,11 +223,11 @@ def finite_difference_input_matrix(
     if isinstance(eps, bool) or not isinstance(eps, int | float) or not 0 < eps <= 0.5:
         raise ValueError(f"eps must be a number in (0, 0.5] (unit coordinates), got {eps!r}.")
     model, _ = find_mujoco(env)
-    layout = BodyLayout.from_env(env) if layout is None else layout
+    layout = BodyLayout.from_env(_base_env(env)) if layout is None else layout
     if not isinstance(layout, BodyLayout):
         raise TypeError(f"layout must be a BodyLayout or None, got {type(layout).__name__}.")
     actuators, dofs = np.asarray(layout.actuator_ids), np.asarray(layout.dof_ids)
-    space = env.action_space
+    space = _base_env(env).action_space
     low = np.asarray(space.low, dtype=np.float64)
     high = np.asarray(space.high, dtype=np.float64)
     if actuators.max() >= low.size or dofs.max() >= model.nv:
@@ -224,7 +237,9 @@ def finite_difference_input_matrix(
         )
     if not (np.isfinite(low[actuators]).all() and np.isfinite(high[actuators]).all()):
         raise ValueError("unit coordinates need finite action bounds on the layout's actuators.")
-    base = (low + high) / 2.0 if base_action is None else _env_action(env, base_action, "base_action")
+    base = (low + high) / 2.0
+    if base_action is not None:
+        base = _env_action(env, base_action, "base_action").astype(np.float64)
     half = (high[actuators] - low[actuators]) / 2.0
     unit = (base[actuators] - (low[actuators] + high[actuators]) / 2.0) / half
     outside = np.flatnonzero(np.abs(unit) > 1.0 - eps + 1e-12)

@@ -128,7 +128,9 @@ def max_chordal_distance(k: int, ambient_dim: int) -> float:
         3.872983346207417
     """
     if not 0 < k < ambient_dim:
-        raise ValueError(f"need 0 < k < M for a nontrivial Grassmannian, got k={k}, M={ambient_dim}")
+        raise ValueError(
+            f"need 0 < k < M for a nontrivial Grassmannian, got k={k}, M={ambient_dim}"
+        )
     return math.sqrt(min(k, ambient_dim - k))
 
 

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.linalg import lapack
 
-__all__ = ["RANK_COLLAPSE_TOL", "LatentActionMap", "precoder_is_healthy"]
+__all__ = ["RANK_COLLAPSE_TOL", "LatentActionMap", "PrecoderGuard", "precoder_is_healthy"]
 
 RANK_COLLAPSE_TOL = 1e-6
 """A precoder counts as collapsed when a column's squared distance from the span of the
@@ -50,10 +50,50 @@ def precoder_is_healthy(precoder: np.ndarray, tol: float = RANK_COLLAPSE_TOL) ->
         False
     """
     gram = precoder.T @ precoder
-    factor, info = lapack.spotrf(gram, lower=1, clean=0) if gram.dtype == np.float32 else (
-        lapack.dpotrf(gram, lower=1, clean=0)
+    factor, info = (
+        lapack.spotrf(gram, lower=1, clean=0)
+        if gram.dtype == np.float32
+        else (lapack.dpotrf(gram, lower=1, clean=0))
     )
     return info == 0 and bool(np.diagonal(factor).min() ** 2 > tol)
+
+
+class PrecoderGuard:
+    """Replace non-finite or rank-collapsed precoders by a fallback, and count it.
+
+    The fallback of each of ``batch`` envs is its last healthy precoder; before the first one,
+    a fixed random orthonormal basis drawn from ``seed``.
+
+    Args:
+        batch: Number of envs guarded (1 for a single env).
+        action_dim: Rows ``m`` of the precoders.
+        latent_dim: Columns ``k``.
+        seed: Seed of the initial fallback basis.
+
+    Attributes:
+        fallbacks: Number of precoders replaced so far.
+
+    Example:
+        >>> guard = PrecoderGuard(1, action_dim=3, latent_dim=2, seed=0)
+        >>> bad = np.full((1, 3, 2), np.nan, np.float32)
+        >>> bool(np.isfinite(guard(bad)).all()), guard.fallbacks
+        (True, 1)
+    """
+
+    def __init__(self, batch: int, *, action_dim: int, latent_dim: int, seed: int | None) -> None:
+        draws = np.random.default_rng(seed).normal(size=(batch, action_dim, latent_dim))
+        self._last = np.linalg.qr(draws)[0].astype(np.float32)
+        self.fallbacks = 0
+
+    def __call__(self, precoders: np.ndarray) -> np.ndarray:
+        """Guard precoders ``(batch, m, k)``; returns them with bad ones replaced."""
+        for i, precoder in enumerate(precoders):
+            if precoder_is_healthy(precoder):
+                self._last[i] = precoder
+            else:
+                precoders[i] = self._last[i]
+                self.fallbacks += 1
+        return precoders
 
 
 class LatentActionMap:

@@ -25,8 +25,8 @@ import numpy as np
 
 __all__ = [
     "BodyLayout",
-    "actuated_dofs",
     "activation_slots",
+    "actuated_dofs",
     "actuator_moments",
     "dof_names",
     "find_mujoco",

@@ -80,7 +80,9 @@ class OnlineDynamics:
         self.train_every = _positive("train_every", train_every)
         self.gradient_steps = _positive("gradient_steps", gradient_steps, 0)
         self.buffer = TransitionBuffer(
-            _positive("buffer_size", buffer_size), model.state_dim, model.action_dim,
+            _positive("buffer_size", buffer_size),
+            model.state_dim,
+            model.action_dim,
             model.target_dim,
         )
         self.trainer = DynamicsTrainer(model, lr=lr, batch_size=_positive("batch_size", batch_size))
@@ -115,7 +117,10 @@ class OnlineDynamics:
             return False
         self.buffer.add(state[None], unit_action[None], target[None])
         self._since_training += 1
-        if len(self.buffer) < max(self.learning_starts, 1) or self._since_training < self.train_every:
+        if (
+            len(self.buffer) < max(self.learning_starts, 1)
+            or self._since_training < self.train_every
+        ):
             return False
         self._since_training = 0
         return self.train(self.gradient_steps)

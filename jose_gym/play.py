@@ -2,7 +2,8 @@
 
 Each transition is ``(s, a, y')``: the physics state before the step
 (:func:`jose_gym.mujoco_access.physics_state`), the command of the layout's actuators (rescaled
-from the env action bounds to ``[-1, 1]``), and the next velocities of the layout's DoFs read from ``MjData`` after
+from the env action bounds to ``[-1, 1]``), and the next velocities of the layout's DoFs
+read from ``MjData`` after
 ``env.step``. These are what the control-affine dynamics model is fitted to.
 
 Example:

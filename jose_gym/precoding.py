@@ -53,7 +53,7 @@ def whiten(input_matrix: Tensor, noise_var: Tensor) -> Tensor:
             Must be positive.
 
     Returns:
-        ``G~`` with shape ``(..., n, m)``: each row of ``G`` divided by its noise standard deviation.
+        ``G~`` with shape ``(..., n, m)``: each row of ``G`` divided by its noise std.
 
     Raises:
         ValueError: If the shapes do not match or a variance is not positive.
@@ -108,7 +108,9 @@ def numerical_rank(whitened: Tensor, rtol: float | None = None) -> Tensor:
     return (sigma > tol * sigma[..., :1]).sum(-1)
 
 
-def optimal_precoder(whitened: Tensor, rank: int | None = None, rtol: float | None = None) -> Tensor:
+def optimal_precoder(
+    whitened: Tensor, rank: int | None = None, rtol: float | None = None
+) -> Tensor:
     """Empowerment-optimal precoder ``V_r``: the right singular vectors of ``G~`` (Theorem B.1).
 
     Args:

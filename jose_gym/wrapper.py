@@ -12,14 +12,103 @@ import torch
 from gymnasium import spaces
 
 from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, save_dynamics
-from jose_gym.latent_action import LatentActionMap, precoder_is_healthy
+from jose_gym.latent_action import LatentActionMap, PrecoderGuard
 from jose_gym.mujoco_access import BodyLayout, activation_slots, find_mujoco
 from jose_gym.online import OnlineDynamics
 
-__all__ = ["JoSEActionWrapper"]
+__all__ = [
+    "JoSEActionWrapper",
+    "build_dynamics_model",
+    "recorded_dynamics",
+    "save_online_dynamics",
+]
 
 ThompsonMode = Literal["step", "episode", "off"]
 _THOMPSON_MODES = ("step", "episode", "off")
+
+
+def build_dynamics_model(
+    dynamics: str | os.PathLike[str] | ControlAffineDynamics | None,
+    layout: BodyLayout,
+    *,
+    rank: int | None,
+    hidden_sizes: Sequence[int],
+    dropout: Sequence[float],
+    seed: int | None,
+) -> ControlAffineDynamics:
+    """The dynamics model a JoSE wrapper runs on: new, loaded from a path, or given.
+
+    Args:
+        dynamics: ``None`` (a new model, weights seeded by ``seed``), a checkpoint path, or a
+            model.
+        layout: The body layout the model must fit (state, target and action sizes).
+        rank: The rank asked for; a checkpoint or model must have it.
+        hidden_sizes: Hidden layers of a new model.
+        dropout: Dropout rates of a new model.
+        seed: Seed of a new model's weights (``None``: torch's global RNG).
+
+    Returns:
+        The model, in float32.
+
+    Raises:
+        DynamicsCheckpointError: If the checkpoint is unreadable or made for other sizes.
+        ValueError: If a model's sizes or rank do not fit.
+        TypeError: If ``dynamics`` is of another type.
+    """
+    sizes = {
+        "state_dim": layout.state_dim,
+        "target_dim": layout.target_dim,
+        "action_dim": layout.action_dim,
+    }
+    if dynamics is None:
+        with torch.random.fork_rng(devices=[]):
+            if seed is not None:
+                torch.manual_seed(seed)
+            return ControlAffineDynamics(
+                **sizes, rank=rank, hidden_sizes=hidden_sizes, dropout=dropout
+            )
+    if isinstance(dynamics, str | os.PathLike):
+        model = load_dynamics(dynamics, **sizes)
+        where = f"checkpoint {os.fspath(dynamics)}"
+    elif isinstance(dynamics, ControlAffineDynamics):
+        model = dynamics
+        where = "the given model"
+        found = {name: getattr(model, name) for name in sizes}
+        if found != sizes:
+            raise ValueError(
+                f"the given model has sizes {found} but this env needs {sizes}; pass a "
+                "model made for this env's body layout"
+            )
+    else:
+        raise TypeError(
+            "dynamics must be None, a checkpoint path or a ControlAffineDynamics, got "
+            f"{type(dynamics).__name__}"
+        )
+    if model.rank != rank:
+        raise ValueError(
+            f"{where} has rank {model.rank} but rank={rank} was asked for; pass "
+            f"rank={model.rank} to use it"
+        )
+    return model.float()
+
+
+def save_online_dynamics(
+    path: str | os.PathLike[str], online: OnlineDynamics, layout: BodyLayout, env_id: str | None
+) -> None:
+    """Save a wrapper's model with metadata: env id, layout, updates and last loss."""
+    metadata = {
+        "env_id": env_id,
+        "dof_ids": list(layout.dof_ids),
+        "actuator_ids": list(layout.actuator_ids),
+        "updates": online.updates,
+        "model_loss": online.diagnostics()["model_loss"],
+    }
+    save_dynamics(online.model, path, metadata=metadata)
+
+
+def recorded_dynamics(dynamics: object) -> str | None:
+    """What a wrapper records of its ``dynamics`` argument: a path, never a model object."""
+    return os.fspath(dynamics) if isinstance(dynamics, str | os.PathLike) else None
 
 
 class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -101,15 +190,23 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         lr: float = 1e-3,
         seed: int | None = None,
     ) -> None:
-        recorded = dynamics if dynamics is None else os.fspath(dynamics) if isinstance(
-            dynamics, str | os.PathLike
-        ) else None
         gym.utils.RecordConstructorArgs.__init__(
-            self, rank=rank, dynamics=recorded, learn=learn, thompson=thompson,
-            latent_scale=latent_scale, actuators=actuators,
-            dofs=None if dofs is None else list(dofs), hidden_sizes=list(hidden_sizes),
-            dropout=list(dropout), buffer_size=buffer_size, learning_starts=learning_starts,
-            train_every=train_every, gradient_steps=gradient_steps, batch_size=batch_size, lr=lr,
+            self,
+            rank=rank,
+            dynamics=recorded_dynamics(dynamics),
+            learn=learn,
+            thompson=thompson,
+            latent_scale=latent_scale,
+            actuators=actuators,
+            dofs=None if dofs is None else list(dofs),
+            hidden_sizes=list(hidden_sizes),
+            dropout=list(dropout),
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            train_every=train_every,
+            gradient_steps=gradient_steps,
+            batch_size=batch_size,
+            lr=lr,
             seed=seed,
         )
         gym.ActionWrapper.__init__(self, env)
@@ -122,72 +219,43 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 f"got {inner_space}"
             )
         self.layout = BodyLayout.from_env(env, actuators=actuators, dofs=dofs)
-        self.dynamics = self._build_dynamics(dynamics, rank, hidden_sizes, dropout, seed)
+        self.dynamics = build_dynamics_model(
+            dynamics,
+            self.layout,
+            rank=rank,
+            hidden_sizes=hidden_sizes,
+            dropout=dropout,
+            seed=seed,
+        )
         self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
         self.thompson = thompson
         self.online = OnlineDynamics(
-            self.dynamics, learn=learn, buffer_size=buffer_size, learning_starts=learning_starts,
-            train_every=train_every, gradient_steps=gradient_steps, batch_size=batch_size, lr=lr,
+            self.dynamics,
+            learn=learn,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            train_every=train_every,
+            gradient_steps=gradient_steps,
+            batch_size=batch_size,
+            lr=lr,
             seed=seed,
         )
         self.action_map = LatentActionMap(
-            inner_space.low, inner_space.high, actuator_ids=self.layout.actuator_ids,
-            latent_dim=self.latent_dim, latent_scale=latent_scale, dtype=inner_space.dtype,
+            inner_space.low,
+            inner_space.high,
+            actuator_ids=self.layout.actuator_ids,
+            latent_dim=self.latent_dim,
+            latent_scale=latent_scale,
+            dtype=inner_space.dtype,
         )
         self.action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32, seed=seed)
         self._rng = np.random.default_rng(seed)
-        fallback = np.random.default_rng(seed).normal(size=(self.layout.action_dim, self.latent_dim))
-        self._fallback = np.linalg.qr(fallback)[0].astype(np.float32)
-        self.fallbacks = 0
+        self.guard = PrecoderGuard(
+            1, action_dim=self.layout.action_dim, latent_dim=self.latent_dim, seed=seed
+        )
         self._dofs = np.asarray(self.layout.dof_ids)
         self._episode_masks: list[np.ndarray | None] | None = None
         self._attach_simulation()
-
-    # -- construction -------------------------------------------------------------------------
-
-    def _build_dynamics(
-        self,
-        dynamics: str | os.PathLike[str] | ControlAffineDynamics | None,
-        rank: int | None,
-        hidden_sizes: Sequence[int],
-        dropout: Sequence[float],
-        seed: int | None,
-    ) -> ControlAffineDynamics:
-        sizes = {
-            "state_dim": self.layout.state_dim,
-            "target_dim": self.layout.target_dim,
-            "action_dim": self.layout.action_dim,
-        }
-        if dynamics is None:
-            with torch.random.fork_rng(devices=[]):
-                if seed is not None:
-                    torch.manual_seed(seed)
-                return ControlAffineDynamics(
-                    **sizes, rank=rank, hidden_sizes=hidden_sizes, dropout=dropout
-                )
-        if isinstance(dynamics, str | os.PathLike):
-            model = load_dynamics(dynamics, **sizes)
-            where = f"checkpoint {os.fspath(dynamics)}"
-        elif isinstance(dynamics, ControlAffineDynamics):
-            model = dynamics
-            where = "the given model"
-            found = {name: getattr(model, name) for name in sizes}
-            if found != sizes:
-                raise ValueError(
-                    f"the given model has sizes {found} but this env needs {sizes}; pass a "
-                    "model made for this env's body layout"
-                )
-        else:
-            raise TypeError(
-                "dynamics must be None, a checkpoint path or a ControlAffineDynamics, got "
-                f"{type(dynamics).__name__}"
-            )
-        if model.rank != rank:
-            raise ValueError(
-                f"{where} has rank {model.rank} but rank={rank} was asked for; pass "
-                f"rank={model.rank} to use it"
-            )
-        return model.float()
 
     def _attach_simulation(self) -> None:
         self._model, self._data = find_mujoco(self.env)
@@ -197,9 +265,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     def _physics_state(self) -> np.ndarray:
         data = self._data
-        return np.concatenate([data.qpos, data.qvel, data.act[self._act_slots]]).astype(
-            np.float32
-        )
+        return np.concatenate([data.qpos, data.qvel, data.act[self._act_slots]]).astype(np.float32)
 
     def _masks(self) -> list[np.ndarray | None] | None:
         if self.thompson == "off":
@@ -209,13 +275,6 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
                 self._episode_masks = self.online.snapshot.sample_masks(1, self._rng)
             return self._episode_masks
         return self.online.snapshot.sample_masks(1, self._rng)
-
-    def _healthy(self, precoder: np.ndarray) -> np.ndarray:
-        if precoder_is_healthy(precoder):
-            self._fallback = precoder
-            return precoder
-        self.fallbacks += 1
-        return self._fallback
 
     def precoder(self) -> np.ndarray:
         """The current manifold basis ``theta(s)``, ``(n_actuators, k)``, without dropout."""
@@ -244,7 +303,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         return self._inner_and_unit(self._latent(action), self._physics_state())[0]
 
     def _inner_and_unit(self, z: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        theta = self._healthy(self.online.snapshot(state[None], self._masks())[0])
+        theta = self.guard(self.online.snapshot(state[None], self._masks()))[0]
         return self.action_map.to_inner(z, theta)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -259,7 +318,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     def diagnostics(self) -> dict[str, Any]:
         """Counters of the manifold: fallbacks, model loss, updates, stored/dropped transitions."""
-        return {"fallbacks": self.fallbacks, **self.online.diagnostics()}
+        return {"fallbacks": self.guard.fallbacks, **self.online.diagnostics()}
 
     def _step_info(self, inner: np.ndarray) -> dict[str, Any]:
         # The replay-memory size is left out of the step info: it grows across episodes, and
@@ -284,11 +343,4 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     def save_dynamics(self, path: str | os.PathLike[str]) -> None:
         """Write the dynamics model to ``path`` (atomically), loadable as ``dynamics=path``."""
-        metadata = {
-            "env_id": getattr(self.env.spec, "id", None),
-            "dof_ids": list(self.layout.dof_ids),
-            "actuator_ids": list(self.layout.actuator_ids),
-            "updates": self.online.updates,
-            "model_loss": self.online.diagnostics()["model_loss"],
-        }
-        save_dynamics(self.dynamics, path, metadata=metadata)
+        save_online_dynamics(path, self.online, self.layout, getattr(self.env.spec, "id", None))

@@ -15,9 +15,10 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from scipy.spatial.transform import Rotation
+
 from jose_gym.envs import myohand, registration
 from jose_gym.envs.registration import raw_env_id, register_jose_envs
-from scipy.spatial.transform import Rotation
 
 RAW_IDS = register_jose_envs()
 

@@ -71,7 +71,9 @@ def test_optimal_precoder_attains_waterfilling_capacity(seed, n, m, power):
     whitened = random_channel(seed, n, m)
     precoder, source = optimal_source(whitened, power)
     assert torch.isclose(jose_value(whitened, precoder, source), channel_capacity(whitened, power))
-    assert torch.isclose(torch.trace(precoder @ source @ precoder.T), torch.tensor(power, dtype=F64))
+    assert torch.isclose(
+        torch.trace(precoder @ source @ precoder.T), torch.tensor(power, dtype=F64)
+    )
 
 
 @settings(max_examples=40, deadline=None)
@@ -88,7 +90,9 @@ def test_no_random_feasible_precoder_beats_capacity(seed, n, m, k, power):
         assert jose_value(whitened, precoder, source) <= capacity + 1e-9
 
 
-@pytest.mark.parametrize(("n", "m", "rank", "power"), [(2, 3, 2, 1.0), (3, 5, 2, 4.0), (4, 4, 4, 0.3)])
+@pytest.mark.parametrize(
+    ("n", "m", "rank", "power"), [(2, 3, 2, 1.0), (3, 5, 2, 4.0), (4, 4, 4, 0.3)]
+)
 def test_capacity_equals_brute_force_maximum(n, m, rank, power):
     whitened = random_channel(7 * n + m, n, m, rank)
     assert channel_capacity(whitened, power).item() == pytest.approx(
@@ -154,9 +158,10 @@ def test_row_normalised_basis_spans_optimal_subspace(seed, n, extra, data):
     g = torch.randn(n, m, generator=gen, dtype=F64)
     noise_var = torch.rand(n, generator=gen, dtype=F64) + 0.1
     whitened = whiten(g, noise_var)
-    assert normalized_chordal_distance(
-        normalized_row_basis(whitened), optimal_precoder(whitened)
-    ) < 1e-6
+    assert (
+        normalized_chordal_distance(normalized_row_basis(whitened), optimal_precoder(whitened))
+        < 1e-6
+    )
     # Low-rank model G = L R: rows of R.
     k = data.draw(st.integers(1, n - 1))
     left = torch.randn(n, k, generator=gen, dtype=F64)

@@ -1,4 +1,4 @@
-"""Every registered latent id makes, resets, steps and passes the checkers; RL libraries train on it."""
+"""Every registered latent id makes, resets, steps and passes the checkers; RL libs train on it."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def test_latent_id_passes_check_env_and_steps(env_id):
         check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=1)
     for _ in range(5):
-        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        obs, _reward, terminated, truncated, info = env.step(env.action_space.sample())
         assert env.observation_space.contains(obs) or np.isfinite(obs).all()
         assert isinstance(info["solved"], bool) or env_id.startswith("JoSE-MuscleFinger")
         muscles = info["jose"]["muscle_action"]
@@ -83,13 +83,16 @@ def test_stable_baselines3_check_env_on_a_latent_env():
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_gymnasium_vector_envs(mode):
     envs = gym.make_vec(
-        "JoSE-MuscleFinger-v0", num_envs=2, vectorization_mode=mode,
-        vector_kwargs={} if mode == "sync" else {"context": "spawn"}, **SMALL,
+        "JoSE-MuscleFinger-v0",
+        num_envs=2,
+        vectorization_mode=mode,
+        vector_kwargs={} if mode == "sync" else {"context": "spawn"},
+        **SMALL,
     )
     try:
         envs.reset(seed=0)
         for _ in range(5):
-            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            obs, _reward, _terminated, _truncated, info = envs.step(envs.action_space.sample())
         assert obs.shape == (2, 19) and info["jose"]["muscle_action"].shape == (2, 7)
     finally:
         envs.close()
@@ -97,9 +100,14 @@ def test_gymnasium_vector_envs(mode):
 
 @pytest.mark.parametrize("algo", [PPO, SAC])
 def test_unmodified_sb3_trains_on_a_latent_env(algo):
-    venv = make_vec_env("JoSE-MuscleFinger-v0", n_envs=2, vec_env_cls=DummyVecEnv,
-                        env_kwargs={"seed": 0, **SMALL})
-    kwargs = {"n_steps": 32, "batch_size": 32} if algo is PPO else {"learning_starts": 32, "batch_size": 32}
+    venv = make_vec_env(
+        "JoSE-MuscleFinger-v0", n_envs=2, vec_env_cls=DummyVecEnv, env_kwargs={"seed": 0, **SMALL}
+    )
+    kwargs = (
+        {"n_steps": 32, "batch_size": 32}
+        if algo is PPO
+        else {"learning_starts": 32, "batch_size": 32}
+    )
     model = algo("MlpPolicy", venv, seed=0, device="cpu", **kwargs)
     model.learn(96)
     action, _ = model.predict(venv.reset(), deterministic=True)

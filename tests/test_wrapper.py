@@ -164,7 +164,7 @@ def test_nan_model_falls_back_and_counts(monkeypatch):
     env = make(thompson="off")
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))  # a healthy precoder first
-    healthy = env._fallback.copy()  # the last healthy precoder, the fallback from now on
+    healthy = env.guard._last[0].copy()  # the last healthy precoder, the fallback from now on
     with torch.no_grad():
         env.dynamics.head.weight.fill_(float("nan"))
     env.online.snapshot = type(env.online.snapshot).from_model(env.dynamics)
@@ -172,6 +172,8 @@ def test_nan_model_falls_back_and_counts(monkeypatch):
     _, _, _, _, info = env.step(z)
     assert info["jose"]["fallbacks"] == 1
     assert np.isfinite(info["jose"]["muscle_action"]).all()
-    np.testing.assert_allclose(info["jose"]["muscle_action"], env.action_map.to_inner(z, healthy)[0])
+    np.testing.assert_allclose(
+        info["jose"]["muscle_action"], env.action_map.to_inner(z, healthy)[0]
+    )
     env.step(z)
     assert env.diagnostics()["fallbacks"] == 2

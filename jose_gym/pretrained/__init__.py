@@ -1,0 +1,73 @@
+"""Dynamics checkpoints shipped with jose_gym, by name.
+
+Each file ``<name>.pt`` in this folder was written by ``jose pretrain`` (see ``README.md``
+here); its metadata (``load_dynamics(path).checkpoint_metadata``) records the task id, the
+exact command, the play and training settings and the held-out NLL. Pass the path to the
+latent envs to start from a learned manifold instead of a random one.
+
+Example:
+    >>> "pentwirl_rank15" in available()
+    True
+    >>> pretrained_path("pentwirl_rank15").name
+    'pentwirl_rank15.pt'
+    >>> import gymnasium as gym, jose_gym  # doctest: +SKIP
+    >>> env = gym.make(  # doctest: +SKIP
+    ...     "JoSE-PenTwirl-v0", dynamics=pretrained_path("pentwirl_rank15"), learn=False
+    ... )
+"""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+
+__all__ = ["available", "pretrained_path"]
+
+_FOLDER = Path(__file__).resolve().parent
+_SUFFIX = ".pt"
+
+
+def available() -> tuple[str, ...]:
+    """Names of the shipped checkpoints, sorted (file names without ``.pt``).
+
+    Example:
+        >>> all(isinstance(name, str) for name in available())
+        True
+    """
+    return tuple(sorted(path.stem for path in _FOLDER.glob(f"*{_SUFFIX}") if path.is_file()))
+
+
+def pretrained_path(name: str) -> Path:
+    """Path of a shipped dynamics checkpoint, for :func:`jose_gym.dynamics.load_dynamics`.
+
+    Args:
+        name: A name from :func:`available`, e.g. ``"pentwirl_rank15"``.
+
+    Returns:
+        The absolute path of ``<name>.pt`` in this package.
+
+    Raises:
+        TypeError: If ``name`` is not a str.
+        ValueError: If no checkpoint has that name; the message lists the available names
+            and close matches.
+
+    Example:
+        >>> pretrained_path("pentwirl")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: no pretrained checkpoint named 'pentwirl'; did you mean 'pentwirl_rank15'? ...
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a str such as 'pentwirl_rank15', got {type(name).__name__}")
+    names = available()
+    if name in names:
+        return _FOLDER / f"{name}{_SUFFIX}"
+    stem = name.removesuffix(_SUFFIX)
+    close = difflib.get_close_matches(stem, names, n=3, cutoff=0.5)
+    close += [n for n in names if stem and n.startswith(stem) and n not in close]
+    hint = f"did you mean {' or '.join(repr(n) for n in close)}? " if close else ""
+    listing = ", ".join(names) if names else "none (the package data is missing)"
+    raise ValueError(
+        f"no pretrained checkpoint named {name!r}; {hint}available: {listing} "
+        "(see jose_gym.pretrained.available())"
+    )

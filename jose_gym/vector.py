@@ -1,0 +1,287 @@
+"""A batched JoSE latent action over a vector of envs: one precoder pass for all sub-envs.
+
+:class:`JoSEActionWrapper` inside each sub-env of a vector env works (sync, async, SB3), but
+every sub-env then evaluates its own precoder and keeps its own model. The vector path here
+wraps a vector env of *raw* envs instead: one shared dynamics model, one
+:class:`~jose_gym.dynamics.snapshot.PrecoderSnapshot` pass over the states of all sub-envs per
+step, one replay memory fed by all of them. The sub-envs report their physics state and next
+controlled velocities through ``info`` (:class:`PhysicsStateInfo`), so the path works for
+Gymnasium's ``SyncVectorEnv`` and ``AsyncVectorEnv`` alike.
+
+Example:
+    >>> envs = make_jose_vector_env("JoSE-MuscleFinger-Muscles-v0", 3, rank=2,
+    ...                             hidden_sizes=(32, 32), seed=0)
+    >>> envs.action_space.shape
+    (3, 2)
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+    >>> info["jose"]["muscle_action"].shape
+    (3, 7)
+    >>> envs.close()
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+
+from jose_gym.dynamics import ControlAffineDynamics
+from jose_gym.latent_action import LatentActionMap, PrecoderGuard
+from jose_gym.mujoco_access import BodyLayout, activation_slots, find_mujoco
+from jose_gym.online import OnlineDynamics
+from jose_gym.wrapper import ThompsonMode, build_dynamics_model, save_online_dynamics
+
+__all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
+
+STATE_KEY = "jose_state"
+TARGET_KEY = "jose_target"
+
+
+class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Report the JoSE physics state (and, after a step, the controlled velocities) in ``info``.
+
+    ``info["jose_state"]`` is ``concat(qpos, qvel, act)`` after ``reset``/``step`` and
+    ``info["jose_target"]`` the ``qvel`` of the layout's DoFs after ``step`` (zeros after a
+    reset), both float32. The layout is the attribute :attr:`jose_layout`.
+
+    Args:
+        env: A MuJoCo-based env.
+        actuators: ``"muscles"`` or ``"all"`` (see :class:`~jose_gym.mujoco_access.BodyLayout`).
+        dofs: Controlled DoFs; default: all the actuators move.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        actuators: Literal["muscles", "all"] = "muscles",
+        dofs: Sequence[int | str] | None = None,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, actuators=actuators, dofs=None if dofs is None else list(dofs)
+        )
+        gym.Wrapper.__init__(self, env)
+        self.jose_layout = BodyLayout.from_env(env, actuators=actuators, dofs=dofs)
+        self._dofs = np.asarray(self.jose_layout.dof_ids)
+
+    def _state(self) -> np.ndarray:
+        model, data = find_mujoco(self.env)
+        slots = activation_slots(model, np.asarray(self.jose_layout.actuator_ids))
+        return np.concatenate([data.qpos, data.qvel, data.act[slots]]).astype(np.float32)
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        info = {**info, STATE_KEY: self._state(), TARGET_KEY: np.zeros(self._dofs.size, np.float32)}
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        _, data = find_mujoco(self.env)
+        info = {
+            **info,
+            STATE_KEY: self._state(),
+            TARGET_KEY: data.qvel[self._dofs].astype(np.float32),
+        }
+        return obs, reward, terminated, truncated, info
+
+
+class JoSEVectorActionWrapper(VectorWrapper):
+    """The latent JoSE action over a vector env whose sub-envs carry :class:`PhysicsStateInfo`.
+
+    Same arguments and behaviour as :class:`jose_gym.JoSEActionWrapper` (``rank``,
+    ``dynamics``, ``learn``, ``thompson``, ``latent_scale`` and the online-learning cadence,
+    counted in env steps of all sub-envs together), with one model shared by every sub-env.
+    Transitions across an autoreset are not recorded (the vector env ignores the action of
+    that step). ``info["jose"]`` holds the batched ``muscle_action`` and the counters.
+
+    Args:
+        env: A vector env (``"next_step"`` autoreset) of raw envs wrapped in
+            :class:`PhysicsStateInfo`; see :func:`make_jose_vector_env`.
+        rank, dynamics, learn, thompson, latent_scale, hidden_sizes, dropout, buffer_size,
+        learning_starts, train_every, gradient_steps, batch_size, lr, seed: As for
+            :class:`jose_gym.JoSEActionWrapper`.
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        rank: int | None = 15,
+        dynamics: str | os.PathLike[str] | ControlAffineDynamics | None = None,
+        learn: bool = True,
+        *,
+        thompson: ThompsonMode = "step",
+        latent_scale: float | None = None,
+        hidden_sizes: Sequence[int] = (400, 300),
+        dropout: Sequence[float] = (0.5, 0.5),
+        buffer_size: int = 100_000,
+        learning_starts: int = 1_000,
+        train_every: int = 500,
+        gradient_steps: int = 10,
+        batch_size: int = 256,
+        lr: float = 1e-3,
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(env)
+        if env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) != AutoresetMode.NEXT_STEP:
+            raise ValueError("JoSEVectorActionWrapper needs a vector env with next-step autoreset")
+        if thompson not in ("step", "episode", "off"):
+            raise ValueError(f"thompson must be 'step', 'episode' or 'off', got {thompson!r}")
+        layouts = env.get_attr("jose_layout")
+        if any(layout != layouts[0] for layout in layouts):
+            raise ValueError("all sub-envs must share one body layout (the same env)")
+        self.layout: BodyLayout = layouts[0]
+        self.dynamics = build_dynamics_model(
+            dynamics,
+            self.layout,
+            rank=rank,
+            hidden_sizes=hidden_sizes,
+            dropout=dropout,
+            seed=seed,
+        )
+        self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
+        self.thompson = thompson
+        self.online = OnlineDynamics(
+            self.dynamics,
+            learn=learn,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            train_every=train_every,
+            gradient_steps=gradient_steps,
+            batch_size=batch_size,
+            lr=lr,
+            seed=seed,
+        )
+        inner = env.single_action_space
+        self.action_map = LatentActionMap(
+            inner.low,
+            inner.high,
+            actuator_ids=self.layout.actuator_ids,
+            latent_dim=self.latent_dim,
+            latent_scale=latent_scale,
+            dtype=inner.dtype,
+        )
+        self.guard = PrecoderGuard(
+            self.num_envs,
+            action_dim=self.layout.action_dim,
+            latent_dim=self.latent_dim,
+            seed=seed,
+        )
+        self.single_action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32)
+        self.action_space = spaces.Box(
+            -1.0, 1.0, (self.num_envs, self.latent_dim), np.float32, seed=seed
+        )
+        self._rng = np.random.default_rng(seed)
+        self._states = np.zeros((self.num_envs, self.layout.state_dim), np.float32)
+        self._just_reset = np.ones(self.num_envs, bool)
+        self._autoreset_next = np.zeros(self.num_envs, bool)  # sub-envs whose next step resets
+        self._masks: list[np.ndarray | None] | None = None
+
+    def _draw_masks(self, fresh: np.ndarray) -> list[np.ndarray | None] | None:
+        if self.thompson == "off":
+            return None
+        new = self.online.snapshot.sample_masks(self.num_envs, self._rng)
+        if self.thompson == "step" or self._masks is None:
+            self._masks = new
+        else:  # "episode": resample only the sub-envs that start a new episode
+            for old, drawn in zip(self._masks, new, strict=True):
+                if old is not None:
+                    old[fresh] = drawn[fresh]
+        return self._masks
+
+    def _latents(self, actions: Any) -> np.ndarray:
+        z = np.asarray(actions)
+        if not np.issubdtype(z.dtype, np.floating) or z.shape != self.action_space.shape:
+            raise ValueError(
+                f"latent actions must be a float array of shape {self.action_space.shape}, "
+                f"got {z.dtype} {z.shape}"
+            )
+        if not np.isfinite(z).all():
+            raise ValueError("the latent actions have NaN or inf entries")
+        return z.astype(np.float32)
+
+    def precoder(self) -> np.ndarray:
+        """Current precoders of all sub-envs, ``(num_envs, n_actuators, k)``, without dropout."""
+        return self.online.snapshot(self._states)
+
+    def save_dynamics(self, path: str | os.PathLike[str]) -> None:
+        """Write the shared dynamics model to ``path`` (atomically)."""
+        save_online_dynamics(path, self.online, self.layout, getattr(self.env.spec, "id", None))
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            first = seed if isinstance(seed, int) else seed[0]
+            self._rng = np.random.default_rng(first)
+            self.online.seed(first)
+            self.action_space.seed(first)
+        self._states = np.asarray(info[STATE_KEY], np.float32)
+        self._just_reset[:] = True
+        self._autoreset_next[:] = False
+        self._masks = None
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        z = self._latents(actions)
+        theta = self.guard(self.online.snapshot(self._states, self._draw_masks(self._just_reset)))
+        inner, unit = self.action_map.to_inner(z, theta)
+        obs, reward, terminated, truncated, info = self.env.step(inner)
+        states = np.asarray(info[STATE_KEY], np.float32)
+        targets = np.asarray(info[TARGET_KEY], np.float32)
+        autoreset = self._autoreset_next  # these sub-envs ignored the action and reset
+        for i in np.flatnonzero(~autoreset):
+            self.online.record(self._states[i], unit[i], targets[i])
+        self._just_reset = autoreset
+        self._autoreset_next = np.logical_or(terminated, truncated)
+        self._states = states
+        info = dict(info)
+        info["jose"] = {
+            "muscle_action": inner,
+            "fallbacks": self.guard.fallbacks,
+            **{k: v for k, v in self.online.diagnostics().items() if k != "transitions"},
+        }
+        return obs, reward, terminated, truncated, info
+
+
+def make_jose_vector_env(
+    env_id: str,
+    num_envs: int,
+    *,
+    vectorization_mode: Literal["sync", "async"] = "sync",
+    vector_kwargs: dict[str, Any] | None = None,
+    actuators: Literal["muscles", "all"] = "muscles",
+    dofs: Sequence[int | str] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    **wrapper_kwargs: Any,
+) -> JoSEVectorActionWrapper:
+    """A vector of ``num_envs`` raw envs ``env_id`` behind one batched JoSE latent action.
+
+    Args:
+        env_id: A raw (muscle-action) id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``; a latent id
+            ``JoSE-<task>-v0`` is mapped to its raw id.
+        num_envs: Number of sub-envs.
+        vectorization_mode: ``"sync"`` or ``"async"``.
+        vector_kwargs: Passed to the vector env (e.g. ``{"context": "spawn"}``).
+        actuators: As for :class:`PhysicsStateInfo`.
+        dofs: As for :class:`PhysicsStateInfo`.
+        env_kwargs: Keyword arguments of the raw env.
+        **wrapper_kwargs: Keyword arguments of :class:`JoSEVectorActionWrapper`.
+    """
+    spec = gym.spec(env_id)
+    if spec.entry_point == "jose_gym.envs.latent:make_latent_env":
+        env_id = spec.kwargs["raw_id"]
+    envs = gym.make_vec(
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode=vectorization_mode,
+        vector_kwargs=vector_kwargs,
+        wrappers=[lambda env: PhysicsStateInfo(env, actuators=actuators, dofs=dofs)],
+        **(env_kwargs or {}),
+    )
+    return JoSEVectorActionWrapper(envs, **wrapper_kwargs)
