@@ -4,7 +4,7 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-DEMO_TASK ?= myoHandPenTwirlRandom-v0
+DEMO_TASK ?= JoSE-PenTwirl-Muscles-v0
 
 .PHONY: setup demo test lint lock clean
 

@@ -152,16 +152,23 @@ def _table(visited: Visited, models: dict[str, ControlAffineDynamics], k: int, s
     rows[f"random {k}-subspace"] = {
         name: _stats(normalized_chordal_distance(random, ref)) for name, ref in refs.items()
     }
-    rows["another state's subspace"] = {}
-    rows["best static (Fréchet mean)"] = {}
+    other, static, held_out = (
+        "another state's subspace",
+        "static: Fréchet mean",
+        "static: leave-one-out",
+    )
+    rows[other], rows[static], rows[held_out] = {}, {}, {}
     for name, ref in refs.items():
         i, j = torch.triu_indices(n, n, offset=1)
-        rows["another state's subspace"][name] = _stats(normalized_chordal_distance(ref[i], ref[j]))
+        rows[other][name] = _stats(normalized_chordal_distance(ref[i], ref[j]))
         mean = frechet_mean(ref).expand_as(ref)
-        rows["best static (Fréchet mean)"][name] = _stats(normalized_chordal_distance(mean, ref))
-    print(f"  {'subspace vs top-' + str(k) + ' row space':<36s}{'FD':>16s}{'LS':>16s}")
+        rows[static][name] = _stats(normalized_chordal_distance(mean, ref))
+        keep = ~torch.eye(n, dtype=torch.bool)
+        loo = torch.stack([frechet_mean(ref[keep[s]]) for s in range(n)])
+        rows[held_out][name] = _stats(normalized_chordal_distance(loo, ref))
+    print(f"  {'subspace vs top-' + str(k) + ' row space':<44s}{'FD':>16s}{'LS':>16s}")
     for label, cols in rows.items():
-        print(f"  {label:<36s}{cols['FD']:>16s}{cols['LS']:>16s}")
+        print(f"  {label:<44s}{cols['FD']:>16s}{cols['LS']:>16s}")
 
 
 def _spectra(visited: Visited, models: dict[str, ControlAffineDynamics]) -> None:
@@ -177,9 +184,9 @@ def _spectra(visited: Visited, models: dict[str, ControlAffineDynamics]) -> None
                 list(model(states.to(model.dtype), stochastic=False).input_matrix.double().numpy())
             )
     size = len(lines["FD"])
-    print("  mean s_i/s_1, i = " + " ".join(f"{i:>5d}" for i in range(1, size + 1)))
+    print(f"  {'mean s_i/s_1, i =':<30s} " + " ".join(f"{i:>5d}" for i in range(1, size + 1)))
     for label, values in lines.items():
-        print(f"  {label:<18s} " + " ".join(f"{v:5.3f}" for v in values))
+        print(f"  {label:<30s} " + " ".join(f"{v:5.3f}" for v in values))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,137 @@
+"""Tests of jose_gym.pretrained and of the shipped PenTwirl checkpoint.
+
+The checkpoint is checked against the simulator itself: at a few states a pink-noise rollout
+visits (seeded apart from the checkpoint's play data), its deterministic manifold must lie
+much closer to the top-15 row space of the finite-difference input matrix than a random
+15-subspace does (benchmarks/manifold_vs_finite_difference.py measures this on 40 states).
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import jose_gym  # noqa: F401  (registers the JoSE ids)
+from jose_gym.dynamics import load_dynamics
+from jose_gym.finite_difference import finite_difference_input_matrix, top_row_space
+from jose_gym.grassmann import normalized_chordal_distance, orthonormal_basis
+from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
+from jose_gym.play import PINK_STD, colored_noise
+from jose_gym.pretrained import available, pretrained_path
+
+PEN = "JoSE-PenTwirl-Muscles-v0"
+NAME = "pentwirl_rank15"
+# Measured on 40 held-out states (benchmarks/RESULTS_fd.md): checkpoint 0.50, random 0.78.
+# Five states give a standard error of about 0.02; the bar leaves a wide margin.
+MANIFOLD_BAR = 0.62
+
+
+@pytest.fixture(scope="module")
+def pen_layout():
+    env = gym.make(PEN)
+    layout = BodyLayout.from_env(env)
+    env.close()
+    return layout
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_dynamics(pretrained_path(NAME))
+
+
+def test_available_lists_the_shipped_checkpoint():
+    names = available()
+    assert NAME in names and list(names) == sorted(names)
+    path = pretrained_path(NAME)
+    assert path.is_file() and path.suffix == ".pt" and path.is_absolute()
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("pentwirl", "did you mean 'pentwirl_rank15'"),
+        ("pentwirl_rank15.pt", "did you mean 'pentwirl_rank15'"),
+        ("zzz", "available: "),
+        ("", "no pretrained checkpoint named ''"),
+    ],
+)
+def test_unknown_names_are_value_errors_that_list_the_names(name, message):
+    with pytest.raises(ValueError, match="no pretrained checkpoint named") as error:
+        pretrained_path(name)
+    assert message in str(error.value) and NAME in str(error.value)
+
+
+def test_non_string_name_is_a_type_error():
+    with pytest.raises(TypeError, match="name must be a str"):
+        pretrained_path(15)
+
+
+def test_checkpoint_fits_the_task_layout_and_records_its_provenance(model, pen_layout):
+    loaded = load_dynamics(
+        pretrained_path(NAME),
+        state_dim=pen_layout.state_dim,
+        target_dim=pen_layout.target_dim,
+        action_dim=pen_layout.action_dim,
+    )
+    assert loaded.rank == 15 and loaded.hidden_sizes == (400, 300)
+    assert loaded.dropout == (0.5, 0.5)
+    meta = model.checkpoint_metadata
+    assert meta["task"] == PEN
+    assert meta["command"].startswith(f"jose pretrain {PEN} ")
+    assert meta["dof_ids"] == list(pen_layout.dof_ids)
+    assert meta["actuator_ids"] == list(pen_layout.actuator_ids)
+    assert math.isfinite(meta["held_out_nll"]) and math.isfinite(meta["baseline_nll"])
+    assert meta["held_out_nll"] < meta["baseline_nll"] - 20.0  # far better than the baseline
+
+
+def _visited(layout, n_states, seed):
+    """(states, FD top-15 row spaces) along a pink-noise rollout, one state every 10 steps."""
+    env = gym.make(PEN)
+    env.reset(seed=seed)
+    model, data = find_mujoco(env)
+    rng = np.random.default_rng(seed)
+    noise = np.clip(PINK_STD * colored_noise(50, 39, rng), -1.0, 1.0)
+    states, spans = [], []
+    for t in range(1, 10 * n_states + 1):
+        if t % 10 == 0:
+            base = np.clip(noise[t - 1], -0.99, 0.99)
+            matrix = finite_difference_input_matrix(env, layout, base_action=base)
+            states.append(physics_state(model, data, layout.actuator_ids))
+            spans.append(top_row_space(matrix, 15))
+        env.step(noise[t - 1].astype(np.float32))
+    env.close()
+    return torch.as_tensor(np.stack(states)), torch.as_tensor(np.stack(spans))
+
+
+@torch.no_grad()
+def test_manifold_is_close_to_the_finite_difference_row_space(model, pen_layout):
+    states, fd = _visited(pen_layout, 5, seed=4242)
+    manifold = model.precoder(states.to(model.dtype)).double()
+    learned = normalized_chordal_distance(manifold, fd)
+    generator = torch.Generator().manual_seed(0)
+    random = orthonormal_basis(torch.randn(5, 39, 15, generator=generator, dtype=torch.float64))
+    chance = normalized_chordal_distance(random, fd)
+    assert float(chance.mean()) > 0.74  # the sqrt(1 - 15/39) = 0.78 of a random subspace
+    assert float(learned.mean()) < MANIFOLD_BAR, learned
+    assert float(learned.max()) < float(chance.min())
+
+
+def test_pretrain_accepts_jose_ids_and_maps_latent_ids_to_raw(tmp_path, capsys):
+    """The shipped file was made by `jose pretrain JoSE-...-Muscles-v0`; a latent id works too."""
+    from jose_gym.cli import main
+
+    out = tmp_path / "latent.pt"
+    tiny = ["--play-steps", "200", "--train-steps", "5", "--hidden", "16", "--no-progress"]
+    assert main(["pretrain", "JoSE-PenTwirl-v0", *tiny, "--out", str(out)]) == 0
+    assert "latent JoSE id: playing on its raw muscle env JoSE-PenTwirl-Muscles-v0" in (
+        capsys.readouterr().out
+    )
+    meta = load_dynamics(out, state_dim=97, target_dim=23, action_dim=39).checkpoint_metadata
+    assert meta["task"] == PEN and meta["requested_task"] == "JoSE-PenTwirl-v0"
+    assert meta["lr_schedule"] == "constant" and meta["train_seconds"] > 0
+    assert main(["pretrain", "JoSE-PenTwril-v0", *tiny]) == 2
+    assert "did you mean: JoSE-PenTwirl-v0" in capsys.readouterr().err
