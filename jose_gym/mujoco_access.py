@@ -7,9 +7,9 @@ JoSE models the next velocities of the joints the muscles move, given the physic
 move from MuJoCo's actuator moment matrix and bundles the sizes in a :class:`BodyLayout`.
 
 Example:
-    >>> import gymnasium as gym, myosuite  # doctest: +SKIP
-    >>> layout = BodyLayout.from_env(gym.make("myoHandPenTwirlRandom-v0"))  # doctest: +SKIP
-    >>> layout.action_dim, layout.target_dim  # doctest: +SKIP
+    >>> import gymnasium as gym, jose_gym
+    >>> layout = BodyLayout.from_env(gym.make("JoSE-PenTwirl-Muscles-v0"))
+    >>> layout.action_dim, layout.target_dim
     (39, 23)
 """
 
@@ -381,8 +381,8 @@ class BodyLayout:
         action_dim: ``len(actuator_ids)``.
 
     Example:
-        >>> import gymnasium as gym, myosuite  # doctest: +SKIP
-        >>> BodyLayout.from_env(gym.make("myoHandPenTwirlRandom-v0")).state_dim  # doctest: +SKIP
+        >>> import gymnasium as gym, jose_gym
+        >>> BodyLayout.from_env(gym.make("JoSE-PenTwirl-Muscles-v0")).state_dim
         97
     """
 

@@ -7,9 +7,9 @@ read from ``MjData`` after
 ``env.step``. These are what the control-affine dynamics model is fitted to.
 
 Example:
-    >>> import gymnasium as gym, myosuite  # doctest: +SKIP
-    >>> play = collect_play_data(gym.make("myoHandPenTwirlRandom-v0"), 500)  # doctest: +SKIP
-    >>> play.states.shape, play.actions.shape, play.targets.shape  # doctest: +SKIP
+    >>> import gymnasium as gym, jose_gym
+    >>> play = collect_play_data(gym.make("JoSE-PenTwirl-Muscles-v0"), 500)
+    >>> play.states.shape, play.actions.shape, play.targets.shape
     ((500, 97), (500, 39), (500, 23))
 """
 

@@ -18,9 +18,10 @@ from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
 from jose_gym.envs import myohand, registration
-from jose_gym.envs.registration import raw_env_id, register_jose_envs
+from jose_gym.envs.registration import MYOHAND_TASKS, raw_env_id, register_jose_envs
 
-RAW_IDS = register_jose_envs()
+ALL_IDS = register_jose_envs()
+RAW_IDS = tuple(raw_env_id(task.name) for task in MYOHAND_TASKS)
 
 # id -> (episode length of REFERENCE §3, observation size of the docstring)
 EXPECTED = {
@@ -138,10 +139,10 @@ def _weighted(terms: dict, weights: dict) -> float:
 
 
 def test_registers_exactly_the_papers_ids_idempotently():
-    assert set(RAW_IDS) == set(EXPECTED)
+    assert set(RAW_IDS) == set(EXPECTED) and set(RAW_IDS) <= set(ALL_IDS)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert register_jose_envs() == RAW_IDS
+        assert register_jose_envs() == ALL_IDS
     assert raw_env_id("KeyTurn") == "JoSE-KeyTurn-Muscles-v0"
     with pytest.raises(ValueError, match="Keyturn"):
         raw_env_id("Keyturn")
