@@ -32,10 +32,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.latent_action import LatentActionMap, PrecoderGuard
+from jose_gym.manifold import LatentManifold, ThompsonMode
 from jose_gym.mujoco_access import BodyLayout, activation_slots, find_mujoco
-from jose_gym.online import OnlineDynamics
-from jose_gym.wrapper import ThompsonMode, build_dynamics_model, save_online_dynamics
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
 
@@ -129,25 +127,21 @@ class JoSEVectorActionWrapper(VectorWrapper):
         super().__init__(env)
         if env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) != AutoresetMode.NEXT_STEP:
             raise ValueError("JoSEVectorActionWrapper needs a vector env with next-step autoreset")
-        if thompson not in ("step", "episode", "off"):
-            raise ValueError(f"thompson must be 'step', 'episode' or 'off', got {thompson!r}")
         layouts = env.get_attr("jose_layout")
         if any(layout != layouts[0] for layout in layouts):
             raise ValueError("all sub-envs must share one body layout (the same env)")
         self.layout: BodyLayout = layouts[0]
-        self.dynamics = build_dynamics_model(
-            dynamics,
+        self.manifold = LatentManifold(
             self.layout,
+            env.single_action_space,
+            self.num_envs,
             rank=rank,
+            dynamics=dynamics,
+            learn=learn,
+            thompson=thompson,
+            latent_scale=latent_scale,
             hidden_sizes=hidden_sizes,
             dropout=dropout,
-            seed=seed,
-        )
-        self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
-        self.thompson = thompson
-        self.online = OnlineDynamics(
-            self.dynamics,
-            learn=learn,
             buffer_size=buffer_size,
             learning_starts=learning_starts,
             train_every=train_every,
@@ -156,61 +150,26 @@ class JoSEVectorActionWrapper(VectorWrapper):
             lr=lr,
             seed=seed,
         )
-        inner = env.single_action_space
-        self.action_map = LatentActionMap(
-            inner.low,
-            inner.high,
-            actuator_ids=self.layout.actuator_ids,
-            latent_dim=self.latent_dim,
-            latent_scale=latent_scale,
-            dtype=inner.dtype,
-        )
-        self.guard = PrecoderGuard(
-            self.num_envs,
-            action_dim=self.layout.action_dim,
-            latent_dim=self.latent_dim,
-            seed=seed,
-        )
+        self.latent_dim = self.manifold.latent_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32)
         self.action_space = spaces.Box(
             -1.0, 1.0, (self.num_envs, self.latent_dim), np.float32, seed=seed
         )
-        self._rng = np.random.default_rng(seed)
         self._states = np.zeros((self.num_envs, self.layout.state_dim), np.float32)
-        self._just_reset = np.ones(self.num_envs, bool)
         self._autoreset_next = np.zeros(self.num_envs, bool)  # sub-envs whose next step resets
-        self._masks: list[np.ndarray | None] | None = None
 
-    def _draw_masks(self, fresh: np.ndarray) -> list[np.ndarray | None] | None:
-        if self.thompson == "off":
-            return None
-        new = self.online.snapshot.sample_masks(self.num_envs, self._rng)
-        if self.thompson == "step" or self._masks is None:
-            self._masks = new
-        else:  # "episode": resample only the sub-envs that start a new episode
-            for old, drawn in zip(self._masks, new, strict=True):
-                if old is not None:
-                    old[fresh] = drawn[fresh]
-        return self._masks
-
-    def _latents(self, actions: Any) -> np.ndarray:
-        z = np.asarray(actions)
-        if not np.issubdtype(z.dtype, np.floating) or z.shape != self.action_space.shape:
-            raise ValueError(
-                f"latent actions must be a float array of shape {self.action_space.shape}, "
-                f"got {z.dtype} {z.shape}"
-            )
-        if not np.isfinite(z).all():
-            raise ValueError("the latent actions have NaN or inf entries")
-        return z.astype(np.float32)
+    @property
+    def dynamics(self) -> ControlAffineDynamics:
+        """The dynamics model shared by all sub-envs."""
+        return self.manifold.dynamics
 
     def precoder(self) -> np.ndarray:
         """Current precoders of all sub-envs, ``(num_envs, n_actuators, k)``, without dropout."""
-        return self.online.snapshot(self._states)
+        return self.manifold.precoders(self._states, sample=False)
 
     def save_dynamics(self, path: str | os.PathLike[str]) -> None:
         """Write the shared dynamics model to ``path`` (atomically)."""
-        save_online_dynamics(path, self.online, self.layout, getattr(self.env.spec, "id", None))
+        self.manifold.save(path, getattr(self.env.spec, "id", None))
 
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
@@ -218,34 +177,28 @@ class JoSEVectorActionWrapper(VectorWrapper):
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             first = seed if isinstance(seed, int) else seed[0]
-            self._rng = np.random.default_rng(first)
-            self.online.seed(first)
+            self.manifold.seed(first)
             self.action_space.seed(first)
         self._states = np.asarray(info[STATE_KEY], np.float32)
-        self._just_reset[:] = True
         self._autoreset_next[:] = False
-        self._masks = None
+        self.manifold.new_episode()
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
-        z = self._latents(actions)
-        theta = self.guard(self.online.snapshot(self._states, self._draw_masks(self._just_reset)))
-        inner, unit = self.action_map.to_inner(z, theta)
+        z = self.manifold.check_latents(actions, self.action_space.shape)
+        inner, unit = self.manifold.act(z, self._states)
         obs, reward, terminated, truncated, info = self.env.step(inner)
         states = np.asarray(info[STATE_KEY], np.float32)
         targets = np.asarray(info[TARGET_KEY], np.float32)
         autoreset = self._autoreset_next  # these sub-envs ignored the action and reset
         for i in np.flatnonzero(~autoreset):
-            self.online.record(self._states[i], unit[i], targets[i])
-        self._just_reset = autoreset
+            self.manifold.online.record(self._states[i], unit[i], targets[i])
+        if autoreset.any():
+            self.manifold.new_episode(autoreset)
         self._autoreset_next = np.logical_or(terminated, truncated)
         self._states = states
         info = dict(info)
-        info["jose"] = {
-            "muscle_action": inner,
-            "fallbacks": self.guard.fallbacks,
-            **{k: v for k, v in self.online.diagnostics().items() if k != "transitions"},
-        }
+        info["jose"] = self.manifold.step_info(inner)
         return obs, reward, terminated, truncated, info
 
 

@@ -24,10 +24,12 @@ def test_batched_precoders_and_actions_match_the_single_env_maps():
     for _ in range(10):
         states = envs._states.copy()
         batched = envs.precoder()
-        singles = np.stack([envs.online.snapshot(s[None])[0] for s in states])
+        singles = np.stack([envs.manifold.online.snapshot(s[None])[0] for s in states])
         np.testing.assert_allclose(batched, singles, atol=1e-6)
         z = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
-        expected = np.stack([envs.action_map.to_inner(z[i], singles[i])[0] for i in range(3)])
+        expected = np.stack(
+            [envs.manifold.action_map.to_inner(z[i], singles[i])[0] for i in range(3)]
+        )
         _, _, _, _, info = envs.step(z)
         np.testing.assert_allclose(info["jose"]["muscle_action"], expected, atol=1e-6)
         for i, env in enumerate(sub_envs(envs)):  # the commands reached the simulations
@@ -69,7 +71,7 @@ def test_online_learning_records_every_sub_env_but_not_autoresets():
     steps = 130  # the finger truncates at 100 steps: one autoreset step per sub-env
     for _ in range(steps):
         _, _, _, _, info = envs.step(envs.action_space.sample())
-    assert envs.online.diagnostics()["transitions"] == 2 * steps - 2
+    assert envs.manifold.online.diagnostics()["transitions"] == 2 * steps - 2
     assert info["jose"]["updates"] > 0 and np.isfinite(info["jose"]["model_loss"])
     envs.close()
 

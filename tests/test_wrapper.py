@@ -79,7 +79,7 @@ def test_thompson_modes(mode, varies):
     first, second = env.action(z), env.action(z)  # same state, two precoder draws
     assert (not np.allclose(first, second)) == varies
     if mode == "off":
-        np.testing.assert_allclose(first, env.action_map.to_inner(z, env.precoder())[0])
+        np.testing.assert_allclose(first, env.manifold.action_map.to_inner(z, env.precoder())[0])
 
 
 def test_online_learning_trains_at_its_cadence_and_frozen_does_not():
@@ -109,7 +109,7 @@ def test_save_and_load_round_trip(tmp_path):
     loaded.reset(seed=5)
     env.reset(seed=5)
     np.testing.assert_allclose(loaded.precoder(), env.precoder(), atol=1e-6)
-    assert loaded.dynamics.checkpoint_metadata["updates"] == env.online.updates
+    assert loaded.dynamics.checkpoint_metadata["updates"] == env.manifold.online.updates
 
 
 def test_rebuild_from_spec_and_pickle(tmp_path):
@@ -164,16 +164,18 @@ def test_nan_model_falls_back_and_counts(monkeypatch):
     env = make(thompson="off")
     env.reset(seed=0)
     env.step(np.zeros(2, np.float32))  # a healthy precoder first
-    healthy = env.guard._last[0].copy()  # the last healthy precoder, the fallback from now on
+    healthy = env.manifold.guard._last[
+        0
+    ].copy()  # the last healthy precoder, the fallback from now on
     with torch.no_grad():
         env.dynamics.head.weight.fill_(float("nan"))
-    env.online.snapshot = type(env.online.snapshot).from_model(env.dynamics)
+    env.manifold.online.snapshot = type(env.manifold.online.snapshot).from_model(env.dynamics)
     z = np.array([0.3, -0.2], np.float32)
     _, _, _, _, info = env.step(z)
     assert info["jose"]["fallbacks"] == 1
     assert np.isfinite(info["jose"]["muscle_action"]).all()
     np.testing.assert_allclose(
-        info["jose"]["muscle_action"], env.action_map.to_inner(z, healthy)[0]
+        info["jose"]["muscle_action"], env.manifold.action_map.to_inner(z, healthy)[0]
     )
     env.step(z)
     assert env.diagnostics()["fallbacks"] == 2
