@@ -66,24 +66,33 @@ class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         self.jose_layout = BodyLayout.from_env(env, actuators=actuators, dofs=dofs)
         self._dofs = np.asarray(self.jose_layout.dof_ids)
+        self._attach()
+
+    def _attach(self) -> None:
+        # An env may rebuild its simulation at reset: look the objects up once per episode.
+        self._model, self._data = find_mujoco(self.env)
+        self._slots = activation_slots(self._model, np.asarray(self.jose_layout.actuator_ids))
 
     def _state(self) -> np.ndarray:
-        model, data = find_mujoco(self.env)
-        slots = activation_slots(model, np.asarray(self.jose_layout.actuator_ids))
-        return np.concatenate([data.qpos, data.qvel, data.act[slots]]).astype(np.float32)
+        data = self._data
+        return np.concatenate([data.qpos, data.qvel, data.act[self._slots]]).astype(np.float32)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        info = {**info, STATE_KEY: self._state(), TARGET_KEY: np.zeros(self._dofs.size, np.float32)}
+        self._attach()
+        info = {
+            **info,
+            STATE_KEY: self._state(),
+            TARGET_KEY: np.zeros(self._dofs.size, np.float32),
+        }
         return obs, info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        _, data = find_mujoco(self.env)
         info = {
             **info,
             STATE_KEY: self._state(),
-            TARGET_KEY: data.qvel[self._dofs].astype(np.float32),
+            TARGET_KEY: self._data.qvel[self._dofs].astype(np.float32),
         }
         return obs, reward, terminated, truncated, info
 
