@@ -21,7 +21,8 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """Expose a latent action ``z`` in ``[-1, 1]^k`` on the JoSE manifold of a muscle-driven env.
 
     At the current physics state ``s`` the wrapper evaluates the empowerment-optimal precoder
-    ``theta(s)`` (``m x k``, the normalised rows of ``R(s)`` of the low-rank dynamics model) and
+    ``theta(s)`` (``m x k``: the normalised rows of ``R(s)`` of the low-rank dynamics model, or
+    of ``Q^-1/2 G`` for the full-rank one) and
     sends the inner env ``tanh(latent_scale * theta(s) z)``, rescaled from ``[-1, 1]`` to the
     inner action bounds of the muscle actuators (see :mod:`jose_gym.latent_action`), in the
     inner action dtype. Any RL library can then learn on the manifold.

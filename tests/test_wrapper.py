@@ -160,6 +160,21 @@ def test_env_without_muscles_needs_opt_in():
     assert env.env.action_space.contains(info["jose"]["muscle_action"])
 
 
+def test_motor_driven_adroit_hand_with_all_actuators():
+    import gymnasium_robotics  # the `robotics` extra; in requirements/lock.txt
+
+    gym.register_envs(gymnasium_robotics)
+    raw = gym.make("AdroitHandPen-v1")
+    with pytest.raises(ValueError, match='actuators="all"'):
+        JoSEActionWrapper(raw, rank=10, **SMALL)
+    env = JoSEActionWrapper(raw, rank=10, actuators="all", seed=0, **SMALL)
+    assert env.layout.action_dim == 24 and env.action_space.shape == (10,)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(env.action_space.sample())
+        assert raw.action_space.contains(info["jose"]["muscle_action"])
+
+
 def test_nan_model_falls_back_and_counts(monkeypatch):
     env = make(thompson="off")
     env.reset(seed=0)
