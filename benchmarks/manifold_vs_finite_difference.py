@@ -38,7 +38,11 @@ import torch
 
 import jose_gym  # registers the JoSE ids
 from jose_gym.dynamics import ControlAffineDynamics, load_dynamics
-from jose_gym.finite_difference import finite_difference_input_matrix, next_qvel, top_row_space
+from jose_gym.finite_difference import (
+    finite_difference_input_matrix,
+    least_squares_input_matrix,
+    top_row_space,
+)
 from jose_gym.grassmann import frechet_mean, normalized_chordal_distance, orthonormal_basis
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.play import PINK_STD, colored_noise
@@ -52,6 +56,8 @@ class Visited:
     states: list[np.ndarray] = field(default_factory=list)
     fd: list[np.ndarray] = field(default_factory=list)  # [n, m] at the issued command
     ls: list[np.ndarray] = field(default_factory=list)  # [n, m] least-squares fit
+    fd_again: list[np.ndarray] = field(default_factory=list)  # at another command, same state
+    ls_again: list[np.ndarray] = field(default_factory=list)  # an independent refit
 
 
 def _play_like_units(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
@@ -59,19 +65,24 @@ def _play_like_units(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
     return np.clip(PINK_STD * rng.standard_normal((n, m)), -1.0, 1.0)
 
 
+def _fd(env, layout: BodyLayout, unit: np.ndarray, eps: float) -> np.ndarray:
+    base = np.zeros(env.unwrapped.action_space.shape)
+    base[list(layout.actuator_ids)] = np.clip(unit, -1.0 + eps, 1.0 - eps)
+    return finite_difference_input_matrix(env, layout, eps=eps, base_action=base)
+
+
+def _ls(env, layout: BodyLayout, n: int, rng: np.random.Generator) -> np.ndarray:
+    return least_squares_input_matrix(env, _play_like_units(rng, n, layout.action_dim), layout)
+
+
 def _measure(env, layout: BodyLayout, unit: np.ndarray, args, rng, into: Visited) -> None:
     model, data = find_mujoco(env)
-    actuators, dofs = list(layout.actuator_ids), list(layout.dof_ids)
-    base = np.zeros(env.unwrapped.action_space.shape)
-    base[actuators] = np.clip(unit, -1.0 + args.eps, 1.0 - args.eps)
-    into.states.append(physics_state(model, data, actuators))
-    into.fd.append(finite_difference_input_matrix(env, layout, eps=args.eps, base_action=base))
-    units = _play_like_units(rng, args.ls_samples, len(actuators))
-    actions = np.zeros((args.ls_samples, base.size))
-    actions[:, actuators] = units
-    targets = next_qvel(env, actions)[:, dofs]
-    design = np.column_stack([np.ones(args.ls_samples), units])
-    into.ls.append(np.linalg.lstsq(design, targets, rcond=None)[0][1:].T)
+    into.states.append(physics_state(model, data, layout.actuator_ids))
+    into.fd.append(_fd(env, layout, unit, args.eps))
+    other_command = _play_like_units(rng, 1, layout.action_dim)[0]
+    into.fd_again.append(_fd(env, layout, other_command, args.eps))
+    into.ls.append(_ls(env, layout, args.ls_samples, rng))
+    into.ls_again.append(_ls(env, layout, args.ls_samples, rng))
 
 
 def _raw_rollout_states(task: str, layout: BodyLayout, args) -> Visited:
@@ -109,8 +120,11 @@ def _latent_rollout_states(task: str, checkpoint: Path, args) -> Visited:
         for t in range(env.spec.max_episode_steps):
             z = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
             if t and t % args.stride == 0 and len(visited.states) < args.latent_states:
-                unit = wrapper.action_map.to_inner(z, wrapper.precoder())[1]  # what step sends
-                _measure(env, wrapper.layout, unit.astype(np.float64), args, rng, visited)
+                inner = np.asarray(wrapper.action(z), dtype=np.float64)  # what step sends
+                space = env.unwrapped.action_space
+                centre, half = (space.high + space.low) / 2.0, (space.high - space.low) / 2.0
+                unit = ((inner - centre) / half)[list(wrapper.layout.actuator_ids)]
+                _measure(env, wrapper.layout, unit, args, rng, visited)
             _, _, terminated, truncated, _ = env.step(z)
             if terminated or truncated:
                 break
@@ -140,26 +154,30 @@ def _table(visited: Visited, models: dict[str, ControlAffineDynamics], k: int, s
     m = visited.fd[0].shape[1]
     states = torch.as_tensor(np.stack(visited.states))
     refs = {"FD": _spans(visited.fd, k), "LS": _spans(visited.ls, k)}
+    again = {"FD": _spans(visited.fd_again, k), "LS": _spans(visited.ls_again, k)}
     n = states.shape[0]
     gen = torch.Generator().manual_seed(seed)
     random = orthonormal_basis(torch.randn(n, m, k, generator=gen, dtype=torch.float64))
     rows: dict[str, dict[str, str]] = {}
-    for label, model in models.items():
+    i, j = torch.triu_indices(n, n, offset=1)
+    for index, (label, model) in enumerate(models.items()):
         manifold = model.precoder(states.to(model.dtype)).double()
         rows[f"checkpoint {label}"] = {
             name: _stats(normalized_chordal_distance(manifold, ref)) for name, ref in refs.items()
         }
+        if index == 0:  # does the manifold's state dependence help? use it at the wrong state
+            rows["  same, manifold of another state"] = {
+                name: _stats(normalized_chordal_distance(manifold[i], ref[j]))
+                for name, ref in refs.items()
+            }
     rows[f"random {k}-subspace"] = {
         name: _stats(normalized_chordal_distance(random, ref)) for name, ref in refs.items()
     }
-    other, static, held_out = (
-        "another state's subspace",
-        "static: Fréchet mean",
-        "static: leave-one-out",
-    )
-    rows[other], rows[static], rows[held_out] = {}, {}, {}
+    floor, other = "same state: FD other command | LS refit", "another state's subspace"
+    static, held_out = "static: Fréchet mean", "static: leave-one-out"
+    rows[floor], rows[other], rows[static], rows[held_out] = {}, {}, {}, {}
     for name, ref in refs.items():
-        i, j = torch.triu_indices(n, n, offset=1)
+        rows[floor][name] = _stats(normalized_chordal_distance(again[name], ref))
         rows[other][name] = _stats(normalized_chordal_distance(ref[i], ref[j]))
         mean = frechet_mean(ref).expand_as(ref)
         rows[static][name] = _stats(normalized_chordal_distance(mean, ref))
@@ -184,9 +202,9 @@ def _spectra(visited: Visited, models: dict[str, ControlAffineDynamics]) -> None
                 list(model(states.to(model.dtype), stochastic=False).input_matrix.double().numpy())
             )
     size = len(lines["FD"])
-    print(f"  {'mean s_i/s_1, i =':<30s} " + " ".join(f"{i:>5d}" for i in range(1, size + 1)))
+    print(f"  {'mean s_i/s_1, i =':<38s} " + " ".join(f"{i:>5d}" for i in range(1, size + 1)))
     for label, values in lines.items():
-        print(f"  {label:<30s} " + " ".join(f"{v:5.3f}" for v in values))
+        print(f"  {label:<38s} " + " ".join(f"{v:5.3f}" for v in values))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -202,7 +220,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--latent-states", type=int, default=0, help="states of the latent env")
     parser.add_argument("--stride", type=int, default=12, help="steps between measured states")
     parser.add_argument("--eps", type=float, default=1e-3, help="finite-difference half-step")
-    parser.add_argument("--ls-samples", type=int, default=120, help="commands per LS fit")
+    parser.add_argument("--ls-samples", type=int, default=600, help="commands per LS fit")
     parser.add_argument("--rank", type=int, default=15, help="k of the compared subspaces")
     parser.add_argument("--seed", type=int, default=1000, help="rollout seed (play used 0)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -228,7 +246,7 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"\n{args.task}: {len(raw.states)} states from pink-noise rollouts (seed {args.seed}, "
         f"one every {args.stride} steps), FD eps {args.eps} at the issued command, LS over "
-        f"{args.ls_samples} play-like commands; {time.perf_counter() - start:.0f} s"
+        f"{args.ls_samples} play-like commands; measured in {time.perf_counter() - start:.0f} s"
     )
     print("normalised chordal distance to the reference's top-k row space, mean ± s.e.m.:")
     _table(raw, models, args.rank, args.seed)

@@ -5,7 +5,9 @@ velocities of the layout's DoFs and ``u`` the layout actuators' command in *unit
 (the env action rescaled from its bounds to ``[-1, 1]``; for MyoSuite the env action itself).
 This module measures the simulator's own ``d y' / d u`` at the env's current state, to check a
 learned manifold against: :func:`finite_difference_input_matrix` perturbs each command by
-``±eps`` and differences the next velocities (central differences), and
+``±eps`` and differences the next velocities (central differences);
+:func:`least_squares_input_matrix` fits the best affine map over a spread of commands instead
+(what a control-affine model can learn where the body is non-linear in ``u``); and
 :func:`top_row_space` gives the subspace of commands that move the joints most.
 
 How a step is reproduced, and why it is exact: the env's full integration state is read with
@@ -15,13 +17,13 @@ last digits, as well as ``ctrl`` and applied forces) and written into a private
 :class:`mujoco.MjData`; each perturbed command is turned into ``ctrl`` by the env's own action
 map, then ``mujoco.mj_step(model, scratch, nstep=frame_skip)`` runs the substeps one
 ``env.step`` runs. This is what ``env.step`` does to the simulation: MyoSuite 3.0's CPU envs
-clip the action, map it with their ``_apply_action`` (``ctrl = sigmoid(5 (a - 0.5))`` on the
-muscles) and call ``mj_step`` then ``mj_forward``; Gymnasium's ``MujocoEnv`` writes
-``ctrl = action`` and calls ``mj_step`` then ``mj_rnePostConstraint``. Neither trailing call
-changes ``qvel``, so the next velocities agree with ``env.step`` to the last bit. Calling
-``env.step`` itself would also be exact but has side effects outside ``MjData`` (episode
-counters, Baoding's goal clock, wrappers' step counts, observation and reward work); the
-scratch data leaves the env untouched.
+clip the action, map it with their ``_apply_action`` or ``apply_action`` (``ctrl =
+sigmoid(5 (a - 0.5))`` on the muscles) and call ``mj_step`` then ``mj_forward``; Gymnasium's
+``MujocoEnv`` writes ``ctrl = action`` and calls ``mj_step`` then ``mj_rnePostConstraint``.
+Neither trailing call changes ``qvel``, so the next velocities agree with ``env.step`` to the
+last bit (checked on every JoSE task). Calling ``env.step`` itself would also be exact but has
+side effects outside ``MjData`` (episode counters, Baoding's goal clock, wrappers' step counts,
+observation and reward work); the scratch data leaves the env untouched.
 
 Actions here are always those of ``env.unwrapped`` (one command per actuator), so a wrapped
 env works too, a latent :class:`jose_gym.JoSEActionWrapper` included (pass its ``layout``).
@@ -53,7 +55,13 @@ from gymnasium.envs.mujoco import MujocoEnv
 from jose_gym.mujoco_access import BodyLayout, find_mujoco
 from jose_gym.precoding import optimal_precoder
 
-__all__ = ["STATE_SPEC", "finite_difference_input_matrix", "next_qvel", "top_row_space"]
+__all__ = [
+    "STATE_SPEC",
+    "finite_difference_input_matrix",
+    "least_squares_input_matrix",
+    "next_qvel",
+    "top_row_space",
+]
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """The MuJoCo state read from the env and replayed: everything ``mj_step`` reads (time, qpos,
@@ -74,8 +82,12 @@ def _ctrl_map(env: Any, data: mujoco.MjData) -> Callable[[np.ndarray], np.ndarra
     unwrapped = _base_env(env)
     space = unwrapped.action_space
     low, high = space.low, space.high  # in their dtype, as MyoSuite clips
-    apply_action = getattr(unwrapped, "_apply_action", None)
-    if callable(apply_action) and hasattr(unwrapped, "normalize_act"):  # MyoSuite 3.0 CPU env
+    # MyoSuite 3.0 CPU envs: ``_apply_action`` (basic tasks, Baoding) or ``apply_action``
+    # (the other challenge tasks) maps a clipped action to ctrl and writes ``data.ctrl``.
+    apply_action = getattr(unwrapped, "_apply_action", None) or getattr(
+        unwrapped, "apply_action", None
+    )
+    if callable(apply_action) and hasattr(unwrapped, "normalize_act"):
         stages = tuple(getattr(unwrapped, "ctrl_stages", ()))
         if stages:
             raise ValueError(
@@ -178,6 +190,33 @@ def next_qvel(env: Any, actions: Any) -> np.ndarray:
     return out[0] if single else out
 
 
+def _unit_frame(
+    env: Any, layout: BodyLayout | None, base_action: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Validated ``(actuator ids, dof ids, base env action, centre, half range)``."""
+    model, _ = find_mujoco(env)
+    layout = BodyLayout.from_env(_base_env(env)) if layout is None else layout
+    if not isinstance(layout, BodyLayout):
+        raise TypeError(f"layout must be a BodyLayout or None, got {type(layout).__name__}.")
+    actuators, dofs = np.asarray(layout.actuator_ids), np.asarray(layout.dof_ids)
+    space = _base_env(env).action_space
+    low = np.asarray(space.low, dtype=np.float64)
+    high = np.asarray(space.high, dtype=np.float64)
+    if actuators.max() >= low.size or dofs.max() >= model.nv:
+        raise ValueError(
+            f"the layout ({layout.action_dim} actuators, {layout.target_dim} DoFs) does not fit "
+            f"this env ({low.size} actions, nv {model.nv}); build it with BodyLayout.from_env(env)."
+        )
+    if not (np.isfinite(low[actuators]).all() and np.isfinite(high[actuators]).all()):
+        raise ValueError("unit coordinates need finite action bounds on the layout's actuators.")
+    base = (low + high) / 2.0
+    if base_action is not None:
+        base = _env_action(env, base_action, "base_action").astype(np.float64)
+    centre = (low[actuators] + high[actuators]) / 2.0
+    half = (high[actuators] - low[actuators]) / 2.0
+    return actuators, dofs, base, centre, half
+
+
 def finite_difference_input_matrix(
     env: Any,
     layout: BodyLayout | None = None,
@@ -222,26 +261,8 @@ def finite_difference_input_matrix(
     """
     if isinstance(eps, bool) or not isinstance(eps, int | float) or not 0 < eps <= 0.5:
         raise ValueError(f"eps must be a number in (0, 0.5] (unit coordinates), got {eps!r}.")
-    model, _ = find_mujoco(env)
-    layout = BodyLayout.from_env(_base_env(env)) if layout is None else layout
-    if not isinstance(layout, BodyLayout):
-        raise TypeError(f"layout must be a BodyLayout or None, got {type(layout).__name__}.")
-    actuators, dofs = np.asarray(layout.actuator_ids), np.asarray(layout.dof_ids)
-    space = _base_env(env).action_space
-    low = np.asarray(space.low, dtype=np.float64)
-    high = np.asarray(space.high, dtype=np.float64)
-    if actuators.max() >= low.size or dofs.max() >= model.nv:
-        raise ValueError(
-            f"the layout ({layout.action_dim} actuators, {layout.target_dim} DoFs) does not fit "
-            f"this env ({low.size} actions, nv {model.nv}); build it with BodyLayout.from_env(env)."
-        )
-    if not (np.isfinite(low[actuators]).all() and np.isfinite(high[actuators]).all()):
-        raise ValueError("unit coordinates need finite action bounds on the layout's actuators.")
-    base = (low + high) / 2.0
-    if base_action is not None:
-        base = _env_action(env, base_action, "base_action").astype(np.float64)
-    half = (high[actuators] - low[actuators]) / 2.0
-    unit = (base[actuators] - (low[actuators] + high[actuators]) / 2.0) / half
+    actuators, dofs, base, centre, half = _unit_frame(env, layout, base_action)
+    unit = (base[actuators] - centre) / half
     outside = np.flatnonzero(np.abs(unit) > 1.0 - eps + 1e-12)
     if outside.size:
         raise ValueError(
@@ -259,6 +280,66 @@ def finite_difference_input_matrix(
         minus = stepper.qvel_after(base - step)[dofs]
         matrix[:, column] = (plus - minus) / (2.0 * eps)
     return matrix
+
+
+def least_squares_input_matrix(
+    env: Any,
+    units: Any,
+    layout: BodyLayout | None = None,
+    *,
+    base_action: Any = None,
+) -> np.ndarray:
+    """``G`` of the best affine fit ``y' = f + G u`` over given commands from the current state.
+
+    Each row of ``units`` is one command of the layout's actuators in unit coordinates; the
+    next ``qvel[layout.dof_ids]`` it reaches in one exact env step (:func:`next_qvel`) is
+    regressed on ``[1, u]`` by least squares. Where the true map is non-linear in ``u`` (for
+    MyoSuite, its sigmoid), this is the input matrix a control-affine model fitted to commands
+    drawn like ``units`` can reach at this state, whereas
+    :func:`finite_difference_input_matrix` is the local slope at one command. The env is left
+    unchanged.
+
+    Args:
+        env: A (wrapped) MyoSuite 3.0 env or Gymnasium ``MujocoEnv``, at the state to measure.
+        units: ``[N, layout.action_dim]`` unit commands in ``[-1, 1]``, ``N > action_dim``.
+        layout: Actuators and DoFs; default ``BodyLayout.from_env(env.unwrapped)``.
+        base_action: Action of ``env.unwrapped`` giving the actuators outside the layout;
+            default the middle of the bounds.
+
+    Returns:
+        Float64 ``[layout.target_dim, layout.action_dim]``.
+
+    Raises:
+        ValueError: On a bad shape, commands outside ``[-1, 1]`` or too few commands.
+
+    Example:
+        >>> from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+        >>> env = MuscleFingerReachEnv()
+        >>> _ = env.reset(seed=1)
+        >>> units = np.random.default_rng(0).uniform(-1e-3, 1e-3, (20, 7))
+        >>> fitted = least_squares_input_matrix(env, units)
+        >>> bool(np.allclose(fitted, finite_difference_input_matrix(env), rtol=1e-2, atol=1e-4))
+        True
+    """
+    actuators, dofs, base, centre, half = _unit_frame(env, layout, base_action)
+    units = np.asarray(units, dtype=np.float64)
+    if units.ndim != 2 or units.shape[1] != actuators.size:
+        raise ValueError(
+            f"units must be [N, {actuators.size}] (one unit command per layout actuator), "
+            f"got shape {units.shape}."
+        )
+    if units.shape[0] <= actuators.size:
+        raise ValueError(
+            f"an affine fit of {actuators.size} actuators needs more than {actuators.size} "
+            f"commands, got {units.shape[0]}."
+        )
+    if not np.isfinite(units).all() or np.abs(units).max() > 1.0:
+        raise ValueError("units must be finite and in [-1, 1] (the env would clip them).")
+    actions = np.repeat(base[None], units.shape[0], axis=0)
+    actions[:, actuators] = centre + half * units
+    targets = next_qvel(env, actions)[:, dofs]
+    design = np.column_stack([np.ones(units.shape[0]), units])
+    return np.linalg.lstsq(design, targets, rcond=None)[0][1:].T
 
 
 def top_row_space(matrix: Any, k: int) -> np.ndarray:

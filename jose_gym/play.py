@@ -16,7 +16,6 @@ Example:
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -25,6 +24,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
+from jose_gym.atomic import atomic_write
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 
 __all__ = ["PlayData", "collect_play_data", "colored_noise"]
@@ -122,24 +122,10 @@ class PlayData:
         Returns:
             The path written.
         """
-        path = Path(path)
-        handle, temporary = tempfile.mkstemp(
-            dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+        arrays = {"states": self.states, "actions": self.actions, "targets": self.targets}
+        return atomic_write(
+            path, lambda file: np.savez(file, **arrays, dropped=np.int64(self.dropped))
         )
-        try:
-            with os.fdopen(handle, "wb") as file:
-                np.savez(
-                    file,
-                    states=self.states,
-                    actions=self.actions,
-                    targets=self.targets,
-                    dropped=np.int64(self.dropped),
-                )
-            os.replace(temporary, path)
-        except BaseException:
-            Path(temporary).unlink(missing_ok=True)
-            raise
-        return path
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> PlayData:

@@ -24,6 +24,7 @@ from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
 from jose_gym.finite_difference import (
     STATE_SPEC,
     finite_difference_input_matrix,
+    least_squares_input_matrix,
     next_qvel,
     top_row_space,
 )
@@ -141,6 +142,25 @@ def test_linear_sliders_match_the_analytic_matrix(sliders):
     np.testing.assert_allclose(matrix, expected, rtol=1e-9, atol=1e-12)
 
 
+def test_least_squares_is_exact_on_the_linear_sliders(sliders):
+    layout = BodyLayout.from_env(sliders, actuators="all")
+    expected = 5 * 0.01 * np.array([[2 / 0.5, 0.0, -1 / 0.5], [0.0, 2 * 3 / 2.0, 0.0]])
+    units = np.random.default_rng(2).uniform(-1, 1, (10, 3))  # large commands: still linear
+    fitted = least_squares_input_matrix(sliders, units, layout)
+    np.testing.assert_allclose(fitted, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_least_squares_over_large_commands_differs_from_the_local_slope(pen):
+    """MyoSuite's sigmoid: the affine fit over play-like commands is not the slope at 0."""
+    env, layout, rng = pen
+    units = np.clip(0.6 * rng.standard_normal((200, 39)), -1, 1)
+    fitted = least_squares_input_matrix(env, units, layout)
+    local = finite_difference_input_matrix(env, layout)
+    small = least_squares_input_matrix(env, 1e-4 * units, layout)
+    assert np.linalg.norm(small - local) / np.linalg.norm(local) < 1e-2
+    assert np.linalg.norm(fitted - local) / np.linalg.norm(local) > 0.2
+
+
 def test_finger_matrix_matches_least_squares_through_env_step(finger):
     layout = BodyLayout.from_env(finger)
     base = np.random.default_rng(0).uniform(0.2, 0.8, 7)
@@ -184,6 +204,21 @@ def test_pen_replay_equals_env_step(pen, dtype):
         predicted = next_qvel(env, action)
         env.step(action)
         np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("task", ["Baoding", "DieReorient"])
+def test_challenge_replay_equals_env_step(task):
+    """Baoding updates its goal sites before physics; DieReorient maps by apply_action."""
+    env = gym.make(f"JoSE-{task}-Muscles-v0")
+    env.reset(seed=0)
+    _, data = find_mujoco(env)
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        action = rng.uniform(-1, 1, 39).astype(np.float32)
+        predicted = next_qvel(env, action)
+        env.step(action)
+        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+    env.close()
 
 
 def test_finger_replay_batch_equals_env_step(finger):
@@ -260,6 +295,12 @@ def test_errors(finger, sliders):
         finite_difference_input_matrix(finger, "muscles")
     with pytest.raises(ValueError, match=r"\[N, action_dim\]"):
         next_qvel(finger, np.zeros((1, 2, 7)))
+    with pytest.raises(ValueError, match=r"units must be \[N, 7\]"):
+        least_squares_input_matrix(finger, np.zeros((20, 6)), layout)
+    with pytest.raises(ValueError, match="needs more than 7 commands"):
+        least_squares_input_matrix(finger, np.zeros((7, 7)), layout)
+    with pytest.raises(ValueError, match=r"in \[-1, 1\]"):
+        least_squares_input_matrix(finger, np.full((9, 7), 1.5), layout)
     with pytest.raises(ValueError, match="k must be an int in"):
         top_row_space(np.ones((3, 7)), 4)
     with pytest.raises(TypeError, match="no MuJoCo model and data"):

@@ -17,7 +17,11 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the JoSE ids)
 from jose_gym.dynamics import load_dynamics
-from jose_gym.finite_difference import finite_difference_input_matrix, top_row_space
+from jose_gym.finite_difference import (
+    finite_difference_input_matrix,
+    least_squares_input_matrix,
+    top_row_space,
+)
 from jose_gym.grassmann import normalized_chordal_distance, orthonormal_basis
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.play import PINK_STD, colored_noise
@@ -25,9 +29,13 @@ from jose_gym.pretrained import available, pretrained_path
 
 PEN = "JoSE-PenTwirl-Muscles-v0"
 NAME = "pentwirl_rank15"
-# Measured on 40 held-out states (benchmarks/RESULTS_fd.md): checkpoint 0.50, random 0.78.
-# Five states give a standard error of about 0.02; the bar leaves a wide margin.
-MANIFOLD_BAR = 0.62
+# Mean normalised chordal distance of the manifold to the true top-15 row space, measured on
+# 40 held-out states (benchmarks/RESULTS.md): 0.42 to the least-squares (LS) reference and
+# 0.66 to the finite-difference (FD) one, against 0.78 for a random subspace. On the five
+# states here the shipped checkpoint scores 0.46 (LS) and 0.66 (FD); a checkpoint trained on 2k
+# play steps scores 0.60 and 0.72 and fails both bars.
+LS_BAR = 0.52
+FD_BAR = 0.70
 
 
 @pytest.fixture(scope="module")
@@ -89,35 +97,44 @@ def test_checkpoint_fits_the_task_layout_and_records_its_provenance(model, pen_l
 
 
 def _visited(layout, n_states, seed):
-    """(states, FD top-15 row spaces) along a pink-noise rollout, one state every 10 steps."""
+    """States along a pink-noise rollout (one every 9 steps) and two references there.
+
+    Returns ``(states, FD spans, LS spans)``: the top-15 row spaces of the finite-difference
+    input matrix at the command issued there and of the least-squares fit over 400 commands
+    drawn like the play data.
+    """
     env = gym.make(PEN)
     env.reset(seed=seed)
     model, data = find_mujoco(env)
     rng = np.random.default_rng(seed)
     noise = np.clip(PINK_STD * colored_noise(50, 39, rng), -1.0, 1.0)
-    states, spans = [], []
-    for t in range(1, 10 * n_states + 1):
-        if t % 10 == 0:
-            base = np.clip(noise[t - 1], -0.99, 0.99)
-            matrix = finite_difference_input_matrix(env, layout, base_action=base)
+    states, fd, ls = [], [], []
+    for t in range(9 * n_states + 1):  # one episode (50 steps) holds five states
+        if t and t % 9 == 0:
+            base = np.clip(noise[t], -0.99, 0.99)
             states.append(physics_state(model, data, layout.actuator_ids))
-            spans.append(top_row_space(matrix, 15))
-        env.step(noise[t - 1].astype(np.float32))
+            fd.append(
+                top_row_space(finite_difference_input_matrix(env, layout, base_action=base), 15)
+            )
+            units = np.clip(PINK_STD * rng.standard_normal((400, 39)), -1.0, 1.0)
+            ls.append(top_row_space(least_squares_input_matrix(env, units, layout), 15))
+        env.step(noise[t].astype(np.float32))
     env.close()
-    return torch.as_tensor(np.stack(states)), torch.as_tensor(np.stack(spans))
+    return tuple(torch.as_tensor(np.stack(x)) for x in (states, fd, ls))
 
 
 @torch.no_grad()
-def test_manifold_is_close_to_the_finite_difference_row_space(model, pen_layout):
-    states, fd = _visited(pen_layout, 5, seed=4242)
+def test_manifold_is_close_to_the_true_row_space(model, pen_layout):
+    states, fd, ls = _visited(pen_layout, 5, seed=4242)
     manifold = model.precoder(states.to(model.dtype)).double()
-    learned = normalized_chordal_distance(manifold, fd)
     generator = torch.Generator().manual_seed(0)
     random = orthonormal_basis(torch.randn(5, 39, 15, generator=generator, dtype=torch.float64))
-    chance = normalized_chordal_distance(random, fd)
-    assert float(chance.mean()) > 0.74  # the sqrt(1 - 15/39) = 0.78 of a random subspace
-    assert float(learned.mean()) < MANIFOLD_BAR, learned
-    assert float(learned.max()) < float(chance.min())
+    for reference, bar in ((ls, LS_BAR), (fd, FD_BAR)):
+        chance = normalized_chordal_distance(random, reference)
+        learned = normalized_chordal_distance(manifold, reference)
+        assert float(chance.mean()) > 0.74  # the sqrt(1 - 15/39) = 0.78 of a random subspace
+        assert float(learned.mean()) < bar, learned
+        assert float(learned.max()) < float(chance.min()), (learned, chance)
 
 
 def test_pretrain_accepts_jose_ids_and_maps_latent_ids_to_raw(tmp_path, capsys):

@@ -13,12 +13,12 @@ temporary file in the same directory, then ``os.replace``) and read with
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from jose_gym.atomic import atomic_write
 from jose_gym.dynamics.network import ControlAffineDynamics
 
 FORMAT_TAG = "jose_gym.dynamics"
@@ -90,19 +90,7 @@ def save_dynamics(
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
         "metadata": metadata,
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".pt.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda file: torch.save(payload, file))
 
 
 def _read(path: Path, map_location: Any) -> dict:

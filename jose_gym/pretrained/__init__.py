@@ -10,8 +10,8 @@ Example:
     True
     >>> pretrained_path("pentwirl_rank15").name
     'pentwirl_rank15.pt'
-    >>> import gymnasium as gym, jose_gym  # doctest: +SKIP
-    >>> env = gym.make(  # doctest: +SKIP
+    >>> import gymnasium as gym, jose_gym
+    >>> env = gym.make(
     ...     "JoSE-PenTwirl-v0", dynamics=pretrained_path("pentwirl_rank15"), learn=False
     ... )
 """
