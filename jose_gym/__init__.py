@@ -12,6 +12,7 @@ over any muscle-actuated MuJoCo env.
 __version__ = "0.1.0"
 
 import jose_gym.envs  # noqa: F401  (registers the Gymnasium ids)
+from jose_gym import pretrained
 from jose_gym.wrapper import JoSEActionWrapper
 
-__all__ = ["JoSEActionWrapper", "__version__"]
+__all__ = ["JoSEActionWrapper", "__version__", "pretrained"]
