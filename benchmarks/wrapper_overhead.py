@@ -4,11 +4,11 @@ Variants, each stepped with random actions (latent ones for the wrapper), resett
 ends: the raw muscle env; the latent env frozen (``learn=False``, the cost of a pretrained
 manifold: state read, precoder evaluation with Thompson sampling, health check, squashing);
 the same with ``thompson="off"`` (no dropout sample: evaluation, or a fixed pretrained
-manifold); the latent env learning online at its default cadence. Each is run in a single env and in a
-Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and frozen/online also through the
-batched vector path (:func:`jose_gym.vector.make_jose_vector_env`: one precoder pass for all
-sub-envs). Rounds alternate between variants so that machine noise hits all
-of them alike; the script prints the median time per env step and the ratio to raw.
+manifold); the latent env learning online at its default cadence. Each is run in a single
+env and in a Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and frozen/online also
+through the batched vector path (:func:`jose_gym.vector.make_jose_vector_env`: one precoder
+pass for all sub-envs). Rounds alternate between variants so that machine noise hits all of
+them alike; the script prints the median time per env step and the ratio to raw.
 
 Usage:
     python benchmarks/wrapper_overhead.py --task PenTwirl --steps 2000 --rounds 5
