@@ -1,4 +1,4 @@
-"""From a latent action on the manifold to the inner env's action, and back to model units.
+"""Latent actions on the manifold to inner env actions, and to the model's unit coordinates.
 
 The dynamics model and the precoder work in *unit* action coordinates: the layout's actuator
 commands rescaled from the inner action bounds to ``[-1, 1]`` (for MyoSuite, whose actions are
@@ -160,9 +160,3 @@ class LatentActionMap:
         ids = self.actuator_ids
         inner[..., ids] = (self._centre[ids] + self._half[ids] * unit).astype(self.dtype)
         return inner, unit
-
-    def to_unit(self, inner: np.ndarray) -> np.ndarray:
-        """The layout's commands of inner actions ``(..., inner_dim)`` in unit coordinates."""
-        ids = self.actuator_ids
-        unit = (np.asarray(inner, np.float64)[..., ids] - self._centre[ids]) / self._half[ids]
-        return unit.astype(np.float32)

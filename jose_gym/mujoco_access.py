@@ -25,6 +25,7 @@ import numpy as np
 
 __all__ = [
     "BodyLayout",
+    "LayoutReader",
     "activation_slots",
     "actuated_dofs",
     "actuator_moments",
@@ -458,3 +459,44 @@ class BodyLayout:
             target_dim=int(dof_ids.size),
             action_dim=int(actuator_ids.size),
         )
+
+
+class LayoutReader:
+    """Per-step reads of a layout's dynamics state and controlled velocities from a live env.
+
+    :func:`physics_state` validates its arguments on every call; acting reads the state at
+    every env step, so this looks the simulation and the activation slots up once
+    (:meth:`attach`, again after each reset: an env may rebuild its simulation) and then only
+    concatenates.
+
+    Args:
+        env: The MuJoCo-based env.
+        layout: Its :class:`BodyLayout`.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> env = gym.make("InvertedPendulum-v5")
+        >>> reader = LayoutReader(env, BodyLayout.from_env(env, actuators="all"))
+        >>> reader.state().shape, reader.target().shape
+        ((4,), (1,))
+    """
+
+    def __init__(self, env: Any, layout: BodyLayout) -> None:
+        self.env = env
+        self._dofs = np.asarray(layout.dof_ids, dtype=np.int64)
+        self._actuators = np.asarray(layout.actuator_ids, dtype=np.int64)
+        self.attach()
+
+    def attach(self) -> None:
+        """Look up the env's current model and data."""
+        model, self._data = find_mujoco(self.env)
+        self._slots = activation_slots(model, self._actuators)
+
+    def state(self) -> np.ndarray:
+        """``concat(qpos, qvel, act of the layout's actuators)`` as float32."""
+        data = self._data
+        return np.concatenate([data.qpos, data.qvel, data.act[self._slots]]).astype(np.float32)
+
+    def target(self) -> np.ndarray:
+        """``qvel`` of the layout's DoFs as float32."""
+        return self._data.qvel[self._dofs].astype(np.float32)

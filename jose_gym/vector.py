@@ -33,7 +33,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.dynamics import ControlAffineDynamics
 from jose_gym.manifold import LatentManifold, ThompsonMode
-from jose_gym.mujoco_access import BodyLayout, activation_slots, find_mujoco
+from jose_gym.mujoco_access import BodyLayout, LayoutReader
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
 
@@ -65,35 +65,17 @@ class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         gym.Wrapper.__init__(self, env)
         self.jose_layout = BodyLayout.from_env(env, actuators=actuators, dofs=dofs)
-        self._dofs = np.asarray(self.jose_layout.dof_ids)
-        self._attach()
-
-    def _attach(self) -> None:
-        # An env may rebuild its simulation at reset: look the objects up once per episode.
-        self._model, self._data = find_mujoco(self.env)
-        self._slots = activation_slots(self._model, np.asarray(self.jose_layout.actuator_ids))
-
-    def _state(self) -> np.ndarray:
-        data = self._data
-        return np.concatenate([data.qpos, data.qvel, data.act[self._slots]]).astype(np.float32)
+        self._reader = LayoutReader(env, self.jose_layout)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        self._attach()
-        info = {
-            **info,
-            STATE_KEY: self._state(),
-            TARGET_KEY: np.zeros(self._dofs.size, np.float32),
-        }
-        return obs, info
+        self._reader.attach()  # an env may rebuild its simulation at reset
+        target = np.zeros(self.jose_layout.target_dim, np.float32)
+        return obs, {**info, STATE_KEY: self._reader.state(), TARGET_KEY: target}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        info = {
-            **info,
-            STATE_KEY: self._state(),
-            TARGET_KEY: self._data.qvel[self._dofs].astype(np.float32),
-        }
+        info = {**info, STATE_KEY: self._reader.state(), TARGET_KEY: self._reader.target()}
         return obs, reward, terminated, truncated, info
 
 

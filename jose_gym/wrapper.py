@@ -12,7 +12,7 @@ from gymnasium import spaces
 
 from jose_gym.dynamics import ControlAffineDynamics
 from jose_gym.manifold import LatentManifold, ThompsonMode, recorded_dynamics
-from jose_gym.mujoco_access import BodyLayout, activation_slots, find_mujoco
+from jose_gym.mujoco_access import BodyLayout, LayoutReader
 
 __all__ = ["JoSEActionWrapper"]
 
@@ -126,8 +126,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         )
         self.latent_dim = self.manifold.latent_dim
         self.action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32, seed=seed)
-        self._dofs = np.asarray(self.layout.dof_ids)
-        self._attach_simulation()
+        self._reader = LayoutReader(env, self.layout)
 
     @property
     def dynamics(self) -> ControlAffineDynamics:
@@ -139,17 +138,9 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """How the precoder is sampled: ``"step"``, ``"episode"`` or ``"off"``."""
         return self.manifold.thompson
 
-    def _attach_simulation(self) -> None:
-        self._model, self._data = find_mujoco(self.env)
-        self._act_slots = activation_slots(self._model, np.asarray(self.layout.actuator_ids))
-
-    def _physics_state(self) -> np.ndarray:
-        data = self._data
-        return np.concatenate([data.qpos, data.qvel, data.act[self._act_slots]]).astype(np.float32)
-
     def precoder(self) -> np.ndarray:
         """The current manifold basis ``theta(s)``, ``(n_actuators, k)``, without dropout."""
-        return self.manifold.precoders(self._physics_state()[None], sample=False)[0]
+        return self.manifold.precoders(self._reader.state()[None], sample=False)[0]
 
     def diagnostics(self) -> dict[str, Any]:
         """Counters of the manifold: fallbacks, model loss, updates, stored/dropped transitions."""
@@ -158,14 +149,14 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def action(self, action: Any) -> np.ndarray:
         """The inner action for latent ``action`` at the current state."""
         z = self.manifold.check_latents(action, self.action_space.shape)
-        return self.manifold.act(z[None], self._physics_state()[None])[0][0]
+        return self.manifold.act(z[None], self._reader.state()[None])[0][0]
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         z = self.manifold.check_latents(action, self.action_space.shape)
-        state = self._physics_state()
+        state = self._reader.state()
         inner, unit = self.manifold.act(z[None], state[None])
         obs, reward, terminated, truncated, info = self.env.step(inner[0])
-        target = self._data.qvel[self._dofs].astype(np.float32)
+        target = self._reader.target()
         self.manifold.online.record(state, unit[0], target)
         info = dict(info)
         info["jose"] = self.manifold.step_info(inner[0])
@@ -178,7 +169,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         if seed is not None:
             self.manifold.seed(seed)
             self.action_space.seed(seed)
-        self._attach_simulation()
+        self._reader.attach()
         self.manifold.new_episode()
         return obs, info
 
