@@ -2,17 +2,26 @@
 
 Importing registers the JoSE ids with Gymnasium (see :mod:`jose_gym.envs.registration`):
 ``JoSE-<task>-v0`` on the latent manifold action and ``JoSE-<task>-Muscles-v0`` on the raw
-muscle action, for the paper's MyoHand tasks and jose_gym's own ``MuscleFinger``.
+muscle action, for the paper's MyoHand tasks, jose_gym's own ``MuscleFinger`` and MyoSuite's
+``HandReach`` (a task that shows learning on a small CPU budget).
 """
 
 from jose_gym.envs.registration import (
     CUSTOM_TASKS,
     MYOHAND_TASKS,
+    SMALL_BUDGET_TASKS,
     latent_env_id,
     raw_env_id,
     register_jose_envs,
 )
 
-__all__ = ["CUSTOM_TASKS", "MYOHAND_TASKS", "latent_env_id", "raw_env_id", "register_jose_envs"]
+__all__ = [
+    "CUSTOM_TASKS",
+    "MYOHAND_TASKS",
+    "SMALL_BUDGET_TASKS",
+    "latent_env_id",
+    "raw_env_id",
+    "register_jose_envs",
+]
 
 register_jose_envs()

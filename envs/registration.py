@@ -33,6 +33,7 @@ __all__ = [
     "CUSTOM_TASKS",
     "INSTABILITY_WRAPPER",
     "MYOHAND_TASKS",
+    "SMALL_BUDGET_TASKS",
     "MyoHandTask",
     "latent_env_id",
     "raw_env_id",
@@ -108,7 +109,19 @@ CUSTOM_TASKS: tuple[MyoHandTask, ...] = (
 )
 """jose_gym's own muscle-driven envs (a 3-joint, 7-muscle finger: manifold rank at most 3)."""
 
-_ALL_TASKS = MYOHAND_TASKS + CUSTOM_TASKS
+SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
+    MyoHandTask(
+        "HandReach",
+        "jose_gym.envs.myohand_basic:JoSEHandReachEnv",
+        100,
+        MappingProxyType({}),
+        "myoHandReachRandom-v0",
+        wrappers=(INSTABILITY_WRAPPER,),
+    ),
+)
+"""MyoSuite tasks outside the paper where learning shows within a 2-core CPU budget."""
+
+_ALL_TASKS = MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS
 
 
 def _task_names() -> list[str]:

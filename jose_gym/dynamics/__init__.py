@@ -31,7 +31,7 @@ from jose_gym.dynamics.checkpoint import (
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
 from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
 from jose_gym.dynamics.normalizer import RunningNormalizer
-from jose_gym.dynamics.trainer import DynamicsTrainer
+from jose_gym.dynamics.trainer import DynamicsTrainer, nll_update
 
 __all__ = [
     "FORMAT_TAG",
@@ -45,6 +45,7 @@ __all__ = [
     "evaluate_nll",
     "gaussian_nll",
     "load_dynamics",
+    "nll_update",
     "save_dynamics",
     "transition_nll",
 ]

@@ -264,20 +264,24 @@ class ControlAffineDynamics(nn.Module):
         )
         return self._reshape(self._params(tiled, masks), (n_samples, *lead))
 
-    def precoder(self, states: Tensor, *, n_samples: int | None = None) -> Tensor:
+    def precoder(
+        self, states: Tensor, *, n_samples: int | None = None, stochastic: bool = False
+    ) -> Tensor:
         """Manifold basis ``theta(s)``: unit-norm rows of ``R`` (low rank) or of ``Q^-1/2 G``.
 
         Args:
             states: States ``[..., state_dim]``.
-            n_samples: ``None`` for the deterministic precoder; an int for that many MC
-                dropout samples (Thompson sampling of the manifold).
+            n_samples: ``None`` for one precoder per state; an int for that many MC dropout
+                samples per state (Thompson sampling of the manifold), in a leading dimension.
+            stochastic: With ``n_samples=None``: draw one MC dropout sample per state
+                (``True``) or use the deterministic network (``False``).
 
         Returns:
             ``[..., m, k]`` (``k = n`` for a full-rank model), with a leading
             ``n_samples`` dimension when sampling.
         """
         if n_samples is None:
-            params = self(states, stochastic=False)
+            params = self(states, stochastic=stochastic)
         else:
             params = self.sample_params(states, n_samples)
         if params.right is not None:

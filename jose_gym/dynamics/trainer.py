@@ -15,6 +15,57 @@ from jose_gym.dynamics.network import ControlAffineDynamics
 _SCHEDULES = ("constant", "linear")
 
 
+def nll_update(
+    model: ControlAffineDynamics,
+    optimizer: torch.optim.Optimizer,
+    states: Tensor,
+    actions: Tensor,
+    targets: Tensor,
+    *,
+    max_grad_norm: float | None = None,
+    update_normalizer: bool = True,
+) -> tuple[float, bool]:
+    """One optimiser step on the Gaussian NLL of a batch, skipping non-finite trouble.
+
+    Inputs are cast to the model's dtype and device. A batch with a non-finite entry is left
+    untouched (loss ``nan``); a non-finite loss or gradient norm (overflow) skips the parameter
+    update. The running input normaliser takes the batch's states first (if
+    ``update_normalizer``, and only for a finite batch).
+
+    Args:
+        model: The dynamics model (trained in place, MC dropout on).
+        optimizer: Optimiser over ``model``'s parameters.
+        states, actions, targets: The batch ``(s, a, y')``.
+        max_grad_norm: Clip of the global gradient norm; ``None`` = no clipping.
+        update_normalizer: Merge the batch's states into the input statistics.
+
+    Returns:
+        ``(loss, applied)``: the batch NLL (nats per transition) and whether the parameters
+        were updated.
+    """
+    device, dtype = model.head.weight.device, model.dtype
+    s, a, y = (
+        torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
+    )
+    if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
+        return math.nan, False
+    if update_normalizer:
+        model.update_normalizer(s)
+    optimizer.zero_grad(set_to_none=True)
+    loss = gaussian_nll(model(s, stochastic=True), a, y)
+    value = float(loss.detach())
+    if not math.isfinite(value):
+        return value, False
+    loss.backward()
+    max_norm = math.inf if max_grad_norm is None else max_grad_norm
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
+    if not torch.isfinite(grad_norm):
+        optimizer.zero_grad(set_to_none=True)
+        return value, False
+    optimizer.step()
+    return value, True
+
+
 class _LinearDecay:
     """Learning-rate factor ``max(0, 1 - step / horizon)``; a class, so trainers pickle."""
 
@@ -111,32 +162,21 @@ class DynamicsTrainer:
         skips the parameter update (returns that loss). Skips are counted in
         :attr:`skipped_steps`.
         """
-        device, dtype = self.model.head.weight.device, self.model.dtype
-        s, a, y = (
-            torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
+        loss, applied = nll_update(
+            self.model,
+            self.optimizer,
+            states,
+            actions,
+            targets,
+            max_grad_norm=self.max_grad_norm,
+            update_normalizer=self.update_normalizer,
         )
-        if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
+        if not applied:
             self.skipped_steps += 1
-            return math.nan
-        if self.update_normalizer:
-            self.model.update_normalizer(s)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss = gaussian_nll(self.model(s, stochastic=True), a, y)
-        value = float(loss.detach())
-        if not math.isfinite(value):
-            self.skipped_steps += 1
-            return value
-        loss.backward()
-        max_norm = math.inf if self.max_grad_norm is None else self.max_grad_norm
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), max_norm)
-        if not torch.isfinite(grad_norm):
-            self.optimizer.zero_grad(set_to_none=True)
-            self.skipped_steps += 1
-            return value
-        self.optimizer.step()
+            return loss
         self.scheduler.step()
         self.num_updates += 1
-        return value
+        return loss
 
     def fit(
         self,

@@ -1,0 +1,509 @@
+"""JoSEPi: Soft Actor-Critic whose policy lives on the JoSE action manifold (paper, Alg. 1).
+
+The policy is a Gaussian over a latent ``z`` (``k`` dimensions) pushed through the precoder
+``theta(s)`` of a learned control-affine dynamics model and squashed, ``a = tanh(theta(s) z)``
+(paper appendix E-A); its log-density on the manifold is
+``log N(z) - 1/2 logdet(J^T J + jitter I)``, ``J = diag(1 - a^2) theta``
+(:func:`jose_gym.action_density.squashed_manifold_log_prob`), and the entropy target is ``-k``.
+The critic ``Q(s, a)`` sees the full muscle action, and the replay buffer stores muscle
+actions, exactly as for plain SAC. MC dropout samples the precoder while acting and training
+(Thompson sampling of the manifold); the deterministic policy (``predict(...,
+deterministic=True)``) takes the latent mean and the dropout-free precoder.
+
+The dynamics model is a submodule of the policy (saved and loaded with it) and trains on the
+same replay buffer, with the same cadence and batch size as SAC, *before* the critic and
+actor in every training round, at a learning rate that decays linearly to 0 over the run
+(paper Table II). It can also start from a pretrained checkpoint (the decoupled setting:
+``dynamics="model.pt"``), frozen (``learn_dynamics=False``) or fine-tuned.
+
+The env must be wrapped in :class:`jose_gym.agents.PhysicsStateObservation`, which puts the
+physics state ``s`` and the next joint velocities ``y'`` in the observation, so that the replay
+buffer carries what the precoder and the dynamics model need. Observation normalisation
+(Table I) is Stable-Baselines3's ``VecNormalize`` on the ``"observation"`` key only.
+
+Example:
+    >>> import gymnasium as gym, jose_gym
+    >>> from jose_gym.agents import JoSEPi, PhysicsStateObservation
+    >>> env = PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))
+    >>> agent = JoSEPi(env, rank=2, learning_starts=50, batch_size=32, seed=0,
+    ...                policy_kwargs={"net_arch": [32, 32]},
+    ...                dynamics_hidden_sizes=(32, 32), dynamics_learning_rate=1e-3)
+    >>> agent = agent.learn(120)
+    >>> agent.latent_dim, agent.target_entropy, agent.dynamics_updates > 0
+    (2, -2.0, True)
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.sac.policies import SACPolicy
+from torch import Tensor, nn
+
+from jose_gym.action_density import (
+    DEFAULT_JITTER,
+    manifold_pre_activation,
+    squashed_manifold_log_prob,
+)
+from jose_gym.agents.observation import (
+    STATE_KEY,
+    VELOCITY_KEY,
+    ObservationKeyExtractor,
+)
+from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, nll_update
+from jose_gym.grassmann import orthonormal_basis
+
+__all__ = ["JoSEPi", "JoSEPiPolicy", "ManifoldActor"]
+
+LOG_STD_BOUNDS = (-20.0, 2.0)
+"""Clamp of the latent Gaussian's log standard deviation (Stable-Baselines3's SAC values)."""
+
+_LR_SCHEDULES = ("linear", "constant")
+
+
+class ManifoldActor(BasePolicy):
+    """Gaussian over the latent ``z``, pushed onto the manifold: ``a = tanh(theta(s) z)``.
+
+    Built by :meth:`JoSEPiPolicy.make_actor`. The dynamics model belongs to the policy (it is
+    not a parameter of the actor, whose optimiser must not train it); the actor holds a plain
+    reference. A precoder that is not finite at some state (a diverged model) is replaced by
+    the policy's fixed random orthonormal basis at that state and counted.
+
+    Args:
+        observation_space: The ``Dict`` observation space of
+            :class:`~jose_gym.agents.PhysicsStateObservation`.
+        action_space: The muscle action space (``m`` entries).
+        net_arch: Hidden layers of the latent Gaussian's MLP.
+        features_extractor: Extractor of the network input (the ``"observation"`` entry).
+        features_dim: Its output size.
+        dynamics: The policy's dynamics model.
+        fallback: ``(m, k)`` basis used where the precoder is not finite.
+        fallback_counter: One-element long tensor counting the replaced precoders.
+        activation_fn: Activation of the MLP.
+        normalize_images: Unused (no images); kept for Stable-Baselines3.
+        thompson: Sample the precoder by MC dropout when not deterministic.
+        jitter: Jitter of the Gram matrix in the log-density.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        dynamics: ControlAffineDynamics,
+        fallback: Tensor,
+        fallback_counter: Tensor,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        thompson: bool = True,
+        jitter: float = DEFAULT_JITTER,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+            squash_output=True,
+        )
+        # Plain attributes, not submodules: the actor's optimiser must not see the dynamics.
+        object.__setattr__(self, "_dynamics", dynamics)
+        object.__setattr__(self, "_fallback", fallback)
+        object.__setattr__(self, "_fallback_counter", fallback_counter)
+        self.net_arch = net_arch
+        self.features_dim = features_dim
+        self.activation_fn = activation_fn
+        self.thompson = thompson
+        self.jitter = jitter
+        self.latent_dim = int(fallback.shape[-1])
+        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
+        last = net_arch[-1] if net_arch else features_dim
+        self.mu = nn.Linear(last, self.latent_dim)
+        self.log_std = nn.Linear(last, self.latent_dim)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            net_arch=self.net_arch,
+            features_dim=self.features_dim,
+            activation_fn=self.activation_fn,
+            thompson=self.thompson,
+            jitter=self.jitter,
+        )
+        return data
+
+    def latent_distribution(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Mean and log standard deviation of ``z`` (each ``(B, k)``)."""
+        features = self.extract_features(obs, self.features_extractor)
+        hidden = self.latent_pi(features)
+        log_std = self.log_std(hidden).clamp(*LOG_STD_BOUNDS)
+        return self.mu(hidden), log_std
+
+    def precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
+        """``theta(s)`` at the observations' physics states, ``(B, m, k)``, without gradient.
+
+        Args:
+            obs: Observation batch with a ``"physics_state"`` entry.
+            stochastic: One MC dropout sample per state (else the deterministic network).
+        """
+        dynamics = self._dynamics
+        states = obs[STATE_KEY].to(dynamics.dtype)
+        with torch.no_grad():
+            theta = dynamics.precoder(states, stochastic=stochastic)
+            healthy = torch.isfinite(theta).flatten(-2).all(-1)
+            if not bool(healthy.all()):
+                self._fallback_counter += (~healthy).sum()
+                theta = torch.where(healthy[..., None, None], theta, self._fallback.to(theta))
+        return theta.to(self.mu.weight.dtype)
+
+    def forward(self, obs: dict[str, Tensor], deterministic: bool = False) -> Tensor:
+        """Muscle actions in ``(-1, 1)^m``; deterministic: latent mean, dropout-free manifold."""
+        mean, log_std = self.latent_distribution(obs)
+        z = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
+        theta = self.precoder(obs, stochastic=self.thompson and not deterministic)
+        return torch.tanh(manifold_pre_activation(z, theta))
+
+    def action_log_prob(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Reparameterised muscle actions and their log-density on the manifold, ``(B,)``."""
+        mean, log_std = self.latent_distribution(obs)
+        std = log_std.exp()
+        z = mean + std * torch.randn_like(mean)
+        log_prob_z = torch.distributions.Normal(mean, std).log_prob(z).sum(-1)
+        theta = self.precoder(obs, stochastic=self.thompson)
+        pre_activation = manifold_pre_activation(z, theta)
+        log_prob = squashed_manifold_log_prob(log_prob_z, theta, pre_activation, self.jitter)
+        return torch.tanh(pre_activation), log_prob
+
+    def _predict(self, observation: dict[str, Tensor], deterministic: bool = False) -> Tensor:
+        return self(observation, deterministic)
+
+
+class JoSEPiPolicy(SACPolicy):
+    """SAC policy with a :class:`ManifoldActor` and the dynamics model that defines its manifold.
+
+    Args:
+        observation_space: ``Dict`` space of :class:`~jose_gym.agents.PhysicsStateObservation`.
+        action_space: Muscle action space.
+        lr_schedule: Learning-rate schedule of actor and critic.
+        net_arch: Hidden layers of actor and critic (paper Table I: ``[400, 300]``).
+        activation_fn: Activation of actor and critic.
+        dynamics_kwargs: :class:`~jose_gym.dynamics.ControlAffineDynamics` kwargs besides the
+            sizes (``rank``, ``hidden_sizes``, ``dropout``; paper: 15, (400, 300), (0.5, 0.5)).
+        thompson: MC-dropout sampling of the precoder when not deterministic.
+        jitter: Gram-matrix jitter of the log-density (official MyoHand value 1e-6).
+        fallback_seed: Seed of the fixed random basis used where a precoder is not finite.
+        features_extractor_class: Defaults to :class:`ObservationKeyExtractor`.
+        features_extractor_kwargs: Its kwargs.
+        normalize_images: Kept for Stable-Baselines3.
+        optimizer_class: Optimiser of actor and critic.
+        optimizer_kwargs: Its kwargs.
+        n_critics: Number of Q networks.
+        share_features_extractor: Share the extractor between actor and critic.
+        use_sde: Must be ``False`` (Stable-Baselines3 passes it).
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        *,
+        dynamics_kwargs: dict[str, Any] | None = None,
+        thompson: bool = True,
+        jitter: float = DEFAULT_JITTER,
+        fallback_seed: int = 0,
+        features_extractor_class: type[BaseFeaturesExtractor] = ObservationKeyExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[torch.optim.Optimizer] = torch.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        n_critics: int = 2,
+        share_features_extractor: bool = False,
+        use_sde: bool = False,
+    ) -> None:
+        if use_sde:
+            raise ValueError("JoSEPi explores by its latent Gaussian and MC dropout; use_sde=False")
+        if not isinstance(observation_space, spaces.Dict) or not {STATE_KEY, VELOCITY_KEY} <= set(
+            observation_space.spaces
+        ):
+            raise ValueError(
+                "JoSEPiPolicy needs the Dict observation of PhysicsStateObservation (keys "
+                f"'observation', {STATE_KEY!r}, {VELOCITY_KEY!r}), got {observation_space}; wrap "
+                "the env: PhysicsStateObservation(env)."
+            )
+        self.dynamics_kwargs = {
+            "rank": 15,
+            "hidden_sizes": (400, 300),
+            "dropout": (0.5, 0.5),
+            **(dynamics_kwargs or {}),
+        }
+        self.thompson = thompson
+        self.jitter = jitter
+        self.fallback_seed = fallback_seed
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=[400, 300] if net_arch is None else net_arch,
+            activation_fn=activation_fn,
+            features_extractor_class=features_extractor_class,
+            features_extractor_kwargs=features_extractor_kwargs,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            n_critics=n_critics,
+            share_features_extractor=share_features_extractor,
+        )
+
+    @property
+    def latent_dim(self) -> int:
+        """Dimension ``k`` of the latent action (the manifold)."""
+        return int(self.fallback_basis.shape[-1])
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.dynamics = ControlAffineDynamics(
+            state_dim=int(self.observation_space[STATE_KEY].shape[0]),
+            target_dim=int(self.observation_space[VELOCITY_KEY].shape[0]),
+            action_dim=int(np.prod(self.action_space.shape)),
+            **self.dynamics_kwargs,
+        )
+        k = self.dynamics.target_dim if self.dynamics.rank is None else self.dynamics.rank
+        generator = torch.Generator().manual_seed(self.fallback_seed)
+        random = torch.randn(self.dynamics.action_dim, k, generator=generator)
+        self.register_buffer("fallback_basis", orthonormal_basis(random))
+        self.register_buffer("precoder_fallbacks", torch.zeros((), dtype=torch.long))
+        super()._build(lr_schedule)
+
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        for unused in ("use_sde", "log_std_init", "use_expln", "clip_mean"):
+            actor_kwargs.pop(unused, None)
+        return ManifoldActor(
+            dynamics=self.dynamics,
+            fallback=self.fallback_basis,
+            fallback_counter=self.precoder_fallbacks,
+            thompson=self.thompson,
+            jitter=self.jitter,
+            **actor_kwargs,
+        ).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        for unused in ("use_sde", "log_std_init", "use_expln", "clip_mean"):
+            data.pop(unused, None)
+        data.update(
+            dynamics_kwargs=self.dynamics_kwargs,
+            thompson=self.thompson,
+            jitter=self.jitter,
+            fallback_seed=self.fallback_seed,
+        )
+        return data
+
+
+class JoSEPi(SAC):
+    """Soft Actor-Critic on the JoSE manifold, learning the manifold as it goes (paper Alg. 1).
+
+    Defaults are the paper's (Table I for SAC, Table II for the dynamics model). With one env,
+    ``train_freq=1, gradient_steps=1`` is Table I's one gradient step per env step (the paper
+    runs 20 envs and 20 gradient steps per round).
+
+    Args:
+        env: An env wrapped in :class:`~jose_gym.agents.PhysicsStateObservation` (or a VecEnv
+            of them), usually normalised with ``VecNormalize(norm_obs_keys=["observation"])``.
+        policy: ``"JoSEPiPolicy"`` (alias ``"MultiInputPolicy"``) or the class.
+        learning_rate: Actor, critic and entropy-coefficient learning rate.
+        buffer_size: Replay buffer size.
+        learning_starts: Env steps of uniform random muscle actions before training.
+        batch_size: Batch size of SAC and of the dynamics model.
+        tau: Soft update coefficient.
+        gamma: Discount factor.
+        train_freq: Env steps between training rounds.
+        gradient_steps: Gradient steps per round (SAC and dynamics each).
+        ent_coef: Entropy coefficient, ``"auto"`` to learn it.
+        target_entropy: ``"auto"`` = ``-k`` (the manifold dimension), or a number.
+        rank: Manifold dimension ``k`` of a new dynamics model (``None``: full rank, one
+            dimension per controlled DoF).
+        dynamics_hidden_sizes: Hidden layers of a new dynamics model.
+        dynamics_dropout: Its MC dropout rates.
+        dynamics_learning_rate: Initial Adam learning rate of the dynamics model.
+        dynamics_lr_schedule: ``"linear"`` (to 0 at the end of ``learn``'s budget, the
+            simultaneous setting) or ``"constant"``.
+        dynamics: A checkpoint of :func:`jose_gym.dynamics.save_dynamics` to start from (the
+            decoupled setting); its rank and architecture replace the three above.
+        learn_dynamics: Train the dynamics model (``False`` freezes the manifold).
+        thompson: MC-dropout sampling of the precoder when not deterministic.
+        jitter: Gram-matrix jitter of the log-density.
+        policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
+        **kwargs: Further :class:`stable_baselines3.SAC` kwargs (``seed``, ``device``,
+            ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...).
+
+    Attributes:
+        dynamics_updates: Applied dynamics updates.
+        dynamics_skipped: Dynamics updates skipped because of non-finite batches, losses or
+            gradients.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "JoSEPiPolicy": JoSEPiPolicy,
+        "MultiInputPolicy": JoSEPiPolicy,
+    }
+    policy: JoSEPiPolicy
+
+    def __init__(
+        self,
+        env: GymEnv | str,
+        policy: str | type[JoSEPiPolicy] = "JoSEPiPolicy",
+        learning_rate: float | Schedule = 3e-4,
+        buffer_size: int = 300_000,
+        learning_starts: int = 3000,
+        batch_size: int = 256,
+        tau: float = 0.02,
+        gamma: float = 0.98,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        ent_coef: str | float = "auto",
+        target_entropy: str | float = "auto",
+        *,
+        rank: int | None = 15,
+        dynamics_hidden_sizes: Sequence[int] = (400, 300),
+        dynamics_dropout: Sequence[float] = (0.5, 0.5),
+        dynamics_learning_rate: float = 1e-5,
+        dynamics_lr_schedule: str = "linear",
+        dynamics: str | os.PathLike[str] | None = None,
+        learn_dynamics: bool = True,
+        thompson: bool = True,
+        jitter: float = DEFAULT_JITTER,
+        policy_kwargs: dict[str, Any] | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if dynamics_lr_schedule not in _LR_SCHEDULES:
+            raise ValueError(
+                f"dynamics_lr_schedule must be one of {_LR_SCHEDULES}, got {dynamics_lr_schedule!r}"
+            )
+        if not dynamics_learning_rate > 0:
+            raise ValueError(
+                f"dynamics_learning_rate must be positive, got {dynamics_learning_rate!r}"
+            )
+        pretrained = None
+        dynamics_kwargs = {
+            "rank": rank,
+            "hidden_sizes": tuple(dynamics_hidden_sizes),
+            "dropout": tuple(dynamics_dropout),
+        }
+        if dynamics is not None:
+            pretrained = load_dynamics(dynamics)
+            architecture = ("rank", "hidden_sizes", "dropout", "clip", "min_std")
+            dynamics_kwargs = {key: pretrained.config[key] for key in architecture}
+        policy_kwargs = dict(policy_kwargs or {})
+        policy_kwargs.setdefault("dynamics_kwargs", dynamics_kwargs)
+        policy_kwargs.setdefault("thompson", thompson)
+        policy_kwargs.setdefault("jitter", jitter)
+        self.dynamics_learning_rate = float(dynamics_learning_rate)
+        self.dynamics_lr_schedule = dynamics_lr_schedule
+        self.learn_dynamics = learn_dynamics
+        self.dynamics_path = None if dynamics is None else os.fspath(dynamics)
+        self.dynamics_updates = 0
+        self.dynamics_skipped = 0
+        self._auto_target_entropy = target_entropy == "auto"
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            ent_coef=ent_coef,
+            target_entropy=target_entropy,
+            policy_kwargs=policy_kwargs,
+            _init_setup_model=False,
+            **kwargs,
+        )
+        if _init_setup_model:
+            self._setup_model()
+            if pretrained is not None:
+                self._load_pretrained(pretrained)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if not isinstance(self.policy, JoSEPiPolicy):
+            raise TypeError(f"JoSEPi needs a JoSEPiPolicy, got {type(self.policy).__name__}")
+        if self._auto_target_entropy:  # SAC's "auto" is -m; on the manifold it is -k
+            self.target_entropy = -float(self.policy.latent_dim)
+        self.dynamics_optimizer = torch.optim.Adam(
+            self.policy.dynamics.parameters(), lr=self.dynamics_learning_rate
+        )
+
+    def _load_pretrained(self, pretrained: ControlAffineDynamics) -> None:
+        own = self.policy.dynamics
+        sizes = ("state_dim", "target_dim", "action_dim")
+        if any(pretrained.config[key] != own.config[key] for key in sizes):
+            found = {key: pretrained.config[key] for key in sizes}
+            expected = {key: own.config[key] for key in sizes}
+            raise ValueError(
+                f"the dynamics checkpoint {self.dynamics_path} has sizes {found} but this env "
+                f"needs {expected}; pretrain on the same body (jose pretrain TASK)."
+            )
+        own.load_state_dict(pretrained.to(own.dtype).state_dict())
+
+    @property
+    def latent_dim(self) -> int:
+        """Dimension ``k`` of the policy's latent action."""
+        return self.policy.latent_dim
+
+    def _dynamics_lr(self) -> float:
+        if self.dynamics_lr_schedule == "constant":
+            return self.dynamics_learning_rate
+        return self.dynamics_learning_rate * max(0.0, float(self._current_progress_remaining))
+
+    def train_dynamics(self, gradient_steps: int, batch_size: int) -> None:
+        """``gradient_steps`` maximum-likelihood updates of the dynamics model on the buffer."""
+        lr = self._dynamics_lr()
+        for group in self.dynamics_optimizer.param_groups:
+            group["lr"] = lr
+        losses = []
+        for _ in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size)  # raw, unnormalised observations
+            loss, applied = nll_update(
+                self.policy.dynamics,
+                self.dynamics_optimizer,
+                batch.observations[STATE_KEY],
+                batch.actions,
+                batch.next_observations[VELOCITY_KEY],
+            )
+            if applied:
+                self.dynamics_updates += 1
+                losses.append(loss)
+            else:
+                self.dynamics_skipped += 1
+        if losses:
+            self.logger.record("train/dynamics_nll", float(np.mean(losses)))
+        self.logger.record("train/dynamics_lr", lr)
+        self.logger.record("train/dynamics_skipped", self.dynamics_skipped)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """One training round: the dynamics model first, then SAC's critic and actor."""
+        if self.learn_dynamics:
+            self.train_dynamics(gradient_steps, batch_size)
+        super().train(gradient_steps, batch_size)
+        self.logger.record("train/precoder_fallbacks", int(self.policy.precoder_fallbacks))
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, saved_tensors = super()._get_torch_save_params()
+        return [*state_dicts, "dynamics_optimizer"], saved_tensors
