@@ -35,6 +35,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -45,9 +46,11 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
-from stable_baselines3.common.type_aliases import GymEnv, Schedule
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, GymEnv, Schedule
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from jose_gym.action_density import (
     DEFAULT_JITTER,
@@ -59,7 +62,7 @@ from jose_gym.agents.observation import (
     VELOCITY_KEY,
     ObservationKeyExtractor,
 )
-from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, nll_update
+from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, nll_update, precoder_of
 from jose_gym.grassmann import orthonormal_basis
 
 __all__ = ["JoSEPi", "JoSEPiPolicy", "ManifoldActor"]
@@ -68,6 +71,7 @@ LOG_STD_BOUNDS = (-20.0, 2.0)
 """Clamp of the latent Gaussian's log standard deviation (Stable-Baselines3's SAC values)."""
 
 _LR_SCHEDULES = ("linear", "constant")
+_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class ManifoldActor(BasePolicy):
@@ -160,11 +164,15 @@ class ManifoldActor(BasePolicy):
         states = obs[STATE_KEY].to(dynamics.dtype)
         with torch.no_grad():
             theta = dynamics.precoder(states, stochastic=stochastic)
-            healthy = torch.isfinite(theta).flatten(-2).all(-1)
-            if not bool(healthy.all()):
-                self._fallback_counter += (~healthy).sum()
-                theta = torch.where(healthy[..., None, None], theta, self._fallback.to(theta))
-        return theta.to(self.mu.weight.dtype)
+        return self.guard(theta.to(self.mu.weight.dtype))
+
+    def guard(self, theta: Tensor) -> Tensor:
+        """Replace the non-finite precoders of a batch ``(B, m, k)`` by the fallback; count them."""
+        healthy = torch.isfinite(theta).flatten(-2).all(-1)
+        if bool(healthy.all()):
+            return theta
+        self._fallback_counter += (~healthy).sum()
+        return torch.where(healthy[..., None, None], theta, self._fallback.to(theta))
 
     def forward(self, obs: dict[str, Tensor], deterministic: bool = False) -> Tensor:
         """Muscle actions in ``(-1, 1)^m``; deterministic: latent mean, dropout-free manifold."""
@@ -173,13 +181,21 @@ class ManifoldActor(BasePolicy):
         theta = self.precoder(obs, stochastic=self.thompson and not deterministic)
         return torch.tanh(manifold_pre_activation(z, theta))
 
-    def action_log_prob(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Reparameterised muscle actions and their log-density on the manifold, ``(B,)``."""
+    def action_log_prob(
+        self, obs: dict[str, Tensor], precoder: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """Reparameterised muscle actions and their log-density on the manifold, ``(B,)``.
+
+        Args:
+            obs: Observation batch.
+            precoder: ``theta(s)`` of the batch if already computed; else it is sampled here.
+        """
         mean, log_std = self.latent_distribution(obs)
         std = log_std.exp()
-        z = mean + std * torch.randn_like(mean)
-        log_prob_z = torch.distributions.Normal(mean, std).log_prob(z).sum(-1)
-        theta = self.precoder(obs, stochastic=self.thompson)
+        noise = torch.randn_like(mean)
+        z = mean + std * noise
+        log_prob_z = (-0.5 * noise.square() - log_std - _HALF_LOG_2PI).sum(-1)
+        theta = self.precoder(obs, stochastic=self.thompson) if precoder is None else precoder
         pre_activation = manifold_pre_activation(z, theta)
         log_prob = squashed_manifold_log_prob(log_prob_z, theta, pre_activation, self.jitter)
         return torch.tanh(pre_activation), log_prob
@@ -472,37 +488,112 @@ class JoSEPi(SAC):
             return self.dynamics_learning_rate
         return self.dynamics_learning_rate * max(0.0, float(self._current_progress_remaining))
 
-    def train_dynamics(self, gradient_steps: int, batch_size: int) -> None:
-        """``gradient_steps`` maximum-likelihood updates of the dynamics model on the buffer."""
-        lr = self._dynamics_lr()
-        for group in self.dynamics_optimizer.param_groups:
-            group["lr"] = lr
-        losses = []
-        for _ in range(gradient_steps):
-            batch = self.replay_buffer.sample(batch_size)  # raw, unnormalised observations
-            loss, applied = nll_update(
-                self.policy.dynamics,
-                self.dynamics_optimizer,
-                batch.observations[STATE_KEY],
-                batch.actions,
-                batch.next_observations[VELOCITY_KEY],
-            )
-            if applied:
-                self.dynamics_updates += 1
-                losses.append(loss)
-            else:
-                self.dynamics_skipped += 1
-        if losses:
-            self.logger.record("train/dynamics_nll", float(np.mean(losses)))
-        self.logger.record("train/dynamics_lr", lr)
-        self.logger.record("train/dynamics_skipped", self.dynamics_skipped)
+    def _dynamics_step(self, batch: DictReplayBufferSamples) -> Tensor | None:
+        """One maximum-likelihood update; returns the pass's precoder sample at the states."""
+        update = nll_update(
+            self.policy.dynamics,
+            self.dynamics_optimizer,
+            batch.observations[STATE_KEY],
+            batch.actions,
+            batch.next_observations[VELOCITY_KEY],
+        )
+        if update.applied:
+            self.dynamics_updates += 1
+            self._dynamics_losses.append(update.loss)
+        else:
+            self.dynamics_skipped += 1
+        if update.params is None:
+            return None
+        theta = precoder_of(update.params)
+        if not bool(torch.isfinite(theta).all()):
+            return None  # let the actor's guard replace the bad states
+        return theta.to(self.actor.mu.weight.dtype)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """One training round: the dynamics model first, then SAC's critic and actor."""
-        if self.learn_dynamics:
-            self.train_dynamics(gradient_steps, batch_size)
-        super().train(gradient_steps, batch_size)
-        self.logger.record("train/precoder_fallbacks", int(self.policy.precoder_fallbacks))
+        """``gradient_steps`` rounds: the dynamics model first, then SAC's critic and actor.
+
+        SAC's update (Stable-Baselines3's, step for step) on the manifold policy, with one
+        replay batch shared by the dynamics model and SAC, as the paper trains both on one
+        buffer with one cadence. The dynamics pass's MC dropout sample of ``theta(s)`` is the
+        actor's Thompson sample at the batch states (its parameters one Adam step before the
+        update; at these learning rates the difference is negligible), which saves a second
+        forward pass; ``theta(s')`` for the target comes from one extra pass without gradient.
+        """
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        dynamics_lr = self._dynamics_lr()
+        for group in self.dynamics_optimizer.param_groups:
+            group["lr"] = dynamics_lr
+        self._dynamics_losses: list[float] = []
+        ent_coef_losses, ent_coefs, actor_losses, critic_losses = [], [], [], []
+
+        for gradient_step in range(gradient_steps):
+            batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            obs, next_obs = batch.observations, batch.next_observations
+            theta = self._dynamics_step(batch) if self.learn_dynamics else None
+            if theta is None:
+                theta = self.actor.precoder(obs, stochastic=self.actor.thompson)
+            else:
+                theta = self.actor.guard(theta)
+            next_theta = self.actor.precoder(next_obs, stochastic=self.actor.thompson)
+
+            actions_pi, log_prob = self.actor.action_log_prob(obs, precoder=theta)
+            log_prob = log_prob.reshape(-1, 1)
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = torch.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach())
+                ent_coef_loss = ent_coef_loss.mean()
+                ent_coef_losses.append(ent_coef_loss.item())
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            ent_coefs.append(ent_coef.item())
+
+            with torch.no_grad():
+                next_actions, next_log_prob = self.actor.action_log_prob(
+                    next_obs, precoder=next_theta
+                )
+                next_q = torch.cat(self.critic_target(next_obs, next_actions), dim=1)
+                next_q = next_q.min(dim=1, keepdim=True).values
+                next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
+                target_q = batch.rewards + (1 - batch.dones) * self.gamma * next_q
+
+            current_q = self.critic(obs, batch.actions)
+            critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()
+            self.critic.optimizer.step()
+
+            q_pi = torch.cat(self.critic(obs, actions_pi), dim=1).min(dim=1, keepdim=True).values
+            actor_loss = (ent_coef * log_prob - q_pi).mean()
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+
+            if gradient_step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+        self._n_updates += gradient_steps
+        record = self.logger.record
+        record("train/n_updates", self._n_updates, exclude="tensorboard")
+        record("train/ent_coef", float(np.mean(ent_coefs)))
+        record("train/actor_loss", float(np.mean(actor_losses)))
+        record("train/critic_loss", float(np.mean(critic_losses)))
+        if ent_coef_losses:
+            record("train/ent_coef_loss", float(np.mean(ent_coef_losses)))
+        if self._dynamics_losses:
+            record("train/dynamics_nll", float(np.mean(self._dynamics_losses)))
+        record("train/dynamics_lr", dynamics_lr)
+        record("train/dynamics_skipped", self.dynamics_skipped)
+        record("train/precoder_fallbacks", int(self.policy.precoder_fallbacks))
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, saved_tensors = super()._get_torch_save_params()

@@ -29,9 +29,9 @@ from jose_gym.dynamics.checkpoint import (
     save_dynamics,
 )
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
-from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
+from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams, precoder_of
 from jose_gym.dynamics.normalizer import RunningNormalizer
-from jose_gym.dynamics.trainer import DynamicsTrainer, nll_update
+from jose_gym.dynamics.trainer import DynamicsTrainer, NLLUpdate, nll_update
 
 __all__ = [
     "FORMAT_TAG",
@@ -40,12 +40,14 @@ __all__ = [
     "DynamicsCheckpointError",
     "DynamicsParams",
     "DynamicsTrainer",
+    "NLLUpdate",
     "RunningNormalizer",
     "TransitionBuffer",
     "evaluate_nll",
     "gaussian_nll",
     "load_dynamics",
     "nll_update",
+    "precoder_of",
     "save_dynamics",
     "transition_nll",
 ]

@@ -60,6 +60,18 @@ class DynamicsParams(NamedTuple):
         return self.noise_std**2
 
 
+def precoder_of(params: DynamicsParams) -> Tensor:
+    """The manifold basis of channel parameters: unit-norm rows of ``R``, else of ``Q^-1/2 G``.
+
+    Returns:
+        ``[..., m, k]``.
+    """
+    if params.right is not None:
+        return precoding.normalized_row_basis(params.right)
+    whitened = precoding.whiten(params.input_matrix, params.noise_var)
+    return precoding.normalized_row_basis(whitened)
+
+
 def _as_int(name: str, value: Any, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
@@ -205,13 +217,25 @@ class ControlAffineDynamics(nn.Module):
                     per_pass[i].append((u >= p).to(like.dtype) / (1.0 - p))
         return [torch.cat(ms, dim=0) if ms else None for ms in per_pass]
 
-    def _params(self, flat: Tensor, masks: Sequence[Tensor | None]) -> DynamicsParams:
+    def _hidden(self, flat: Tensor, masks: Sequence[Tensor | None]) -> Tensor:
         h = self.normalizer(flat)
         for linear, norm, mask in zip(self.linears, self.norms, masks, strict=True):
             h = F.relu(norm(linear(h)))
             if mask is not None:
                 h = h * mask
-        out = self.head(h)
+        return h
+
+    def _right_factor(self, flat: Tensor, masks: Sequence[Tensor | None]) -> Tensor:
+        """Only ``R`` (``[rows, k, m]``) of a low-rank model: the head rows of ``R`` alone."""
+        n, k = self.target_dim, self.rank
+        start = n + n * k
+        stop = start + k * self.action_dim
+        h = self._hidden(flat, masks)
+        right = F.linear(h, self.head.weight[start:stop], self.head.bias[start:stop])
+        return right.reshape(-1, k, self.action_dim)
+
+    def _params(self, flat: Tensor, masks: Sequence[Tensor | None]) -> DynamicsParams:
+        out = self.head(self._hidden(flat, masks))
         f, g, q = torch.split(out, self._split, dim=-1)
         n, m, k = self.target_dim, self.action_dim, self.rank
         noise_std = F.softplus(q) + self.min_std
@@ -280,14 +304,20 @@ class ControlAffineDynamics(nn.Module):
             ``[..., m, k]`` (``k = n`` for a full-rank model), with a leading
             ``n_samples`` dimension when sampling.
         """
+        if self.rank is not None and n_samples is None:  # R alone: the cheap path for agents
+            self._check_states(states)
+            flat = states.reshape(-1, self.state_dim)
+            masks = (
+                self._masks(1, flat.shape[0], flat) if stochastic else [None] * len(self.dropout)
+            )
+            right = self._right_factor(flat, masks)
+            basis = precoding.normalized_row_basis(right)
+            return basis.reshape(*states.shape[:-1], *basis.shape[1:])
         if n_samples is None:
             params = self(states, stochastic=stochastic)
         else:
             params = self.sample_params(states, n_samples)
-        if params.right is not None:
-            return precoding.normalized_row_basis(params.right)
-        whitened = precoding.whiten(params.input_matrix, params.noise_var)
-        return precoding.normalized_row_basis(whitened)
+        return precoder_of(params)
 
     def predict(
         self, states: Tensor, actions: Tensor, *, n_samples: int | None = 50

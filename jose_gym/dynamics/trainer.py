@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -10,9 +11,24 @@ from tqdm import tqdm
 
 from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.loss import gaussian_nll
-from jose_gym.dynamics.network import ControlAffineDynamics
+from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
 
 _SCHEDULES = ("constant", "linear")
+
+
+class NLLUpdate(NamedTuple):
+    """Outcome of :func:`nll_update`.
+
+    Attributes:
+        loss: Batch NLL in nats per transition (``nan`` for a skipped non-finite batch).
+        applied: Whether the parameters were updated.
+        params: The channel parameters of the training pass (one MC dropout sample per
+            state, before the update), detached; ``None`` for a skipped non-finite batch.
+    """
+
+    loss: float
+    applied: bool
+    params: DynamicsParams | None
 
 
 def nll_update(
@@ -24,7 +40,7 @@ def nll_update(
     *,
     max_grad_norm: float | None = None,
     update_normalizer: bool = True,
-) -> tuple[float, bool]:
+) -> NLLUpdate:
     """One optimiser step on the Gaussian NLL of a batch, skipping non-finite trouble.
 
     Inputs are cast to the model's dtype and device. A batch with a non-finite entry is left
@@ -40,30 +56,32 @@ def nll_update(
         update_normalizer: Merge the batch's states into the input statistics.
 
     Returns:
-        ``(loss, applied)``: the batch NLL (nats per transition) and whether the parameters
-        were updated.
+        :class:`NLLUpdate`: the loss, whether it was applied, and the pass's parameters (an
+        agent reuses them as a posterior sample of the channel at ``states``).
     """
     device, dtype = model.head.weight.device, model.dtype
     s, a, y = (
         torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
     )
     if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
-        return math.nan, False
+        return NLLUpdate(math.nan, False, None)
     if update_normalizer:
         model.update_normalizer(s)
     optimizer.zero_grad(set_to_none=True)
-    loss = gaussian_nll(model(s, stochastic=True), a, y)
+    params = model(s, stochastic=True)
+    loss = gaussian_nll(params, a, y)
     value = float(loss.detach())
+    detached = DynamicsParams(*(None if t is None else t.detach() for t in params))
     if not math.isfinite(value):
-        return value, False
+        return NLLUpdate(value, False, detached)
     loss.backward()
     max_norm = math.inf if max_grad_norm is None else max_grad_norm
     grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
     if not torch.isfinite(grad_norm):
         optimizer.zero_grad(set_to_none=True)
-        return value, False
+        return NLLUpdate(value, False, detached)
     optimizer.step()
-    return value, True
+    return NLLUpdate(value, True, detached)
 
 
 class _LinearDecay:
@@ -162,7 +180,7 @@ class DynamicsTrainer:
         skips the parameter update (returns that loss). Skips are counted in
         :attr:`skipped_steps`.
         """
-        loss, applied = nll_update(
+        loss, applied, _ = nll_update(
             self.model,
             self.optimizer,
             states,

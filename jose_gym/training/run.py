@@ -1,0 +1,492 @@
+"""A training run on disk: start, log, evaluate, checkpoint, resume exactly, load for evaluation.
+
+A run directory holds:
+
+| path | content |
+|---|---|
+| ``run.json`` | the :class:`RunSpec` (task, algo, seed, budget, settings) and the command |
+| ``episodes.csv`` | one row per finished training episode: timesteps, return, solved, length |
+| ``evaluations.csv`` | one row per periodic deterministic evaluation (mean and s.e.m.) |
+| ``logs/`` | Stable-Baselines3's training metrics as CSV and TensorBoard event files |
+| ``checkpoint/`` | the latest checkpoint (:mod:`jose_gym.training.checkpoint`) |
+| ``synergies.pkl`` | SAR / SD-SAR synergies fitted on the run's play phase |
+| ``learning_curves.png`` | fraction solved and return against env steps, written at the end |
+
+Checkpoints are taken at the end of a rollout (every ``checkpoint_freq`` env steps and at the
+end); :func:`resume_run` rebuilds the envs from their episode snapshots, reloads the agent,
+its replay buffer, normaliser and random states, runs the training round that was due, and
+continues: the resumed run is the uninterrupted one, step for step.
+
+Example:
+    >>> import tempfile
+    >>> spec = RunSpec("MuscleFinger", "sac", seed=0, total_timesteps=300, eval_freq=150,
+    ...                eval_episodes=1, checkpoint_freq=150,
+    ...                agent_kwargs={"learning_starts": 100, "batch_size": 32,
+    ...                              "policy_kwargs": {"net_arch": [32]}})
+    >>> run_dir = start_run(Path(tempfile.mkdtemp()) / "run", spec, progress=False)
+    >>> sorted(p.name for p in run_dir.iterdir())  # doctest: +NORMALIZE_WHITESPACE
+    ['checkpoint', 'episodes.csv', 'evaluations.csv', 'learning_curves.png', 'logs',
+     'run.json']
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import shlex
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize, sync_envs_normalization
+from tqdm import tqdm
+
+from jose_gym.agents import JoSEPi
+from jose_gym.atomic import atomic_write
+from jose_gym.baselines.sar import SARSynergies
+from jose_gym.baselines.sdsar_synergies import SDSARSynergies
+from jose_gym.baselines.synergy_wrappers import load_synergies, save_synergies
+from jose_gym.training import checkpoint as ckpt
+from jose_gym.training.evaluation import EvaluationResult, evaluate
+from jose_gym.training.factory import ALGORITHMS, build_agent, make_env, make_vec_env, resolve_task
+
+__all__ = [
+    "RunError",
+    "RunSpec",
+    "load_trained",
+    "resume_run",
+    "start_run",
+]
+
+RUN_FILE = "run.json"
+EPISODES_FILE = "episodes.csv"
+EVALUATIONS_FILE = "evaluations.csv"
+PLOT_FILE = "learning_curves.png"
+SYNERGIES_FILE = "synergies.pkl"
+EPISODE_COLUMNS = ("timesteps", "return", "solved", "length")
+EVALUATION_COLUMNS = (
+    "timesteps",
+    "return_mean",
+    "return_sem",
+    "solved_mean",
+    "solved_sem",
+    "episodes",
+)
+EVALUATION_SEED_OFFSET = 1_000_003
+"""Evaluation episodes are seeded ``seed + offset``: disjoint from the training episodes."""
+
+
+class RunError(ValueError):
+    """A run directory that cannot be started, resumed or loaded; the message says why."""
+
+
+@dataclass
+class RunSpec:
+    """Everything that defines a run (written to ``run.json``).
+
+    Attributes:
+        task: Task name or id (:func:`~jose_gym.training.factory.resolve_task`).
+        algo: One of :data:`~jose_gym.training.factory.ALGORITHMS`.
+        seed: Seed of the envs, the agent and the play phase.
+        total_timesteps: Env steps of training.
+        eval_freq: Env steps between deterministic evaluations (0: only at the end).
+        eval_episodes: Episodes per evaluation.
+        checkpoint_freq: Env steps between checkpoints (always one at the end).
+        label: Legend label of the run (default: ``algo``).
+        agent_kwargs: Overrides of the agent's settings (Table I defaults otherwise).
+        play_steps: Play-phase transitions of SAR / SD-SAR (pink-noise muscle play).
+        n_synergies: Synergies of SAR / SD-SAR (paper: 20).
+        sdsar_steps: Decoder training steps of SD-SAR.
+        device: Torch device (``"auto"``: CUDA when present).
+    """
+
+    task: str
+    algo: str
+    seed: int = 0
+    total_timesteps: int = 20_000
+    eval_freq: int = 5_000
+    eval_episodes: int = 10
+    checkpoint_freq: int = 5_000
+    label: str | None = None
+    agent_kwargs: dict[str, Any] = field(default_factory=dict)
+    play_steps: int = 20_000
+    n_synergies: int = 20
+    sdsar_steps: int = 5_000
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise RunError(f"unknown algorithm {self.algo!r}; use one of {', '.join(ALGORITHMS)}")
+        for name in ("total_timesteps", "eval_episodes", "checkpoint_freq"):
+            if int(getattr(self, name)) < 1:
+                raise RunError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.eval_freq < 0:
+            raise RunError(f"eval_freq must be >= 0, got {self.eval_freq}")
+        self.label = self.label or self.algo
+
+    @property
+    def env_id(self) -> str:
+        """The raw muscle env id the run trains on."""
+        return resolve_task(self.task)
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> RunSpec:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{key: value for key, value in data.items() if key in names})
+
+
+# --------------------------------------------------------------------------- files
+
+
+def read_spec(run_dir: Path) -> RunSpec:
+    """The :class:`RunSpec` of a run directory.
+
+    Raises:
+        RunError: If ``run_dir`` is not a run directory; lists the runs beside it.
+    """
+    path = Path(run_dir) / RUN_FILE
+    if not path.is_file():
+        parent = Path(run_dir).parent
+        runs = (
+            sorted(p.parent.name for p in parent.glob(f"*/{RUN_FILE}")) if parent.is_dir() else []
+        )
+        listing = f"runs in {parent}: {', '.join(runs)}" if runs else f"no runs in {parent}"
+        raise RunError(f"{run_dir} is not a run directory (no {RUN_FILE}); {listing}")
+    try:
+        return RunSpec.from_json(json.loads(path.read_text())["spec"])
+    except (ValueError, KeyError, TypeError) as error:
+        raise RunError(f"{path} is not a valid run file: {error}") from error
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+def _append_row(path: Path, columns: Sequence[str], row: dict[str, Any]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=columns)
+        if new:
+            writer.writeheader()
+        writer.writerow({key: row[key] for key in columns})
+        file.flush()
+
+
+def _truncate_rows(path: Path, timesteps: int) -> None:
+    """Drop rows logged after the checkpoint a run resumes from."""
+    if not path.exists():
+        return
+    with open(path, newline="") as file:
+        rows = list(csv.reader(file))
+    if not rows:
+        return
+    kept = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= timesteps]
+    text = "".join(",".join(r) + "\n" for r in kept)
+    atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _make_logger(run_dir: Path, timesteps: int) -> Logger:
+    folder = run_dir / "logs"
+    folder.mkdir(parents=True, exist_ok=True)
+    name = "progress.csv" if timesteps == 0 else f"progress-resumed-at-{timesteps}.csv"
+    formats: list[KVWriter] = [CSVOutputFormat(str(folder / name))]
+    try:
+        from stable_baselines3.common.logger import TensorBoardOutputFormat
+
+        formats.append(TensorBoardOutputFormat(str(folder / "tensorboard")))
+    except ImportError:  # tensorboard not installed: CSV only
+        pass
+    return Logger(folder=str(folder), output_formats=formats)
+
+
+# --------------------------------------------------------------------------- synergies
+
+
+def _fit_synergies(spec: RunSpec, progress: bool) -> SARSynergies | SDSARSynergies:
+    import gymnasium as gym
+
+    from jose_gym.play import collect_play_data
+
+    env = gym.make(spec.env_id)
+    try:
+        play = collect_play_data(env, spec.play_steps, seed=spec.seed, progress=progress)
+    finally:
+        env.close()
+    if spec.algo == "sar":
+        return SARSynergies.fit(play.actions, n_synergies=spec.n_synergies, seed=spec.seed)
+    return SDSARSynergies.fit(
+        play.states,
+        play.actions,
+        n_synergies=spec.n_synergies,
+        n_steps=spec.sdsar_steps,
+        seed=spec.seed,
+        progress=progress,
+    )
+
+
+def _synergies(run_dir: Path, spec: RunSpec, progress: bool):
+    if spec.algo not in ("sar", "sdsar"):
+        return None
+    path = run_dir / SYNERGIES_FILE
+    if not path.exists():
+        save_synergies(_fit_synergies(spec, progress), path)
+    return load_synergies(path)
+
+
+# --------------------------------------------------------------------------- session
+
+
+class _RunCallback(BaseCallback):
+    def __init__(self, session: _Session) -> None:
+        super().__init__()
+        self.session = session
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            episode = info.get("episode")
+            if episode is not None:
+                self.session.on_episode(self.num_timesteps, episode)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.session.on_rollout_end(self.num_timesteps)
+
+
+class _Session:
+    """One process's share of a run: logging, evaluation, checkpoints, progress."""
+
+    def __init__(
+        self, run_dir: Path, spec: RunSpec, agent: OffPolicyAlgorithm, synergies, progress: bool
+    ) -> None:
+        self.run_dir, self.spec, self.agent = run_dir, spec, agent
+        self.eval_env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+        self.recent: deque[tuple[float, float]] = deque(maxlen=20)
+        self.last_eval: EvaluationResult | None = None
+        start = agent.num_timesteps
+        self.bar = tqdm(
+            total=spec.total_timesteps,
+            initial=start,
+            desc=f"{spec.label} {spec.env_id} seed {spec.seed}",
+            unit="step",
+            disable=not progress,
+            dynamic_ncols=True,
+            file=sys.stderr,
+        )
+        self.shown = start
+
+    def next_multiple(self, timesteps: int, every: int) -> bool:
+        return every > 0 and timesteps % every == 0
+
+    def on_episode(self, timesteps: int, episode: dict[str, Any]) -> None:
+        row = {
+            "timesteps": timesteps,
+            "return": episode["r"],
+            "solved": episode["solved"],
+            "length": episode["l"],
+        }
+        _append_row(self.run_dir / EPISODES_FILE, EPISODE_COLUMNS, row)
+        self.recent.append((float(episode["r"]), float(episode["solved"])))
+
+    def on_rollout_end(self, timesteps: int) -> None:
+        if self.next_multiple(timesteps, self.spec.eval_freq) or timesteps == self.total:
+            self.evaluate(timesteps)
+        if self.next_multiple(timesteps, self.spec.checkpoint_freq):
+            self.checkpoint(pending_train=True)
+        self.show(timesteps)
+
+    @property
+    def total(self) -> int:
+        return self.spec.total_timesteps
+
+    def evaluate(self, timesteps: int) -> EvaluationResult:
+        sync_envs_normalization(self.agent.get_env(), self.eval_env)
+        result = evaluate(
+            self.agent,
+            self.eval_env,
+            self.spec.eval_episodes,
+            seed=self.spec.seed + EVALUATION_SEED_OFFSET,
+        )
+        row = {"timesteps": timesteps, **result.as_row()}
+        _append_row(self.run_dir / EVALUATIONS_FILE, EVALUATION_COLUMNS, row)
+        self.agent.logger.record("eval/solved", result.solved_mean)
+        self.agent.logger.record("eval/return", result.return_mean)
+        self.last_eval = result
+        return result
+
+    def checkpoint(self, *, pending_train: bool) -> None:
+        venv = self.agent.get_env().venv
+        state = {
+            "timesteps": self.agent.num_timesteps,
+            "pending_train": pending_train,
+            "rng": ckpt.capture_rng(self.agent),
+            "episodes": [env.snapshot() for env in venv.envs],
+        }
+        ckpt.save_checkpoint(self.run_dir, self.agent, state)
+
+    def show(self, timesteps: int) -> None:
+        self.bar.update(timesteps - self.shown)
+        self.shown = timesteps
+        if self.recent and timesteps % 50 == 0:
+            returns, solved = zip(*self.recent, strict=True)
+            postfix = {"return": f"{np.mean(returns):.2f}", "solved": f"{np.mean(solved):.3f}"}
+            if self.last_eval is not None:
+                postfix["eval solved"] = f"{self.last_eval.solved_mean:.3f}"
+            self.bar.set_postfix(postfix, refresh=False)
+
+    def learn(self) -> None:
+        remaining = self.total - self.agent.num_timesteps
+        try:
+            if remaining > 0:
+                self.agent.learn(
+                    remaining,
+                    callback=_RunCallback(self),
+                    reset_num_timesteps=False,
+                    log_interval=10,
+                )
+            self.checkpoint(pending_train=False)
+        finally:
+            self.bar.close()
+            self.eval_env.close()
+        _plot(self.run_dir)
+
+
+def _plot(run_dir: Path) -> None:
+    from jose_gym.plotting import plot_learning_curves
+    from jose_gym.results import load_run
+
+    try:
+        plot_learning_curves([load_run(run_dir)], run_dir / PLOT_FILE)
+    except ValueError:  # nothing to plot yet (no finished episode)
+        pass
+
+
+def _check_new_run_dir(run_dir: Path) -> None:
+    if (run_dir / RUN_FILE).exists():
+        raise RunError(
+            f"{run_dir} already holds a run; continue it with --resume, or choose another --out"
+        )
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise RunError(f"{run_dir} exists and is not empty; choose another --out")
+
+
+def start_run(
+    run_dir: str | os.PathLike[str],
+    spec: RunSpec,
+    *,
+    progress: bool = True,
+    command: Sequence[str] | None = None,
+) -> Path:
+    """Train a new run into ``run_dir`` (module docs) and return the directory.
+
+    Raises:
+        RunError: If ``run_dir`` already holds a run or other files.
+    """
+    run_dir = Path(run_dir)
+    _check_new_run_dir(run_dir)
+    spec.env_id  # noqa: B018  (an unknown task fails before anything is written)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "task": spec.task,
+        "env_id": spec.env_id,
+        "algo": spec.algo,
+        "seed": spec.seed,
+        "total_timesteps": spec.total_timesteps,
+        "label": spec.label,
+        "spec": spec.to_json(),
+        "command": shlex.join(command) if command else None,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    _write_json(run_dir / RUN_FILE, meta)
+    synergies = _synergies(run_dir, spec, progress)
+    env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+    kwargs = {"buffer_size": 300_000, **spec.agent_kwargs}
+    kwargs["buffer_size"] = min(int(kwargs["buffer_size"]), spec.total_timesteps)
+    agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+    agent.set_logger(_make_logger(run_dir, 0))
+    _Session(run_dir, spec, agent, synergies, progress).learn()
+    return run_dir
+
+
+def _agent_class(algo: str) -> type[OffPolicyAlgorithm]:
+    return JoSEPi if algo == "josepi" else SAC
+
+
+def _restore(
+    run_dir: Path, spec: RunSpec, synergies, *, device: str, exact: bool
+) -> tuple[OffPolicyAlgorithm, dict[str, Any]]:
+    folder = ckpt.checkpoint_path(run_dir)
+    state = ckpt.read_state(folder)
+    factory: Callable[[], Any] = lambda: make_env(spec.task, spec.algo, synergies=synergies)  # noqa: E731
+    venv = DummyVecEnv([factory] * len(state["episodes"]))
+    env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
+    agent = _agent_class(spec.algo).load(
+        folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
+    )
+    if exact:
+        for sub_env, snapshot in zip(venv.envs, state["episodes"], strict=True):
+            sub_env.restore(snapshot)
+    return agent, state
+
+
+def resume_run(
+    run_dir: str | os.PathLike[str], *, progress: bool = True, device: str | None = None
+) -> Path:
+    """Continue a run from its checkpoint, exactly where the uninterrupted run would be.
+
+    Raises:
+        RunError: If ``run_dir`` is not a run directory or has no checkpoint yet.
+    """
+    run_dir = Path(run_dir)
+    spec = read_spec(run_dir)
+    try:
+        synergies = _synergies(run_dir, spec, progress)
+        agent, state = _restore(run_dir, spec, synergies, device=device or spec.device, exact=True)
+    except ckpt.CheckpointError as error:
+        raise RunError(str(error)) from error
+    ckpt.load_replay(agent.replay_buffer, ckpt.checkpoint_path(run_dir) / ckpt.REPLAY_FILE)
+    timesteps = int(state["timesteps"])
+    for name in (EPISODES_FILE, EVALUATIONS_FILE):
+        _truncate_rows(run_dir / name, timesteps)
+    agent.set_logger(_make_logger(run_dir, timesteps))
+    session = _Session(run_dir, spec, agent, synergies, progress)
+    ckpt.restore_rng(agent, state["rng"])
+    if state["pending_train"] and agent.num_timesteps > agent.learning_starts:
+        agent.train(batch_size=agent.batch_size, gradient_steps=agent.gradient_steps)
+    session.learn()
+    return run_dir
+
+
+def load_trained(
+    run_dir: str | os.PathLike[str], *, device: str = "auto"
+) -> tuple[OffPolicyAlgorithm, RunSpec, VecNormalize]:
+    """The agent of a run's latest checkpoint, its spec and an evaluation env.
+
+    Raises:
+        RunError: If ``run_dir`` is not a run directory or has no checkpoint.
+    """
+    run_dir = Path(run_dir)
+    spec = read_spec(run_dir)
+    synergies = None
+    if spec.algo in ("sar", "sdsar"):
+        synergies = load_synergies(run_dir / SYNERGIES_FILE)
+    try:
+        agent, _ = _restore(run_dir, spec, synergies, device=device, exact=False)
+    except ckpt.CheckpointError as error:
+        raise RunError(str(error)) from error
+    eval_env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+    sync_envs_normalization(agent.get_env(), eval_env)
+    return agent, spec, eval_env
