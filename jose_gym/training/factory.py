@@ -105,10 +105,10 @@ def resolve_task(task: str) -> str:
         raw = spec.kwargs.get("raw_id")
         return raw if isinstance(raw, str) else task
     close = difflib.get_close_matches(task, [*names, *gym.registry], n=5, cutoff=0.6)
-    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    hint = f" (did you mean {', '.join(close)}?)" if close else ""
     raise UnknownTaskError(
-        f"unknown task {task!r}{hint} JoSE tasks: {', '.join(names)} (or any registered "
-        "Gymnasium id of a muscle-driven MuJoCo env)"
+        f"unknown task {task!r}{hint}; JoSE tasks: {', '.join(names)}, or any registered "
+        "Gymnasium id of a muscle-driven MuJoCo env"
     )
 
 

@@ -106,6 +106,7 @@ class RunSpec:
         label: Legend label of the run (default: ``algo``).
         agent_kwargs: Overrides of the agent's settings (Table I defaults otherwise).
         play_steps: Play-phase transitions of SAR / SD-SAR (pink-noise muscle play).
+        play_file: A ``jose play`` file to fit SAR / SD-SAR on instead of a new play phase.
         n_synergies: Synergies of SAR / SD-SAR (paper: 20).
         sdsar_steps: Decoder training steps of SD-SAR.
         device: Torch device (``"auto"``: CUDA when present).
@@ -121,6 +122,7 @@ class RunSpec:
     label: str | None = None
     agent_kwargs: dict[str, Any] = field(default_factory=dict)
     play_steps: int = 20_000
+    play_file: str | None = None
     n_synergies: int = 20
     sdsar_steps: int = 5_000
     device: str = "auto"
@@ -219,13 +221,16 @@ def _make_logger(run_dir: Path, timesteps: int) -> Logger:
 def _fit_synergies(spec: RunSpec, progress: bool) -> SARSynergies | SDSARSynergies:
     import gymnasium as gym
 
-    from jose_gym.play import collect_play_data
+    from jose_gym.play import PlayData, collect_play_data
 
-    env = gym.make(spec.env_id)
-    try:
-        play = collect_play_data(env, spec.play_steps, seed=spec.seed, progress=progress)
-    finally:
-        env.close()
+    if spec.play_file is not None:
+        play = PlayData.load(spec.play_file)
+    else:
+        env = gym.make(spec.env_id)
+        try:
+            play = collect_play_data(env, spec.play_steps, seed=spec.seed, progress=progress)
+        finally:
+            env.close()
     if spec.algo == "sar":
         return SARSynergies.fit(play.actions, n_synergies=spec.n_synergies, seed=spec.seed)
     return SDSARSynergies.fit(

@@ -1,4 +1,4 @@
-"""The ``jose`` command.
+"""``jose pretrain``: the play phase of the decoupled setting and the dynamics fit.
 
 ``jose pretrain TASK`` learns the control-affine dynamics of a MuJoCo body from play: it
 drives the muscles of a Gymnasium env with coloured noise, fits
@@ -12,6 +12,7 @@ Example:
     ``JoSE-PenTwirl-v0`` is mapped to its raw muscle id). From Python (an unknown id is a usage
     error, exit code 2, with close matches printed to stderr):
 
+    >>> from jose_gym.cli import main
     >>> main(["pretrain", "myoHandPenTwirl-v0"])
     2
 """
@@ -22,7 +23,6 @@ import argparse
 import difflib
 import math
 import shlex
-import sys
 import textwrap
 import time
 from collections.abc import Sequence
@@ -33,6 +33,14 @@ import numpy as np
 import torch
 
 from jose_gym import __version__
+from jose_gym.cli._common import (
+    UsageError,
+    fraction,
+    hidden_sizes,
+    positive_float,
+    positive_int,
+    rank,
+)
 from jose_gym.dynamics import (
     ControlAffineDynamics,
     DynamicsTrainer,
@@ -44,7 +52,7 @@ from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco, muscle_ac
 from jose_gym.play import collect_play_data
 from jose_gym.precoding import whiten
 
-__all__ = ["baseline_nll", "main", "whitened_spectrum"]
+__all__ = ["add_parser", "baseline_nll", "run", "whitened_spectrum"]
 
 # Defaults of `jose pretrain`, measured on myoHandPenTwirlRandom-v0 (2-core CPU, 1 thread):
 # 20k pink-noise play steps take ~25 s and 5000 updates at lr 3e-3 ~100 s, reaching a held-out
@@ -112,66 +120,8 @@ def whitened_spectrum(
     return (total / states.shape[0]).numpy()
 
 
-# ------------------------------------------------------------------------- arguments
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
-
-
-def _fraction(low_closed: bool):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (0 <= value < 1 if low_closed else 0 < value < 1):
-            interval = "[0, 1)" if low_closed else "(0, 1)"
-            raise argparse.ArgumentTypeError(f"must lie in {interval}, got {text}")
-        return value
-
-    return parse
-
-
-def _rank(text: str) -> int | None:
-    if text.lower() == "full":
-        return None
-    return _positive_int(text)
-
-
-def _hidden(text: str) -> tuple[int, ...]:
-    try:
-        sizes = tuple(int(part) for part in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated layer widths such as 400,300, got {text!r}"
-        ) from None
-    if not sizes or min(sizes) < 1:
-        raise argparse.ArgumentTypeError(f"layer widths must be positive integers, got {text!r}")
-    return sizes
-
-
-def _build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jose", description="Joint-Space Empowerment (JoSE) tools for MuJoCo bodies."
-    )
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    """Add ``jose pretrain`` to the ``jose`` subcommands."""
     pretrain = commands.add_parser(
         "pretrain",
         help="learn a body's control-affine dynamics from play and save a checkpoint",
@@ -192,7 +142,7 @@ def _build_parser() -> argparse.ArgumentParser:
         ),
     )
     pretrain.add_argument(
-        "--play-steps", type=_positive_int, default=DEFAULT_PLAY_STEPS, help="play transitions"
+        "--play-steps", type=positive_int, default=DEFAULT_PLAY_STEPS, help="play transitions"
     )
     pretrain.add_argument(
         "--noise", choices=("pink", "uniform"), default="pink", help="play command noise"
@@ -204,17 +154,17 @@ def _build_parser() -> argparse.ArgumentParser:
         help='actuators to explore and model ("all" for motor-driven robots such as Adroit)',
     )
     pretrain.add_argument(
-        "--train-steps", type=_positive_int, default=DEFAULT_TRAIN_STEPS, help="Adam updates"
+        "--train-steps", type=positive_int, default=DEFAULT_TRAIN_STEPS, help="Adam updates"
     )
     pretrain.add_argument(
         "--rank",
-        type=_rank,
+        type=rank,
         default=15,
         help='rank k of G = L R, at most min(#DoFs, #actuators); "full" for a full-rank G',
     )
     pretrain.add_argument(
         "--lr",
-        type=_positive_float,
+        type=positive_float,
         default=DEFAULT_LR,
         help=(
             "Adam learning rate. The paper's 1e-5 is meant for ~1M iterations; this default "
@@ -227,16 +177,16 @@ def _build_parser() -> argparse.ArgumentParser:
         default="constant",
         help='learning-rate schedule ("linear" decays it to 0 over --train-steps)',
     )
-    pretrain.add_argument("--batch-size", type=_positive_int, default=256, help="batch size")
+    pretrain.add_argument("--batch-size", type=positive_int, default=256, help="batch size")
     pretrain.add_argument(
-        "--hidden", type=_hidden, default=(400, 300), help="hidden layer widths, e.g. 400,300"
+        "--hidden", type=hidden_sizes, default=(400, 300), help="hidden layer widths, e.g. 400,300"
     )
     pretrain.add_argument(
-        "--dropout", type=_fraction(low_closed=True), default=0.5, help="MC dropout rate per layer"
+        "--dropout", type=fraction(low_closed=True), default=0.5, help="MC dropout rate per layer"
     )
     pretrain.add_argument(
         "--held-out",
-        type=_fraction(low_closed=False),
+        type=fraction(low_closed=False),
         default=0.1,
         help="fraction of the play transitions held out for evaluation",
     )
@@ -246,20 +196,15 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     pretrain.add_argument(
         "--threads",
-        type=_positive_int,
+        type=positive_int,
         default=1,
         help="torch threads (more gain little at these sizes and slow down a lot on busy cores)",
     )
     pretrain.add_argument("--no-progress", action="store_true", help="hide the progress bars")
-    pretrain.set_defaults(run=_pretrain)
-    return parser
+    pretrain.set_defaults(run=run)
 
 
 # -------------------------------------------------------------------------- pretrain
-
-
-class _UsageError(Exception):
-    """A bad command line detected after parsing; reported with exit code 2."""
 
 
 def _register_envs(task: str) -> None:
@@ -288,7 +233,7 @@ def _check_task(task: str) -> None:
         else f"none of the {len(ids)} registered ids is close (list them with "
         "python -c 'import gymnasium, myosuite; print(*gymnasium.registry, sep=chr(10))')"
     )
-    raise _UsageError(f"unknown task {task!r}; {hint}")
+    raise UsageError(f"unknown task {task!r}; {hint}")
 
 
 def _raw_task(task: str) -> str:
@@ -311,7 +256,8 @@ def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
         print("  s/s1 " + "".join(f"{v:>7.3f}" for v in chunk))
 
 
-def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """Run ``jose pretrain``; returns the exit code."""
     _register_envs(args.task)
     _check_task(args.task)
     task = _raw_task(args.task)
@@ -319,7 +265,7 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
         print(f"{args.task} is a latent JoSE id: playing on its raw muscle env {task}")
     n_held = round(args.held_out * args.play_steps)
     if not 0 < n_held < args.play_steps:
-        raise _UsageError(
+        raise UsageError(
             f"--held-out {args.held_out} of --play-steps {args.play_steps} leaves no transition "
             "to train on or to evaluate; collect more play steps or change the fraction"
         )
@@ -332,16 +278,16 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
         try:
             model_mj, _ = find_mujoco(env)
             if args.actuators == "muscles" and muscle_actuators(model_mj).size == 0:
-                raise _UsageError(
+                raise UsageError(
                     f"{task} has no muscle actuators; for a motor- or tendon-driven body "
                     "pass --actuators all"
                 )
             layout = BodyLayout.from_env(env, actuators=args.actuators)
         except (TypeError, ValueError) as error:
-            raise _UsageError(f"{task}: {error}") from error
+            raise UsageError(f"{task}: {error}") from error
         max_rank = min(layout.target_dim, layout.action_dim)
         if args.rank is not None and args.rank > max_rank:
-            raise _UsageError(
+            raise UsageError(
                 f"--rank {args.rank} exceeds min(DoFs={layout.target_dim}, "
                 f"actuators={layout.action_dim}) = {max_rank}; pick a rank <= {max_rank} or "
                 '"full"'
@@ -453,29 +399,3 @@ def _pretrain(args: argparse.Namespace, argv: Sequence[str]) -> int:
     path = save_dynamics(model, out, metadata=metadata)
     print(f"\nsaved dynamics checkpoint to {path.resolve()}")
     return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``jose`` command line; returns the exit code.
-
-    Args:
-        argv: Arguments without the program name; ``None`` reads ``sys.argv[1:]``.
-
-    Returns:
-        0 on success, 2 for a bad command line (unknown task, bad option value).
-    """
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = _build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exit_:  # argparse exits on --help (0) and on errors (2)
-        return int(exit_.code or 0)
-    try:
-        return args.run(args, argv)
-    except _UsageError as error:
-        print(f"jose {args.command}: error: {error}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,67 @@
+"""The ``jose`` command: pretrain a manifold, train agents, evaluate and compare them.
+
+| command | what it does |
+|---|---|
+| ``jose play TASK`` | record muscle play (transitions for the dynamics model, SAR, SD-SAR) |
+| ``jose pretrain TASK`` | fit the control-affine dynamics on play and save a checkpoint |
+| ``jose train TASK --algo A`` | train JoSEPi, SAC, SAR or SD-SAR into a run directory |
+| ``jose eval RUN`` | fraction solved of a run's deterministic policy |
+| ``jose plot RUN...`` | learning curves (mean ± s.e.m. over seeds) as PNG, and a table |
+
+Example:
+    >>> main(["train", "NoSuchTask", "--algo", "sac"])
+    2
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from jose_gym.cli import evaluate, play, plot, pretrain, train
+from jose_gym.cli._common import UsageError
+from jose_gym.cli.pretrain import baseline_nll, whitened_spectrum
+
+__all__ = ["baseline_nll", "build_parser", "main", "whitened_spectrum"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``jose`` argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="jose", description="Joint-Space Empowerment (JoSE) tools for MuJoCo bodies."
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in (play, pretrain, train, evaluate, plot):
+        module.add_parser(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``jose`` command line; returns the exit code.
+
+    Args:
+        argv: Arguments without the program name; ``None`` reads ``sys.argv[1:]``.
+
+    Returns:
+        0 on success, 2 for a bad command line (unknown task, algorithm or run directory, bad
+        option value), 130 when interrupted.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_:  # argparse exits on --help (0) and on errors (2)
+        return int(exit_.code or 0)
+    try:
+        return args.run(args, argv)
+    except UsageError as error:
+        print(f"jose {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"jose {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

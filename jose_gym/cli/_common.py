@@ -1,0 +1,71 @@
+"""Argument types and errors shared by the ``jose`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+__all__ = [
+    "UsageError",
+    "fraction",
+    "hidden_sizes",
+    "positive_float",
+    "positive_int",
+    "rank",
+]
+
+
+class UsageError(Exception):
+    """A bad command line detected after parsing; reported with exit code 2."""
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def fraction(low_closed: bool):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (0 <= value < 1 if low_closed else 0 < value < 1):
+            interval = "[0, 1)" if low_closed else "(0, 1)"
+            raise argparse.ArgumentTypeError(f"must lie in {interval}, got {text}")
+        return value
+
+    return parse
+
+
+def rank(text: str) -> int | None:
+    if text.lower() == "full":
+        return None
+    return positive_int(text)
+
+
+def hidden_sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated layer widths such as 400,300, got {text!r}"
+        ) from None
+    if not sizes or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"layer widths must be positive integers, got {text!r}")
+    return sizes

@@ -1,0 +1,202 @@
+"""``jose train``: train JoSEPi or a baseline on a task into a run directory; ``--resume``.
+
+Example:
+    From a shell: ``jose train JoSE-PenTwirl-v0 --algo josepi --steps 20000 --seed 0 --out
+    runs/pen-josepi-0``; after an interruption, ``jose train --resume --out
+    runs/pen-josepi-0`` continues exactly where the last checkpoint left it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from jose_gym.cli._common import UsageError, hidden_sizes, positive_float, positive_int, rank
+from jose_gym.training.checkpoint import CheckpointError
+from jose_gym.training.factory import ALGORITHMS, SAC_DEFAULTS, UnknownTaskError
+from jose_gym.training.run import (
+    EVALUATIONS_FILE,
+    PLOT_FILE,
+    RunError,
+    RunSpec,
+    read_spec,
+    resume_run,
+    start_run,
+)
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    """Add ``jose train`` to the ``jose`` subcommands."""
+    parser = commands.add_parser(
+        "train",
+        help="train JoSEPi, SAC, SAR or SD-SAR on a task (CSV/TensorBoard logs, checkpoints)",
+        description=(
+            "Train an agent on the raw muscle env of TASK with the paper's SAC settings "
+            "(Table I) and write a run directory: run.json, episodes.csv, evaluations.csv, "
+            "logs/ (CSV, TensorBoard), checkpoint/ and learning_curves.png. --resume "
+            "continues an interrupted run exactly."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument(
+        "task",
+        metavar="TASK",
+        nargs="?",
+        help="task name or id: PenTwirl, JoSE-PenTwirl-v0 and JoSE-PenTwirl-Muscles-v0 all "
+        "train on the raw muscle env; omit it with --resume",
+    )
+    parser.add_argument("--algo", choices=ALGORITHMS, default="josepi")
+    parser.add_argument("--steps", type=positive_int, default=20_000, help="env steps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out", type=Path, default=None, help="run directory (default runs/TASK-ALGO-sSEED)"
+    )
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out")
+    parser.add_argument("--label", default=None, help="legend label (default: the algorithm)")
+    parser.add_argument("--eval-freq", type=int, default=5_000, help="env steps between evals")
+    parser.add_argument("--eval-episodes", type=positive_int, default=10)
+    parser.add_argument("--checkpoint-freq", type=positive_int, default=5_000)
+    sac = parser.add_argument_group("SAC (all algorithms; paper Table I)")
+    sac.add_argument(
+        "--learning-starts", type=int, default=SAC_DEFAULTS["learning_starts"], help="random steps"
+    )
+    sac.add_argument("--batch-size", type=positive_int, default=SAC_DEFAULTS["batch_size"])
+    sac.add_argument("--buffer-size", type=positive_int, default=SAC_DEFAULTS["buffer_size"])
+    sac.add_argument("--gradient-steps", type=positive_int, default=SAC_DEFAULTS["gradient_steps"])
+    sac.add_argument("--lr", type=positive_float, default=SAC_DEFAULTS["learning_rate"])
+    sac.add_argument("--hidden", type=hidden_sizes, default=(400, 300), help="actor and critic")
+    jose = parser.add_argument_group("JoSEPi (paper Table II)")
+    jose.add_argument("--rank", type=rank, default=15, help='manifold dimension k, or "full"')
+    jose.add_argument("--dynamics-lr", type=positive_float, default=1e-5)
+    jose.add_argument("--dynamics-lr-schedule", choices=("linear", "constant"), default="linear")
+    jose.add_argument(
+        "--dynamics-hidden", type=hidden_sizes, default=(400, 300), help="dynamics MLP"
+    )
+    jose.add_argument("--dynamics-dropout", type=float, default=0.5, help="MC dropout rate")
+    jose.add_argument(
+        "--dynamics",
+        type=Path,
+        default=None,
+        help="start from a jose pretrain checkpoint (the decoupled setting)",
+    )
+    jose.add_argument(
+        "--freeze-dynamics", action="store_true", help="keep the manifold fixed (decoupled)"
+    )
+    jose.add_argument(
+        "--no-thompson", action="store_true", help="deterministic manifold while acting"
+    )
+    synergy = parser.add_argument_group("SAR and SD-SAR (paper appendix F-C)")
+    synergy.add_argument("--play-steps", type=positive_int, default=20_000)
+    synergy.add_argument("--play", default=None, help="a jose play .npz to fit synergies on")
+    synergy.add_argument("--synergies", type=positive_int, default=20, help="n synergies")
+    synergy.add_argument("--sdsar-steps", type=positive_int, default=5_000)
+    parser.add_argument("--device", default="auto", help='torch device ("auto": CUDA if present)')
+    parser.add_argument(
+        "--threads", type=positive_int, default=1, help="torch threads (1 is fastest on 2 cores)"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(run=run)
+
+
+def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {
+        "learning_starts": args.learning_starts,
+        "batch_size": args.batch_size,
+        "buffer_size": args.buffer_size,
+        "gradient_steps": args.gradient_steps,
+        "learning_rate": args.lr,
+        "policy_kwargs": {"net_arch": list(args.hidden)},
+    }
+    if args.algo == "josepi":
+        kwargs.update(
+            rank=args.rank,
+            dynamics_learning_rate=args.dynamics_lr,
+            dynamics_lr_schedule=args.dynamics_lr_schedule,
+            dynamics_hidden_sizes=list(args.dynamics_hidden),
+            dynamics_dropout=[args.dynamics_dropout] * len(args.dynamics_hidden),
+            learn_dynamics=not args.freeze_dynamics,
+            thompson=not args.no_thompson,
+        )
+        if args.dynamics is not None:
+            if not args.dynamics.is_file():
+                raise UsageError(f"--dynamics {args.dynamics}: no such file (jose pretrain)")
+            kwargs["dynamics"] = str(args.dynamics)
+    return kwargs
+
+
+def _spec(args: argparse.Namespace) -> RunSpec:
+    if args.task is None:
+        raise UsageError("give a TASK (or --resume --out RUN to continue a run)")
+    if args.eval_freq < 0:
+        raise UsageError(f"--eval-freq must be >= 0, got {args.eval_freq}")
+    return RunSpec(
+        task=args.task,
+        algo=args.algo,
+        seed=args.seed,
+        total_timesteps=args.steps,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        checkpoint_freq=args.checkpoint_freq,
+        label=args.label,
+        agent_kwargs=_agent_kwargs(args),
+        play_steps=args.play_steps,
+        play_file=args.play,
+        n_synergies=args.synergies,
+        sdsar_steps=args.sdsar_steps,
+        device=args.device,
+    )
+
+
+def _report(run_dir: Path) -> None:
+    from jose_gym.results import load_run
+
+    record = load_run(run_dir)
+    evaluations = record.evaluations
+    if len(evaluations):
+        print(
+            f"final evaluation at {int(evaluations.timesteps[-1])} steps: fraction solved "
+            f"{evaluations.solved_mean[-1]:.3f} ± {evaluations.solved_sem[-1]:.3f}, return "
+            f"{evaluations.return_mean[-1]:.2f} ± {evaluations.return_sem[-1]:.2f} "
+            f"({int(evaluations.episodes[-1])} episodes, deterministic policy)"
+        )
+    print(f"run directory: {run_dir}  (evaluations: {EVALUATIONS_FILE}, plot: {PLOT_FILE})")
+
+
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """Run ``jose train``; returns the exit code."""
+    torch.set_num_threads(args.threads)
+    progress = not args.no_progress
+    try:
+        if args.resume:
+            if args.out is None:
+                raise UsageError("--resume needs --out RUN, the run directory to continue")
+            spec = read_spec(args.out)
+            print(f"resuming {spec.label} on {spec.env_id} (seed {spec.seed}) in {args.out}")
+            run_dir = resume_run(args.out, progress=progress)
+        else:
+            spec = _spec(args)
+            default = Path("runs") / f"{spec.task.replace('/', '_')}-{spec.algo}-s{spec.seed}"
+            out = args.out or default
+            print(
+                f"training {spec.algo} on {spec.env_id} for {spec.total_timesteps} steps "
+                f"(seed {spec.seed}) into {out}"
+            )
+            run_dir = start_run(out, spec, progress=progress, command=["jose", *argv])
+    except (RunError, UnknownTaskError, CheckpointError) as error:
+        raise UsageError(str(error)) from error
+    except KeyboardInterrupt:
+        out = args.out or "RUN"
+        print(
+            f"\ninterrupted; the last checkpoint is kept: jose train --resume --out {out}",
+            file=sys.stderr,
+        )
+        return 130
+    _report(run_dir)
+    return 0
