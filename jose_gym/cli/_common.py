@@ -12,6 +12,7 @@ __all__ = [
     "positive_float",
     "positive_int",
     "rank",
+    "rank_or_task",
 ]
 
 
@@ -69,3 +70,8 @@ def hidden_sizes(text: str) -> tuple[int, ...]:
     if not sizes or min(sizes) < 1:
         raise argparse.ArgumentTypeError(f"layer widths must be positive integers, got {text!r}")
     return sizes
+
+
+def rank_or_task(text: str) -> int | str | None:
+    """A rank, ``"full"`` (``None``) or ``"task"`` (the task's own default)."""
+    return "task" if text.lower() == "task" else rank(text)

@@ -16,9 +16,15 @@ from typing import Any
 
 import torch
 
-from jose_gym.cli._common import UsageError, hidden_sizes, positive_float, positive_int, rank
+from jose_gym.cli._common import (
+    UsageError,
+    hidden_sizes,
+    positive_float,
+    positive_int,
+    rank_or_task,
+)
 from jose_gym.training.checkpoint import CheckpointError
-from jose_gym.training.factory import ALGORITHMS, SAC_DEFAULTS, UnknownTaskError
+from jose_gym.training.factory import ALGORITHMS, SAC_DEFAULTS, UnknownTaskError, default_rank
 from jose_gym.training.run import (
     EVALUATIONS_FILE,
     PLOT_FILE,
@@ -73,7 +79,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     sac.add_argument("--lr", type=positive_float, default=SAC_DEFAULTS["learning_rate"])
     sac.add_argument("--hidden", type=hidden_sizes, default=(400, 300), help="actor and critic")
     jose = parser.add_argument_group("JoSEPi (paper Table II)")
-    jose.add_argument("--rank", type=rank, default=15, help='manifold dimension k, or "full"')
+    jose.add_argument(
+        "--rank",
+        type=rank_or_task,
+        default="task",
+        help='manifold dimension k, "full", or "task": 15 for MyoHand, the latent id\'s rank '
+        "for jose_gym's own bodies (3 for MuscleFinger)",
+    )
     jose.add_argument("--dynamics-lr", type=positive_float, default=1e-5)
     jose.add_argument("--dynamics-lr-schedule", choices=("linear", "constant"), default="linear")
     jose.add_argument(
@@ -116,7 +128,7 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     }
     if args.algo == "josepi":
         kwargs.update(
-            rank=args.rank,
+            rank=default_rank(args.task) if args.rank == "task" else args.rank,
             dynamics_learning_rate=args.dynamics_lr,
             dynamics_lr_schedule=args.dynamics_lr_schedule,
             dynamics_hidden_sizes=list(args.dynamics_hidden),

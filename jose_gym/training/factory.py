@@ -45,6 +45,7 @@ __all__ = [
     "SAC_DEFAULTS",
     "UnknownTaskError",
     "build_agent",
+    "default_rank",
     "make_env",
     "make_vec_env",
     "resolve_task",
@@ -110,6 +111,20 @@ def resolve_task(task: str) -> str:
         f"unknown task {task!r}{hint}; JoSE tasks: {', '.join(names)}, or any registered "
         "Gymnasium id of a muscle-driven MuJoCo env"
     )
+
+
+def default_rank(task: str) -> int:
+    """JoSEPi's manifold dimension for a task: its latent id's rank, else the paper's 15.
+
+    Example:
+        >>> default_rank("PenTwirl"), default_rank("MuscleFinger")
+        (15, 3)
+    """
+    raw = resolve_task(task)
+    for spec in gym.registry.values():
+        if spec.kwargs.get("raw_id") == raw and "rank" in spec.kwargs:
+            return int(spec.kwargs["rank"])
+    return 15
 
 
 def _check_algo(algo: str) -> None:

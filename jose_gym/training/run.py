@@ -243,13 +243,13 @@ def _fit_synergies(spec: RunSpec, progress: bool) -> SARSynergies | SDSARSynergi
     )
 
 
-def _synergies(run_dir: Path, spec: RunSpec, progress: bool):
+def _saved_synergies(run_dir: Path, spec: RunSpec) -> SARSynergies | SDSARSynergies | None:
     if spec.algo not in ("sar", "sdsar"):
         return None
-    path = run_dir / SYNERGIES_FILE
-    if not path.exists():
-        save_synergies(_fit_synergies(spec, progress), path)
-    return load_synergies(path)
+    try:
+        return load_synergies(run_dir / SYNERGIES_FILE)
+    except ValueError as error:
+        raise RunError(str(error)) from error
 
 
 # --------------------------------------------------------------------------- session
@@ -398,11 +398,21 @@ def start_run(
     """Train a new run into ``run_dir`` (module docs) and return the directory.
 
     Raises:
-        RunError: If ``run_dir`` already holds a run or other files.
+        RunError: If ``run_dir`` already holds a run or other files, or the agent cannot be
+            built on the task (e.g. a manifold rank above the body's); nothing is written then.
     """
     run_dir = Path(run_dir)
     _check_new_run_dir(run_dir)
-    spec.env_id  # noqa: B018  (an unknown task fails before anything is written)
+    synergies = None
+    try:
+        if spec.algo in ("sar", "sdsar"):
+            synergies = _fit_synergies(spec, progress)
+        env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+        kwargs = {"buffer_size": 300_000, **spec.agent_kwargs}
+        kwargs["buffer_size"] = min(int(kwargs["buffer_size"]), spec.total_timesteps)
+        agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+    except (ValueError, TypeError) as error:  # bad settings for this body: nothing written
+        raise RunError(f"cannot build {spec.algo} on {spec.env_id}: {error}") from error
     run_dir.mkdir(parents=True, exist_ok=True)
     meta = {
         "task": spec.task,
@@ -416,11 +426,8 @@ def start_run(
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     _write_json(run_dir / RUN_FILE, meta)
-    synergies = _synergies(run_dir, spec, progress)
-    env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
-    kwargs = {"buffer_size": 300_000, **spec.agent_kwargs}
-    kwargs["buffer_size"] = min(int(kwargs["buffer_size"]), spec.total_timesteps)
-    agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+    if synergies is not None:
+        save_synergies(synergies, run_dir / SYNERGIES_FILE)
     agent.set_logger(_make_logger(run_dir, 0))
     _Session(run_dir, spec, agent, synergies, progress).learn()
     return run_dir
@@ -458,7 +465,7 @@ def resume_run(
     run_dir = Path(run_dir)
     spec = read_spec(run_dir)
     try:
-        synergies = _synergies(run_dir, spec, progress)
+        synergies = _saved_synergies(run_dir, spec)
         agent, state = _restore(run_dir, spec, synergies, device=device or spec.device, exact=True)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
@@ -485,9 +492,7 @@ def load_trained(
     """
     run_dir = Path(run_dir)
     spec = read_spec(run_dir)
-    synergies = None
-    if spec.algo in ("sar", "sdsar"):
-        synergies = load_synergies(run_dir / SYNERGIES_FILE)
+    synergies = _saved_synergies(run_dir, spec)
     try:
         agent, _ = _restore(run_dir, spec, synergies, device=device, exact=False)
     except ckpt.CheckpointError as error:
