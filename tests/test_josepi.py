@@ -105,7 +105,8 @@ def test_dynamics_update_comes_first_and_its_lr_decays_linearly():
     agent.learn(200)
     assert order[:2] == ["dynamics", "critic"] and order.count("dynamics") == order.count("critic")
     assert agent.dynamics_updates == order.count("dynamics") > 0
-    assert any(not torch.equal(a, b) for a, b in zip(before, agent.policy.dynamics.parameters(), strict=True))
+    after = list(agent.policy.dynamics.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, after, strict=True))
     expected = SMALL["dynamics_learning_rate"] * agent._current_progress_remaining
     assert agent.dynamics_optimizer.param_groups[0]["lr"] == pytest.approx(expected, abs=1e-9)
 
