@@ -1,10 +1,11 @@
 # Two commands do all set-up on a fresh machine (Python 3.11):
-#   make demo   fit a JoSE dynamics model on MyoHand play data (small default) and print its manifold
+#   make demo   train JoSEPi on a small muscle body for a few minutes: run directory + learning curves
 #   make test   lint and run the test suite
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
-DEMO_TASK ?= JoSE-PenTwirl-Muscles-v0
+DEMO_TASK ?= MuscleFinger
+DEMO_OUT ?= runs/demo
 
 .PHONY: setup demo test lint lock clean
 
@@ -17,8 +18,12 @@ $(VENV)/.installed: setup.cfg requirements/lock.txt
 
 setup: $(VENV)/.installed
 
+# Replaces $(DEMO_OUT) each time. The dynamics lr is 1e-3, not the paper's 1e-5, which is meant
+# for millions of updates (this run makes 4000).
 demo: setup
-	$(BIN)/jose pretrain $(DEMO_TASK) --out runs/demo/dynamics.pt
+	rm -rf $(DEMO_OUT)
+	$(BIN)/jose train $(DEMO_TASK) --algo josepi --steps 5000 --learning-starts 1000 \
+	  --dynamics-lr 1e-3 --eval-freq 1000 --eval-episodes 5 --out $(DEMO_OUT)
 
 lint: setup
 	$(BIN)/ruff check jose_gym envs tests benchmarks

@@ -51,8 +51,15 @@ class DynamicsParams(NamedTuple):
     right: Tensor | None = None
 
     def predict_mean(self, actions: Tensor) -> Tensor:
-        """Mean next target ``f + G a`` for actions of shape ``[..., m]``."""
-        return self.drift + (self.input_matrix @ actions.unsqueeze(-1)).squeeze(-1)
+        """Mean next target ``f + G a`` for actions of shape ``[..., m]``.
+
+        In the low-rank variant it is computed as ``f + L (R a)``: the same value, without
+        the ``n x m`` product in the gradient.
+        """
+        a = actions.unsqueeze(-1)
+        if self.left is not None and self.right is not None:
+            return self.drift + (self.left @ (self.right @ a)).squeeze(-1)
+        return self.drift + (self.input_matrix @ a).squeeze(-1)
 
     @property
     def noise_var(self) -> Tensor:
