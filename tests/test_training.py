@@ -14,7 +14,12 @@ import jose_gym  # noqa: F401
 from jose_gym.agents import JoSEPi
 from jose_gym.training import checkpoint as ckpt
 from jose_gym.training import run as run_module
-from jose_gym.training.episodes import EpisodeStatistics, ReplayableEpisodes, episode_seed
+from jose_gym.training.episodes import (
+    EpisodeStatistics,
+    FiniteSteps,
+    ReplayableEpisodes,
+    episode_seed,
+)
 from jose_gym.training.evaluation import evaluate
 from jose_gym.training.factory import (
     SAC_DEFAULTS,
@@ -185,3 +190,21 @@ def test_baseline_smoke_runs_train_evaluate_and_reload(tmp_path, algo):
     result = evaluate(agent, env, 2, seed=0)
     assert np.isfinite(result.return_mean) and 0.0 <= result.solved_mean <= 1.0
     assert spec.algo == algo
+
+
+def test_a_non_finite_step_ends_the_episode_and_is_counted():
+    class Diverges(gym.Wrapper):
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self.steps = getattr(self, "steps", 0) + 1
+            if self.steps == 3:
+                obs = np.full_like(obs, np.nan)
+            return obs, reward, terminated, truncated, info
+
+    env = EpisodeStatistics(FiniteSteps(Diverges(gym.make("JoSE-MuscleFinger-Muscles-v0"))))
+    env.reset(seed=0)
+    for _ in range(2):
+        assert not env.step(env.action_space.sample())[2]
+    obs, reward, terminated, _, info = env.step(env.action_space.sample())
+    assert terminated and reward == 0.0 and np.isfinite(obs).all() and info["unstable"]
+    assert info["episode"]["unstable"] == 1 and env.env.unstable_steps == 1

@@ -502,12 +502,9 @@ class JoSEPi(SAC):
             self._dynamics_losses.append(update.loss)
         else:
             self.dynamics_skipped += 1
-        if update.params is None:
+        if update.params is None:  # a non-finite batch: the actor samples its own precoder
             return None
-        theta = precoder_of(update.params)
-        if not bool(torch.isfinite(theta).all()):
-            return None  # let the actor's guard replace the bad states
-        return theta.to(self.actor.mu.weight.dtype)
+        return precoder_of(update.params).to(self.actor.mu.weight.dtype)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """``gradient_steps`` rounds: the dynamics model first, then SAC's critic and actor.

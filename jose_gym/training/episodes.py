@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["EpisodeStatistics", "ReplayableEpisodes", "episode_seed"]
+__all__ = ["EpisodeStatistics", "FiniteSteps", "ReplayableEpisodes", "episode_seed"]
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -41,11 +41,56 @@ def episode_seed(seed: int, episode: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(episode)]).generate_state(1)[0])
 
 
+def _finite(value: Any) -> bool:
+    if isinstance(value, dict):
+        return all(_finite(v) for v in value.values())
+    return bool(np.all(np.isfinite(value)))
+
+
+def _zeros_for_nan(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {key: _zeros_for_nan(v) for key, v in value.items()}
+    return np.nan_to_num(np.asarray(value), nan=0.0, posinf=0.0, neginf=0.0).astype(
+        np.asarray(value).dtype
+    )
+
+
+class FiniteSteps(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """End an episode whose step returns a non-finite observation or reward, and count it.
+
+    A diverged simulation (MuJoCo instability MyoSuite did not catch) would otherwise put NaN
+    into the replay buffer and the observation statistics and end the run. Such a step is
+    returned as terminated, with reward 0 and non-finite entries of the observation set to 0,
+    and ``info["unstable"] = True``; :attr:`unstable_steps` counts them.
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> env = FiniteSteps(gym.make("JoSE-MuscleFinger-Muscles-v0"))
+        >>> _ = env.reset(seed=0)
+        >>> env.step(env.action_space.sample())[-1]["unstable"], env.unstable_steps
+        (False, 0)
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        self.unstable_steps = 0
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        unstable = not (_finite(obs) and _finite(reward))
+        if unstable:
+            self.unstable_steps += 1
+            obs, reward, terminated = _zeros_for_nan(obs), 0.0, True
+        return obs, reward, terminated, truncated, {**info, "unstable": unstable}
+
+
 class EpisodeStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Put ``{"r", "l", "t", "solved"}`` of a finished episode in ``info["episode"]``.
+    """Put ``{"r", "l", "t", "solved", "unstable"}`` of a finished episode in ``info["episode"]``.
 
     ``solved`` is the number of steps whose ``info["solved"]`` is true divided by the
-    maximum episode length (``env.spec.max_episode_steps``, else the episode's length).
+    maximum episode length (``env.spec.max_episode_steps``, else the episode's length);
+    ``unstable`` counts the steps :class:`FiniteSteps` flagged.
 
     Args:
         env: The env.
@@ -58,10 +103,10 @@ class EpisodeStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
         spec_steps = getattr(env.spec, "max_episode_steps", None)
         self.max_episode_steps = max_episode_steps or spec_steps
         self._start = time.perf_counter()
-        self._return, self._length, self._solved = 0.0, 0, 0
+        self._return, self._length, self._solved, self._unstable = 0.0, 0, 0, 0
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        self._return, self._length, self._solved = 0.0, 0, 0
+        self._return, self._length, self._solved, self._unstable = 0.0, 0, 0, 0
         return self.env.reset(**kwargs)
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
@@ -69,6 +114,7 @@ class EpisodeStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._return += float(reward)
         self._length += 1
         self._solved += int(bool(info.get("solved", False)))
+        self._unstable += int(bool(info.get("unstable", False)))
         if terminated or truncated:
             horizon = self.max_episode_steps or self._length
             info = dict(info)
@@ -77,6 +123,7 @@ class EpisodeStatistics(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 "l": self._length,
                 "t": round(time.perf_counter() - self._start, 6),
                 "solved": self._solved / horizon,
+                "unstable": self._unstable,
             }
         return obs, reward, terminated, truncated, info
 

@@ -10,7 +10,8 @@ the same stack, so that the comparison differs only in the action representation
 | ``sar`` | ``SARActionWrapper`` (:mod:`jose_gym.baselines.synergy_wrappers`) | ``SAC`` |
 | ``sdsar`` | ``SDSARActionWrapper`` (same module) | ``SAC`` |
 
-then :class:`~jose_gym.training.episodes.EpisodeStatistics`,
+then :class:`~jose_gym.training.episodes.FiniteSteps` (a non-finite step ends the episode
+and is counted), :class:`~jose_gym.training.episodes.EpisodeStatistics`,
 :class:`~jose_gym.training.episodes.ReplayableEpisodes`, a ``DummyVecEnv`` and ``VecNormalize``
 (running mean and std of the observation, clipped at 10, no reward normalisation: Table I).
 Agent defaults are the paper's Table I (:data:`SAC_DEFAULTS`); with one env, one gradient
@@ -38,7 +39,7 @@ from jose_gym.agents import OBSERVATION_KEY, JoSEPi, PhysicsStateObservation
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import SARActionWrapper, SDSARActionWrapper
-from jose_gym.training.episodes import EpisodeStatistics, ReplayableEpisodes
+from jose_gym.training.episodes import EpisodeStatistics, FiniteSteps, ReplayableEpisodes
 
 __all__ = [
     "ALGORITHMS",
@@ -158,7 +159,7 @@ def make_env(
             )
         wrapper = SARActionWrapper if algo == "sar" else SDSARActionWrapper
         env = wrapper(env, synergies)
-    return ReplayableEpisodes(EpisodeStatistics(env))
+    return ReplayableEpisodes(EpisodeStatistics(FiniteSteps(env)))
 
 
 def make_vec_env(

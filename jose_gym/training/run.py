@@ -5,7 +5,7 @@ A run directory holds:
 | path | content |
 |---|---|
 | ``run.json`` | the :class:`RunSpec` (task, algo, seed, budget, settings) and the command |
-| ``episodes.csv`` | one row per finished training episode: timesteps, return, solved, length |
+| ``episodes.csv`` | per finished training episode: timesteps, return, solved, length, unstable |
 | ``evaluations.csv`` | one row per periodic deterministic evaluation (mean and s.e.m.) |
 | ``logs/`` | Stable-Baselines3's training metrics as CSV and TensorBoard event files |
 | ``checkpoint/`` | the latest checkpoint (:mod:`jose_gym.training.checkpoint`) |
@@ -74,7 +74,7 @@ EPISODES_FILE = "episodes.csv"
 EVALUATIONS_FILE = "evaluations.csv"
 PLOT_FILE = "learning_curves.png"
 SYNERGIES_FILE = "synergies.pkl"
-EPISODE_COLUMNS = ("timesteps", "return", "solved", "length")
+EPISODE_COLUMNS = ("timesteps", "return", "solved", "length", "unstable")
 EVALUATION_COLUMNS = (
     "timesteps",
     "return_mean",
@@ -292,6 +292,7 @@ class _Session:
             file=sys.stderr,
         )
         self.shown = start
+        self.unstable = 0
 
     def next_multiple(self, timesteps: int, every: int) -> bool:
         return every > 0 and timesteps % every == 0
@@ -302,9 +303,11 @@ class _Session:
             "return": episode["r"],
             "solved": episode["solved"],
             "length": episode["l"],
+            "unstable": episode.get("unstable", 0),
         }
         _append_row(self.run_dir / EPISODES_FILE, EPISODE_COLUMNS, row)
         self.recent.append((float(episode["r"]), float(episode["solved"])))
+        self.unstable += int(episode.get("unstable", 0))
 
     def on_rollout_end(self, timesteps: int) -> None:
         if self.next_multiple(timesteps, self.spec.eval_freq) or timesteps == self.total:
@@ -350,6 +353,8 @@ class _Session:
             postfix = {"return": f"{np.mean(returns):.2f}", "solved": f"{np.mean(solved):.3f}"}
             if self.last_eval is not None:
                 postfix["eval solved"] = f"{self.last_eval.solved_mean:.3f}"
+            if self.unstable:
+                postfix["unstable steps"] = self.unstable
             self.bar.set_postfix(postfix, refresh=False)
 
     def learn(self) -> None:
