@@ -38,6 +38,7 @@ __all__ = [
     "latent_env_id",
     "raw_env_id",
     "register_jose_envs",
+    "task_names",
 ]
 
 _MODULE = "jose_gym.envs.myohand"
@@ -124,7 +125,13 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
 _ALL_TASKS = MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS
 
 
-def _task_names() -> list[str]:
+def task_names() -> list[str]:
+    """Names of every registered task, in registration order.
+
+    Example:
+        >>> task_names()[:3]
+        ['Baoding', 'DieReorient', 'PenTwirl']
+    """
     return [task.name for task in _ALL_TASKS]
 
 
@@ -144,8 +151,8 @@ def raw_env_id(name: str) -> str:
         >>> raw_env_id("Reorient8Sparse")
         'JoSE-Reorient8Sparse-Muscles-v0'
     """
-    if name not in _task_names():
-        raise ValueError(f"unknown task {name!r}; use one of {_task_names()}")
+    if name not in task_names():
+        raise ValueError(f"unknown task {name!r}; use one of {task_names()}")
     return f"JoSE-{name}-Muscles-v0"
 
 

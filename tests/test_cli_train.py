@@ -108,3 +108,22 @@ def test_bad_command_lines_are_clear_usage_errors(tmp_path):
     assert code == 2
     code, _, err = run_cli("train", "MuscleFinger", "--dynamics", str(tmp_path / "no.pt"))
     assert code == 2 and "no such file" in err
+
+
+def test_decoupled_workflow_play_pretrain_train_frozen(tmp_path):
+    play = str(tmp_path / "play.npz")
+    assert run_cli("play", "MuscleFinger", "--steps", "400", "--out", play, "--no-progress")[0] == 0
+    code, out, _ = run_cli(
+        "pretrain", "MuscleFinger", "--play", play, "--train-steps", "30", "--rank", "3",
+        "--hidden", "32", "--out", str(tmp_path / "finger.pt"), "--no-progress",
+    )  # fmt: skip
+    assert code == 0 and "play: 400 transitions" in out
+    code, out, _ = run_cli(
+        *TRAIN[:-1], "--dynamics", str(tmp_path / "finger.pt"), "--freeze-dynamics",
+        "--steps", "200", "--out", str(tmp_path / "run"), "--no-progress",
+    )  # fmt: skip
+    assert code == 0, out
+    from jose_gym.agents import JoSEPi
+
+    agent = JoSEPi.load(tmp_path / "run" / "checkpoint" / "agent.zip")
+    assert agent.dynamics_updates == 0 and agent.latent_dim == 3

@@ -48,8 +48,9 @@ from jose_gym.dynamics import (
     evaluate_nll,
     save_dynamics,
 )
+from jose_gym.envs.registration import raw_env_id, task_names
 from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco, muscle_actuators
-from jose_gym.play import collect_play_data
+from jose_gym.play import PlayData, collect_play_data
 from jose_gym.precoding import whiten
 
 __all__ = ["add_parser", "baseline_nll", "run", "whitened_spectrum"]
@@ -146,6 +147,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     pretrain.add_argument(
         "--noise", choices=("pink", "uniform"), default="pink", help="play command noise"
+    )
+    pretrain.add_argument(
+        "--play",
+        type=Path,
+        default=None,
+        help="fit on a jose play file instead of collecting play (--play-steps, --noise unused)",
     )
     pretrain.add_argument(
         "--actuators",
@@ -248,6 +255,18 @@ def _raw_task(task: str) -> str:
     return raw if isinstance(raw, str) and raw in gymnasium.registry else task
 
 
+def _load_play(path: Path, layout: BodyLayout) -> PlayData:
+    play = PlayData.load(path)
+    sizes = (play.states.shape[1], play.actions.shape[1], play.targets.shape[1])
+    expected = (layout.state_dim, layout.action_dim, layout.target_dim)
+    if sizes != expected:
+        raise UsageError(
+            f"--play {path} holds (state, action, target) sizes {sizes} but this body needs "
+            f"{expected}; record it on the same task with jose play"
+        )
+    return play
+
+
 def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
     for start in range(0, spectrum.size, per_row):
         chunk = spectrum[start : start + per_row]
@@ -259,14 +278,21 @@ def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose pretrain``; returns the exit code."""
     _register_envs(args.task)
+    if args.task in task_names():  # a bare JoSE task name, e.g. PenTwirl
+        args.task = raw_env_id(args.task)
     _check_task(args.task)
     task = _raw_task(args.task)
     if task != args.task:
         print(f"{args.task} is a latent JoSE id: playing on its raw muscle env {task}")
-    n_held = round(args.held_out * args.play_steps)
-    if not 0 < n_held < args.play_steps:
+    n_play = args.play_steps
+    if args.play is not None:
+        if not args.play.is_file():
+            raise UsageError(f"--play {args.play}: no such file (record one with jose play)")
+        n_play = len(PlayData.load(args.play))
+    n_held = round(args.held_out * n_play)
+    if not 0 < n_held < n_play:
         raise UsageError(
-            f"--held-out {args.held_out} of --play-steps {args.play_steps} leaves no transition "
+            f"--held-out {args.held_out} of {n_play} play transitions leaves no transition "
             "to train on or to evaluate; collect more play steps or change the fraction"
         )
     torch.set_num_threads(args.threads)
@@ -299,14 +325,23 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         )
         print(textwrap.fill("DoFs: " + ", ".join(names), width=100, subsequent_indent="  "))
         start = time.perf_counter()
-        play = collect_play_data(
-            env, args.play_steps, layout=layout, noise=args.noise, seed=args.seed, progress=progress
-        )
+        if args.play is not None:
+            play = _load_play(args.play, layout)
+        else:
+            play = collect_play_data(
+                env,
+                args.play_steps,
+                layout=layout,
+                noise=args.noise,
+                seed=args.seed,
+                progress=progress,
+            )
         play_seconds = time.perf_counter() - start
     finally:
         env.close()
     print(
-        f"play: {len(play)} transitions ({args.noise} noise, {play.dropped} unstable dropped) "
+        f"play: {len(play)} transitions "
+        f"({args.play or args.noise + ' noise'}, {play.dropped} unstable dropped) "
         f"in {play_seconds:.1f} s"
     )
     train, held_out = play.split(args.held_out, seed=args.seed)
@@ -379,7 +414,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "dof_names": names,
         "state": "concat(qpos, qvel, act of the actuators)",
         "play_steps": len(play),
-        "play_noise": args.noise,
+        "play_noise": args.noise if args.play is None else None,
+        "play_file": None if args.play is None else str(args.play),
         "play_dropped": play.dropped,
         "train_steps": args.train_steps,
         "lr": args.lr,

@@ -39,6 +39,7 @@ from jose_gym.agents import OBSERVATION_KEY, JoSEPi, PhysicsStateObservation
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import SARActionWrapper, SDSARActionWrapper
+from jose_gym.envs.registration import task_names
 from jose_gym.training.episodes import EpisodeStatistics, FiniteSteps, ReplayableEpisodes
 
 __all__ = [
@@ -97,9 +98,7 @@ def resolve_task(task: str) -> str:
         'JoSE-PenTwirl-Muscles-v0'
     """
     _register()
-    from jose_gym.envs.registration import _task_names
-
-    names = _task_names()
+    names = task_names()
     if task in names:
         return f"JoSE-{task}-Muscles-v0"
     spec = gym.registry.get(task)
