@@ -7,7 +7,8 @@ agent first fills its buffer past ``learning_starts``, then rounds of ``--steps`
 steps alternate between the two agents in one process, so that both see the same machine
 load; the script prints every round and the median env steps/s of each, and their ratio.
 
-Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5``
+Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5 --overlap``
+(``--overlap`` adds JoSEPi with ``overlap_dynamics=True``; ``--threads`` sets torch's threads.)
 """
 
 from __future__ import annotations
@@ -36,22 +37,28 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--learning-starts", type=int, default=512)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--overlap", action="store_true", help="also JoSEPi with overlap_dynamics=True"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
+    configs = {"sac": ("sac", {}), "josepi": ("josepi", {})}
+    if args.overlap:
+        configs["josepi-overlap"] = ("josepi", {"overlap_dynamics": True})
     agents = {}
-    for algo in ("sac", "josepi"):
+    for name, (algo, extra) in configs.items():
         env = make_vec_env(args.task, algo, seed=0)
-        agent = build_agent(algo, env, seed=0, learning_starts=args.learning_starts)
+        agent = build_agent(algo, env, seed=0, learning_starts=args.learning_starts, **extra)
         agent.learn(args.learning_starts + 10)  # fill the buffer, first updates
-        agents[algo] = agent
+        agents[name] = agent
 
     rates: dict[str, list[float]] = {algo: [] for algo in agents}
     for round_index in range(args.rounds):
         for algo, agent in agents.items():
             rate = _time_round(agent, args.steps)
             rates[algo].append(rate)
-            print(f"round {round_index}: {algo:7s} {rate:6.1f} env steps/s", flush=True)
+            print(f"round {round_index}: {algo:14s} {rate:6.1f} env steps/s", flush=True)
 
     median = {algo: statistics.median(values) for algo, values in rates.items()}
     print(
@@ -60,8 +67,10 @@ def main() -> None:
         f"{args.rounds} rounds x {args.steps} steps"
     )
     for algo, value in median.items():
-        print(f"median {algo:7s} {value:6.1f} env steps/s")
-    print(f"ratio josepi / sac = {median['josepi'] / median['sac']:.3f}")
+        print(f"median {algo:14s} {value:6.1f} env steps/s")
+    for algo in median:
+        if algo != "sac":
+            print(f"ratio {algo} / sac = {median[algo] / median['sac']:.3f}")
 
 
 if __name__ == "__main__":

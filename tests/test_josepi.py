@@ -97,12 +97,15 @@ def test_target_entropy_is_minus_k_and_the_actor_optimiser_leaves_the_dynamics_a
 def test_dynamics_update_comes_first_and_its_lr_decays_linearly():
     agent = finger_agent()
     order = []
-    dynamics_step = agent._dynamics_step
+    forward = josepi_module.nll_forward
     critic_step = agent.critic.optimizer.step
-    agent._dynamics_step = lambda batch: (order.append("dynamics"), dynamics_step(batch))[1]
+    josepi_module.nll_forward = lambda *a, **k: (order.append("dynamics"), forward(*a, **k))[1]
     agent.critic.optimizer.step = lambda *a, **k: (order.append("critic"), critic_step(*a, **k))[1]
     before = [p.detach().clone() for p in agent.policy.dynamics.parameters()]
-    agent.learn(200)
+    try:
+        agent.learn(200)
+    finally:
+        josepi_module.nll_forward = forward
     assert order[:2] == ["dynamics", "critic"] and order.count("dynamics") == order.count("critic")
     assert agent.dynamics_updates == order.count("dynamics") > 0
     after = list(agent.policy.dynamics.parameters())
@@ -208,3 +211,11 @@ def test_actor_precoder_equals_the_full_model_path():
         sampled, josepi_module.precoder_of(model(states, stochastic=True)), atol=1e-6
     )
     assert STATE_KEY == "physics_state"
+
+
+def test_overlapping_the_dynamics_update_changes_nothing_but_the_schedule():
+    sequential = finger_agent().learn(250)  # each constructor seeds the global RNGs
+    overlapped = finger_agent(overlap_dynamics=True).learn(250)
+    a, b = sequential.policy.state_dict(), overlapped.policy.state_dict()
+    assert all(torch.equal(a[key], b[key]) for key in a)
+    assert sequential.dynamics_updates == overlapped.dynamics_updates > 0

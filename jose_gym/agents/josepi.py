@@ -38,6 +38,8 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from typing import Any, ClassVar
 
 import numpy as np
@@ -62,7 +64,13 @@ from jose_gym.agents.observation import (
     VELOCITY_KEY,
     ObservationKeyExtractor,
 )
-from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, nll_update, precoder_of
+from jose_gym.dynamics import (
+    ControlAffineDynamics,
+    load_dynamics,
+    nll_forward,
+    nll_step,
+    precoder_of,
+)
 from jose_gym.grassmann import orthonormal_basis
 
 __all__ = ["JoSEPi", "JoSEPiPolicy", "ManifoldActor"]
@@ -361,6 +369,8 @@ class JoSEPi(SAC):
         learn_dynamics: Train the dynamics model (``False`` freezes the manifold).
         thompson: MC-dropout sampling of the precoder when not deterministic.
         jitter: Gram-matrix jitter of the log-density.
+        overlap_dynamics: Run the dynamics backward pass and Adam step in a worker thread
+            while SAC updates (same values; faster with a spare core, see :meth:`train`).
         policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
         **kwargs: Further :class:`stable_baselines3.SAC` kwargs (``seed``, ``device``,
             ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...).
@@ -376,6 +386,8 @@ class JoSEPi(SAC):
         "MultiInputPolicy": JoSEPiPolicy,
     }
     policy: JoSEPiPolicy
+    _dynamics_pool: ThreadPoolExecutor | None = None
+    _pending_dynamics: Future | None = None
 
     def __init__(
         self,
@@ -401,6 +413,7 @@ class JoSEPi(SAC):
         learn_dynamics: bool = True,
         thompson: bool = True,
         jitter: float = DEFAULT_JITTER,
+        overlap_dynamics: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -430,6 +443,7 @@ class JoSEPi(SAC):
         self.dynamics_learning_rate = float(dynamics_learning_rate)
         self.dynamics_lr_schedule = dynamics_lr_schedule
         self.learn_dynamics = learn_dynamics
+        self.overlap_dynamics = overlap_dynamics
         self.dynamics_path = None if dynamics is None else os.fspath(dynamics)
         self.dynamics_updates = 0
         self.dynamics_skipped = 0
@@ -488,33 +502,78 @@ class JoSEPi(SAC):
             return self.dynamics_learning_rate
         return self.dynamics_learning_rate * max(0.0, float(self._current_progress_remaining))
 
-    def _dynamics_step(self, batch: DictReplayBufferSamples) -> Tensor | None:
-        """One maximum-likelihood update; returns the pass's precoder sample at the states."""
-        update = nll_update(
-            self.policy.dynamics,
-            self.dynamics_optimizer,
-            batch.observations[STATE_KEY],
-            batch.actions,
-            batch.next_observations[VELOCITY_KEY],
-        )
+    def _finish_dynamics(self) -> None:
+        """Collect the pending dynamics update (backward and Adam step) and count it."""
+        if self._pending_dynamics is None:
+            return
+        update = self._pending_dynamics.result()
+        self._pending_dynamics = None
         if update.applied:
             self.dynamics_updates += 1
             self._dynamics_losses.append(update.loss)
         else:
             self.dynamics_skipped += 1
-        if update.params is None:  # a non-finite batch: the actor samples its own precoder
-            return None
-        return precoder_of(update.params).to(self.actor.mu.weight.dtype)
+
+    def _manifold_samples(self, batch: DictReplayBufferSamples) -> tuple[Tensor, Tensor]:
+        """``theta(s)`` and ``theta(s')`` of a batch, and the dynamics update started.
+
+        The dynamics training pass at ``s`` gives ``theta(s)`` (its MC dropout sample); a
+        second pass without gradient gives ``theta(s')``; both see the parameters before this
+        round's update, whose backward pass and Adam step then run while SAC updates
+        (in a worker thread with ``overlap_dynamics``; the values are the same either way:
+        every random draw and the normaliser update happen here, in order).
+        """
+        model, actor = self.policy.dynamics, self.actor
+        obs, next_obs = batch.observations, batch.next_observations
+        forward = None
+        if self.learn_dynamics:
+            states = obs[STATE_KEY].to(model.dtype)
+            actions, targets = batch.actions, next_obs[VELOCITY_KEY]
+            batch_finite = all(bool(torch.isfinite(t).all()) for t in (states, actions, targets))
+            if batch_finite:
+                model.update_normalizer(states)
+                job = partial(
+                    nll_forward,
+                    model,
+                    states,
+                    actions,
+                    targets,
+                    masks=model.draw_masks(states.shape[0]),
+                    update_normalizer=False,
+                )
+                forward = self._pool().submit(job) if self.overlap_dynamics else job()
+            else:
+                self.dynamics_skipped += 1
+        next_theta = actor.precoder(next_obs, stochastic=actor.thompson)
+        if isinstance(forward, Future):
+            forward = forward.result()
+        if forward is None or forward.params is None:
+            return actor.precoder(obs, stochastic=actor.thompson), next_theta
+        theta = actor.guard(precoder_of(forward.params).to(actor.mu.weight.dtype))
+        step = partial(nll_step, model, self.dynamics_optimizer, forward)
+        if self.overlap_dynamics:
+            self._pending_dynamics = self._pool().submit(step)
+        else:
+            self._pending_dynamics = Future()
+            self._pending_dynamics.set_result(step())
+        return theta, next_theta
+
+    def _pool(self) -> ThreadPoolExecutor:
+        if self._dynamics_pool is None:
+            self._dynamics_pool = ThreadPoolExecutor(1, thread_name_prefix="jose-dynamics")
+        return self._dynamics_pool
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """``gradient_steps`` rounds: the dynamics model first, then SAC's critic and actor.
+        """``gradient_steps`` rounds: the dynamics update first, then SAC's critic and actor.
 
         SAC's update (Stable-Baselines3's, step for step) on the manifold policy, with one
         replay batch shared by the dynamics model and SAC, as the paper trains both on one
-        buffer with one cadence. The dynamics pass's MC dropout sample of ``theta(s)`` is the
-        actor's Thompson sample at the batch states (its parameters one Adam step before the
-        update; at these learning rates the difference is negligible), which saves a second
-        forward pass; ``theta(s')`` for the target comes from one extra pass without gradient.
+        buffer with one cadence. Each round starts the dynamics update and takes the
+        manifold samples ``theta(s)``, ``theta(s')`` from the parameters before it (the
+        training pass at ``s`` doubles as the actor's Thompson sample, which saves a forward
+        pass); SAC's round thus sees the manifold one dynamics step (at lr <= 1e-5) older than
+        in a strictly sequential order. With ``overlap_dynamics`` the dynamics backward pass
+        and Adam step run in a worker thread during SAC's update.
         """
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
@@ -530,12 +589,8 @@ class JoSEPi(SAC):
         for gradient_step in range(gradient_steps):
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             obs, next_obs = batch.observations, batch.next_observations
-            theta = self._dynamics_step(batch) if self.learn_dynamics else None
-            if theta is None:
-                theta = self.actor.precoder(obs, stochastic=self.actor.thompson)
-            else:
-                theta = self.actor.guard(theta)
-            next_theta = self.actor.precoder(next_obs, stochastic=self.actor.thompson)
+            self._finish_dynamics()  # the previous round's Adam step, before reading the model
+            theta, next_theta = self._manifold_samples(batch)
 
             actions_pi, log_prob = self.actor.action_log_prob(obs, precoder=theta)
             log_prob = log_prob.reshape(-1, 1)
@@ -578,6 +633,7 @@ class JoSEPi(SAC):
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
+        self._finish_dynamics()
         self._n_updates += gradient_steps
         record = self.logger.record
         record("train/n_updates", self._n_updates, exclude="tensorboard")
@@ -591,6 +647,9 @@ class JoSEPi(SAC):
         record("train/dynamics_lr", dynamics_lr)
         record("train/dynamics_skipped", self.dynamics_skipped)
         record("train/precoder_fallbacks", int(self.policy.precoder_fallbacks))
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_dynamics_pool", "_pending_dynamics"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, saved_tensors = super()._get_torch_save_params()

@@ -104,6 +104,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     jose.add_argument(
         "--no-thompson", action="store_true", help="deterministic manifold while acting"
     )
+    jose.add_argument(
+        "--overlap-dynamics",
+        action="store_true",
+        help="run the dynamics backward pass and Adam step in a worker thread during SAC's "
+        "update (same values; faster with a spare core)",
+    )
     synergy = parser.add_argument_group("SAR and SD-SAR (paper appendix F-C)")
     synergy.add_argument("--play-steps", type=positive_int, default=20_000)
     synergy.add_argument("--play", default=None, help="a jose play .npz to fit synergies on")
@@ -135,6 +141,7 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             dynamics_dropout=[args.dynamics_dropout] * len(args.dynamics_hidden),
             learn_dynamics=not args.freeze_dynamics,
             thompson=not args.no_thompson,
+            overlap_dynamics=args.overlap_dynamics,
         )
         if args.dynamics is not None:
             if not args.dynamics.is_file():

@@ -31,7 +31,14 @@ from jose_gym.dynamics.checkpoint import (
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
 from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams, precoder_of
 from jose_gym.dynamics.normalizer import RunningNormalizer
-from jose_gym.dynamics.trainer import DynamicsTrainer, NLLUpdate, nll_update
+from jose_gym.dynamics.trainer import (
+    DynamicsTrainer,
+    NLLForward,
+    NLLUpdate,
+    nll_forward,
+    nll_step,
+    nll_update,
+)
 
 __all__ = [
     "FORMAT_TAG",
@@ -40,12 +47,15 @@ __all__ = [
     "DynamicsCheckpointError",
     "DynamicsParams",
     "DynamicsTrainer",
+    "NLLForward",
     "NLLUpdate",
     "RunningNormalizer",
     "TransitionBuffer",
     "evaluate_nll",
     "gaussian_nll",
     "load_dynamics",
+    "nll_forward",
+    "nll_step",
     "nll_update",
     "precoder_of",
     "save_dynamics",

@@ -258,13 +258,30 @@ class ControlAffineDynamics(nn.Module):
             *(None if t is None else t.reshape(*lead, *t.shape[1:]) for t in params)
         )
 
-    def forward(self, states: Tensor, *, stochastic: bool = True) -> DynamicsParams:
+    def draw_masks(self, rows: int) -> list[Tensor | None]:
+        """MC dropout masks for ``rows`` states: what ``forward(stochastic=True)`` would draw.
+
+        Drawing them first lets another thread run the pass without touching the RNG
+        (``forward(states, masks=...)``).
+        """
+        like = self.head.weight
+        return self._masks(1, rows, torch.empty(0, dtype=like.dtype, device=like.device))
+
+    def forward(
+        self,
+        states: Tensor,
+        *,
+        stochastic: bool = True,
+        masks: Sequence[Tensor | None] | None = None,
+    ) -> DynamicsParams:
         """Channel parameters at ``states[..., state_dim]``.
 
         Args:
             states: States with any leading dimensions; dtype must match the model.
             stochastic: Draw one MC dropout mask per state (a posterior sample of the
                 parameters). ``False`` turns dropout off: the deterministic mode.
+            masks: Masks from :meth:`draw_masks` (for the flattened states) to use instead
+                of drawing them; implies ``stochastic``.
 
         Returns:
             :class:`DynamicsParams` with the leading dimensions of ``states``.
@@ -272,7 +289,10 @@ class ControlAffineDynamics(nn.Module):
         self._check_states(states)
         lead = states.shape[:-1]
         flat = states.reshape(-1, self.state_dim)
-        masks = self._masks(1, flat.shape[0], flat) if stochastic else [None] * len(self.dropout)
+        if masks is None:
+            masks = (
+                self._masks(1, flat.shape[0], flat) if stochastic else [None] * len(self.dropout)
+            )
         return self._reshape(self._params(flat, masks), lead)
 
     def sample_params(self, states: Tensor, n_samples: int) -> DynamicsParams:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
@@ -31,6 +32,63 @@ class NLLUpdate(NamedTuple):
     params: DynamicsParams | None
 
 
+class NLLForward(NamedTuple):
+    """The forward half of :func:`nll_update` (see :func:`nll_forward`)."""
+
+    loss: Tensor | None
+    params: DynamicsParams | None
+
+
+def nll_forward(
+    model: ControlAffineDynamics,
+    states: Tensor,
+    actions: Tensor,
+    targets: Tensor,
+    *,
+    masks: Sequence[Tensor | None] | None = None,
+    update_normalizer: bool = True,
+) -> NLLForward:
+    """The training pass of :func:`nll_update`: loss (with graph) and detached parameters.
+
+    A batch with a non-finite entry gives ``NLLForward(None, None)``.
+    """
+    device, dtype = model.head.weight.device, model.dtype
+    s, a, y = (
+        torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
+    )
+    if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
+        return NLLForward(None, None)
+    if update_normalizer:
+        model.update_normalizer(s)
+    params = model(s, stochastic=True, masks=masks)
+    detached = DynamicsParams(*(None if t is None else t.detach() for t in params))
+    return NLLForward(gaussian_nll(params, a, y), detached)
+
+
+def nll_step(
+    model: ControlAffineDynamics,
+    optimizer: torch.optim.Optimizer,
+    forward: NLLForward,
+    *,
+    max_grad_norm: float | None = None,
+) -> NLLUpdate:
+    """The backward half of :func:`nll_update`: gradient, clipping, optimiser step."""
+    if forward.loss is None:
+        return NLLUpdate(math.nan, False, None)
+    value = float(forward.loss.detach())
+    if not math.isfinite(value):
+        return NLLUpdate(value, False, forward.params)
+    optimizer.zero_grad(set_to_none=True)
+    forward.loss.backward()
+    max_norm = math.inf if max_grad_norm is None else max_grad_norm
+    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
+    if not torch.isfinite(grad_norm):
+        optimizer.zero_grad(set_to_none=True)
+        return NLLUpdate(value, False, forward.params)
+    optimizer.step()
+    return NLLUpdate(value, True, forward.params)
+
+
 def nll_update(
     model: ControlAffineDynamics,
     optimizer: torch.optim.Optimizer,
@@ -46,7 +104,9 @@ def nll_update(
     Inputs are cast to the model's dtype and device. A batch with a non-finite entry is left
     untouched (loss ``nan``); a non-finite loss or gradient norm (overflow) skips the parameter
     update. The running input normaliser takes the batch's states first (if
-    ``update_normalizer``, and only for a finite batch).
+    ``update_normalizer``, and only for a finite batch). The two halves,
+    :func:`nll_forward` and :func:`nll_step`, can run apart (JoSEPi overlaps the second with
+    its SAC update).
 
     Args:
         model: The dynamics model (trained in place, MC dropout on).
@@ -59,29 +119,8 @@ def nll_update(
         :class:`NLLUpdate`: the loss, whether it was applied, and the pass's parameters (an
         agent reuses them as a posterior sample of the channel at ``states``).
     """
-    device, dtype = model.head.weight.device, model.dtype
-    s, a, y = (
-        torch.as_tensor(t).to(device=device, dtype=dtype) for t in (states, actions, targets)
-    )
-    if not (torch.isfinite(s).all() and torch.isfinite(a).all() and torch.isfinite(y).all()):
-        return NLLUpdate(math.nan, False, None)
-    if update_normalizer:
-        model.update_normalizer(s)
-    optimizer.zero_grad(set_to_none=True)
-    params = model(s, stochastic=True)
-    loss = gaussian_nll(params, a, y)
-    value = float(loss.detach())
-    detached = DynamicsParams(*(None if t is None else t.detach() for t in params))
-    if not math.isfinite(value):
-        return NLLUpdate(value, False, detached)
-    loss.backward()
-    max_norm = math.inf if max_grad_norm is None else max_grad_norm
-    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
-    if not torch.isfinite(grad_norm):
-        optimizer.zero_grad(set_to_none=True)
-        return NLLUpdate(value, False, detached)
-    optimizer.step()
-    return NLLUpdate(value, True, detached)
+    forward = nll_forward(model, states, actions, targets, update_normalizer=update_normalizer)
+    return nll_step(model, optimizer, forward, max_grad_norm=max_grad_norm)
 
 
 class _LinearDecay:
