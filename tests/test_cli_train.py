@@ -6,7 +6,6 @@ import contextlib
 import io
 
 import pytest
-import torch
 
 from jose_gym.cli import main
 from jose_gym.play import PlayData
@@ -38,19 +37,14 @@ TRAIN = [
     "--no-progress",
 ]
 
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
 
 def run_cli(*argv: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         code = main(list(argv))
     return code, out.getvalue(), err.getvalue()
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    yield
-    torch.set_num_threads(threads)
 
 
 def test_train_eval_plot_and_an_interrupted_run_resumed(tmp_path, monkeypatch):

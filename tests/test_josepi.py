@@ -25,13 +25,7 @@ SMALL = {
     "dynamics_learning_rate": 1e-3,
 }
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def finger_agent(**overrides) -> JoSEPi:

@@ -41,13 +41,7 @@ TINY_JOSEPI = {
     "dynamics_learning_rate": 1e-3,
 }
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_spec(algo: str, **overrides) -> RunSpec:

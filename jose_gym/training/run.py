@@ -57,6 +57,8 @@ from jose_gym.atomic import atomic_write
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import load_synergies, save_synergies
+from jose_gym.results import EPISODE_COLUMNS as REQUIRED_EPISODE_COLUMNS
+from jose_gym.results import EVALUATION_COLUMNS
 from jose_gym.training import checkpoint as ckpt
 from jose_gym.training.evaluation import EvaluationResult, evaluate
 from jose_gym.training.factory import ALGORITHMS, build_agent, make_env, make_vec_env, resolve_task
@@ -74,15 +76,7 @@ EPISODES_FILE = "episodes.csv"
 EVALUATIONS_FILE = "evaluations.csv"
 PLOT_FILE = "learning_curves.png"
 SYNERGIES_FILE = "synergies.pkl"
-EPISODE_COLUMNS = ("timesteps", "return", "solved", "length", "unstable")
-EVALUATION_COLUMNS = (
-    "timesteps",
-    "return_mean",
-    "return_sem",
-    "solved_mean",
-    "solved_sem",
-    "episodes",
-)
+EPISODE_COLUMNS = (*REQUIRED_EPISODE_COLUMNS, "unstable")
 EVALUATION_SEED_OFFSET = 1_000_003
 """Evaluation episodes are seeded ``seed + offset``: disjoint from the training episodes."""
 
