@@ -11,9 +11,11 @@ actions, exactly as for plain SAC. MC dropout samples the precoder while acting 
 deterministic=True)``) takes the latent mean and the dropout-free precoder.
 
 The dynamics model is a submodule of the policy (saved and loaded with it) and trains on the
-same replay buffer, with the same cadence and batch size as SAC, *before* the critic and
-actor in every training round, at a learning rate that decays linearly to 0 over the run
-(paper Table II). It can also start from a pretrained checkpoint (the decoupled setting:
+same replay buffer and batch, with the same cadence as SAC; each round starts with its update,
+then the critic and the actor, at a learning rate that decays linearly to 0 over the run
+(paper Table II). The round's manifold samples come from the training pass itself, before its
+Adam step (one step at lr <= 1e-5 older than in a strictly sequential order, one forward pass
+cheaper; :meth:`JoSEPi.train`). It can also start from a pretrained checkpoint (the decoupled setting:
 ``dynamics="model.pt"``), frozen (``learn_dynamics=False``) or fine-tuned.
 
 The env must be wrapped in :class:`jose_gym.agents.PhysicsStateObservation`, which puts the

@@ -288,7 +288,8 @@ class _Session:
         self.shown = start
         self.unstable = 0
 
-    def next_multiple(self, timesteps: int, every: int) -> bool:
+    @staticmethod
+    def _is_multiple(timesteps: int, every: int) -> bool:
         return every > 0 and timesteps % every == 0
 
     def on_episode(self, timesteps: int, episode: dict[str, Any]) -> None:
@@ -304,9 +305,9 @@ class _Session:
         self.unstable += int(episode.get("unstable", 0))
 
     def on_rollout_end(self, timesteps: int) -> None:
-        if self.next_multiple(timesteps, self.spec.eval_freq) or timesteps == self.total:
+        if self._is_multiple(timesteps, self.spec.eval_freq) or timesteps == self.total:
             self.evaluate(timesteps)
-        if self.next_multiple(timesteps, self.spec.checkpoint_freq):
+        if self._is_multiple(timesteps, self.spec.checkpoint_freq):
             self.checkpoint(pending_train=True)
         self.show(timesteps)
 
