@@ -15,7 +15,10 @@ official implementation uses on MyoHand), which floors each eigenvalue of the Gr
 ``jitter`` and so bounds the log-determinant below by ``k log(jitter)`` where ``tanh``
 saturates. If the factorisation still fails (a non-finite Jacobian), the log-determinant is
 computed from eigenvalues clamped at ``jitter``. ``1 - a^2`` is computed from the
-pre-activation ``u = theta z`` as ``sech(u)^2``, never from the rounded ``a``. Results are cast
+pre-activation ``u = theta z`` as ``sech(u)^2 = 4 t / (1 + t)^2`` with ``t = exp(-2|u|)``,
+never from the rounded ``a``: finite, with a finite gradient, for any ``u`` (``1 / cosh(u)^2``
+has a ``0 * inf`` gradient beyond ``|u| = 710``, which once turned a long JoSEPi run's
+networks to NaN). Results are cast
 back to the dtype of ``log_prob_z``.
 
 Example:
@@ -80,6 +83,16 @@ def log_det_gram(jacobian: Tensor, jitter: float = DEFAULT_JITTER) -> Tensor:
     return logdet
 
 
+def _sech_squared(u: Tensor) -> Tensor:
+    """``sech(u)^2 = 1 - tanh(u)^2`` as ``4 t / (1 + t)^2``, ``t = exp(-2|u|)``.
+
+    Exact where ``1 - tanh^2`` would round to 0, and with a finite gradient for any ``u``
+    (``1 / cosh(u)^2`` overflows for ``|u| > 710`` and its gradient becomes ``0 * inf``).
+    """
+    t = torch.exp(-2.0 * u.abs())
+    return 4.0 * t / (1.0 + t).square()
+
+
 def manifold_pre_activation(z: Tensor, precoder: Tensor) -> Tensor:
     """``u = theta z``, batched: ``z`` is ``(..., k)``, ``precoder`` is ``(..., m, k)``.
 
@@ -129,7 +142,7 @@ def squashed_manifold_log_prob(
             f"pre_activation has {pre_activation.shape[-1]} entries but the precoder has "
             f"{precoder.shape[-2]} rows (actions)"
         )
-    sech_sq = torch.cosh(pre_activation.to(torch.float64)).reciprocal().square()
+    sech_sq = _sech_squared(pre_activation.to(torch.float64))
     jacobian = sech_sq.unsqueeze(-1) * precoder.to(torch.float64)
     return (log_prob_z.to(torch.float64) - 0.5 * log_det_gram(jacobian, jitter)).to(
         log_prob_z.dtype

@@ -9,6 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jose_gym import action_density
 from jose_gym.action_density import (
     linear_manifold_log_prob,
     log_det_gram,
@@ -129,3 +130,18 @@ def test_bad_inputs_name_the_problem():
         log_det_gram(torch.ones(3, 2), jitter=-1.0)
     with pytest.raises(ValueError, match="rows"):
         squashed_manifold_log_prob(torch.tensor(0.0), torch.ones(4, 2), torch.ones(3))
+
+
+def test_saturated_pre_activations_keep_a_finite_log_density_and_gradient():
+    # 1/cosh(u)^2 overflows beyond |u| = 710 and its gradient is then 0 * inf = nan: a JoSEPi
+    # actor whose latent mean drifts far out once turned every network to NaN this way.
+    theta = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]], dtype=torch.float64)
+    z = torch.tensor([800.0, -2000.0], dtype=torch.float64, requires_grad=True)
+    log_pz = -0.5 * (z**2).sum()
+    u = manifold_pre_activation(z, theta)
+    log_prob = squashed_manifold_log_prob(log_pz, theta, u)
+    log_prob.backward()
+    assert torch.isfinite(log_prob) and torch.isfinite(z.grad).all()
+    # where nothing saturates, the stable form equals 1 - tanh^2
+    u = torch.linspace(-20, 20, 101, dtype=torch.float64)
+    torch.testing.assert_close(action_density._sech_squared(u), 1 - torch.tanh(u) ** 2)

@@ -15,8 +15,8 @@ same replay buffer and batch, with the same cadence as SAC; each round starts wi
 then the critic and the actor, at a learning rate that decays linearly to 0 over the run
 (paper Table II). The round's manifold samples come from the training pass itself, before its
 Adam step (one step at lr <= 1e-5 older than in a strictly sequential order, one forward pass
-cheaper; :meth:`JoSEPi.train`). It can also start from a pretrained checkpoint (the decoupled setting:
-``dynamics="model.pt"``), frozen (``learn_dynamics=False``) or fine-tuned.
+cheaper; :meth:`JoSEPi.train`). It can also start from a pretrained checkpoint (the decoupled
+setting: ``dynamics="model.pt"``), frozen (``learn_dynamics=False``) or fine-tuned.
 
 The env must be wrapped in :class:`jose_gym.agents.PhysicsStateObservation`, which puts the
 physics state ``s`` and the next joint velocities ``y'`` in the observation, so that the replay
