@@ -213,3 +213,15 @@ def test_overlapping_the_dynamics_update_changes_nothing_but_the_schedule():
     a, b = sequential.policy.state_dict(), overlapped.policy.state_dict()
     assert all(torch.equal(a[key], b[key]) for key in a)
     assert sequential.dynamics_updates == overlapped.dynamics_updates > 0
+
+
+def test_a_non_finite_sac_gradient_is_skipped_and_counted():
+    agent = finger_agent()
+    before = [p.detach().clone() for p in agent.actor.parameters()]
+    poisoned = agent.actor.mu.weight.sum() * math.nan
+    agent._guarded_step(agent.actor.optimizer, poisoned)
+    assert agent.skipped_sac_updates == 1
+    assert all(torch.equal(a, b) for a, b in zip(before, agent.actor.parameters(), strict=True))
+    weight = agent.actor.mu.weight.detach().clone()
+    agent._guarded_step(agent.actor.optimizer, agent.actor.mu.weight.square().sum())
+    assert agent.skipped_sac_updates == 1 and not torch.equal(weight, agent.actor.mu.weight)

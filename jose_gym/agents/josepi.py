@@ -381,6 +381,8 @@ class JoSEPi(SAC):
         dynamics_updates: Applied dynamics updates.
         dynamics_skipped: Dynamics updates skipped because of non-finite batches, losses or
             gradients.
+        skipped_sac_updates: Entropy-coefficient, critic or actor steps skipped because their
+            loss or a gradient was not finite.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -449,6 +451,7 @@ class JoSEPi(SAC):
         self.dynamics_path = None if dynamics is None else os.fspath(dynamics)
         self.dynamics_updates = 0
         self.dynamics_skipped = 0
+        self.skipped_sac_updates = 0
         self._auto_target_entropy = target_entropy == "auto"
         super().__init__(
             policy,
@@ -560,6 +563,23 @@ class JoSEPi(SAC):
             self._pending_dynamics.set_result(step())
         return theta, next_theta
 
+    def _guarded_step(self, optimizer: torch.optim.Optimizer, loss: Tensor) -> None:
+        """``backward`` and ``step``, skipped (and counted) if the loss or a gradient is not finite.
+
+        One non-finite gradient (a saturated squash, an overflowing critic) would otherwise
+        turn every network to NaN for the rest of the run.
+        """
+        optimizer.zero_grad()
+        loss.backward()
+        grads = [p.grad for group in optimizer.param_groups for p in group["params"]]
+        grads = [g for g in grads if g is not None]
+        norm = torch.nn.utils.get_total_norm(grads) if grads else loss.detach()
+        if bool(torch.isfinite(loss) & torch.isfinite(norm)):
+            optimizer.step()
+        else:
+            optimizer.zero_grad()
+            self.skipped_sac_updates += 1
+
     def _pool(self) -> ThreadPoolExecutor:
         if self._dynamics_pool is None:
             self._dynamics_pool = ThreadPoolExecutor(1, thread_name_prefix="jose-dynamics")
@@ -601,9 +621,7 @@ class JoSEPi(SAC):
                 ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach())
                 ent_coef_loss = ent_coef_loss.mean()
                 ent_coef_losses.append(ent_coef_loss.item())
-                self.ent_coef_optimizer.zero_grad()
-                ent_coef_loss.backward()
-                self.ent_coef_optimizer.step()
+                self._guarded_step(self.ent_coef_optimizer, ent_coef_loss)
             else:
                 ent_coef = self.ent_coef_tensor
             ent_coefs.append(ent_coef.item())
@@ -620,16 +638,12 @@ class JoSEPi(SAC):
             current_q = self.critic(obs, batch.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
             critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
+            self._guarded_step(self.critic.optimizer, critic_loss)
 
             q_pi = torch.cat(self.critic(obs, actions_pi), dim=1).min(dim=1, keepdim=True).values
             actor_loss = (ent_coef * log_prob - q_pi).mean()
             actor_losses.append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
+            self._guarded_step(self.actor.optimizer, actor_loss)
 
             if gradient_step % self.target_update_interval == 0:
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
@@ -649,6 +663,7 @@ class JoSEPi(SAC):
         record("train/dynamics_lr", dynamics_lr)
         record("train/dynamics_skipped", self.dynamics_skipped)
         record("train/precoder_fallbacks", int(self.policy.precoder_fallbacks))
+        record("train/skipped_sac_updates", self.skipped_sac_updates)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_dynamics_pool", "_pending_dynamics"]
