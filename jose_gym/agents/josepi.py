@@ -82,6 +82,8 @@ LOG_STD_BOUNDS = (-20.0, 2.0)
 
 _LR_SCHEDULES = ("linear", "constant")
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+_SDE_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
+"""SAC actor kwargs of gSDE, which the manifold actor does not take."""
 
 
 class ManifoldActor(BasePolicy):
@@ -314,7 +316,7 @@ class JoSEPiPolicy(SACPolicy):
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        for unused in ("use_sde", "log_std_init", "use_expln", "clip_mean"):
+        for unused in _SDE_KEYS:
             actor_kwargs.pop(unused, None)
         return ManifoldActor(
             dynamics=self.dynamics,
@@ -327,7 +329,7 @@ class JoSEPiPolicy(SACPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        for unused in ("use_sde", "log_std_init", "use_expln", "clip_mean"):
+        for unused in _SDE_KEYS:
             data.pop(unused, None)
         data.update(
             dynamics_kwargs=self.dynamics_kwargs,
