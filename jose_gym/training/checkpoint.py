@@ -40,6 +40,7 @@ __all__ = [
     "capture_rng",
     "checkpoint_path",
     "load_replay",
+    "read_state",
     "restore_rng",
     "save_checkpoint",
     "save_replay",

@@ -39,7 +39,7 @@ import shlex
 import sys
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -442,7 +442,10 @@ def _restore(
 ) -> tuple[OffPolicyAlgorithm, dict[str, Any]]:
     folder = ckpt.checkpoint_path(run_dir)
     state = ckpt.read_state(folder)
-    factory: Callable[[], Any] = lambda: make_env(spec.task, spec.algo, synergies=synergies)  # noqa: E731
+
+    def factory() -> Any:
+        return make_env(spec.task, spec.algo, synergies=synergies)
+
     venv = DummyVecEnv([factory] * len(state["episodes"]))
     env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
     agent = _agent_class(spec.algo).load(
