@@ -30,7 +30,12 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from jose_gym.dynamics import ControlAffineDynamics, load_dynamics, save_dynamics
+from jose_gym.dynamics import (
+    ControlAffineDynamics,
+    autograd_enabled,
+    load_dynamics,
+    save_dynamics,
+)
 from jose_gym.latent_action import LatentActionMap, PrecoderGuard
 from jose_gym.mujoco_access import BodyLayout
 from jose_gym.online import OnlineDynamics
@@ -47,6 +52,7 @@ ThompsonMode = Literal["step", "episode", "off"]
 THOMPSON_MODES = ("step", "episode", "off")
 
 
+@autograd_enabled()
 def build_dynamics_model(
     dynamics: str | os.PathLike[str] | ControlAffineDynamics | None,
     layout: BodyLayout,

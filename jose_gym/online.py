@@ -33,7 +33,12 @@ import math
 import numpy as np
 import torch
 
-from jose_gym.dynamics import ControlAffineDynamics, DynamicsTrainer, TransitionBuffer
+from jose_gym.dynamics import (
+    ControlAffineDynamics,
+    DynamicsTrainer,
+    TransitionBuffer,
+    autograd_enabled,
+)
 from jose_gym.dynamics.snapshot import PrecoderSnapshot
 
 __all__ = ["OnlineDynamics"]
@@ -47,6 +52,11 @@ def _positive(name: str, value: int, minimum: int = 1) -> int:
 
 class OnlineDynamics:
     """A dynamics model that trains on the transitions it is shown, at a fixed cadence.
+
+    Its torch work (the replay memory, the updates) runs with autograd on whatever context
+    the caller steps in (:func:`~jose_gym.dynamics.autograd_enabled`): an RL library that
+    collects inside ``torch.no_grad()`` or ``torch.inference_mode()`` still gets a model that
+    learns, and gets its own context back.
 
     Args:
         model: The model to train in place (new or pretrained).
@@ -79,12 +89,13 @@ class OnlineDynamics:
         self.learning_starts = _positive("learning_starts", learning_starts, 0)
         self.train_every = _positive("train_every", train_every)
         self.gradient_steps = _positive("gradient_steps", gradient_steps, 0)
-        self.buffer = TransitionBuffer(
-            _positive("buffer_size", buffer_size),
-            model.state_dim,
-            model.action_dim,
-            model.target_dim,
-        )
+        with autograd_enabled():  # not inference tensors, which no later update may write
+            self.buffer = TransitionBuffer(
+                _positive("buffer_size", buffer_size),
+                model.state_dim,
+                model.action_dim,
+                model.target_dim,
+            )
         self.trainer = DynamicsTrainer(model, lr=lr, batch_size=_positive("batch_size", batch_size))
         self.generator = torch.Generator()
         self.seed(seed)
@@ -115,7 +126,8 @@ class OnlineDynamics:
         if not (np.isfinite(state).all() and np.isfinite(target).all()):
             self.dropped += 1
             return False
-        self.buffer.add(state[None], unit_action[None], target[None])
+        with autograd_enabled():
+            self.buffer.add(state[None], unit_action[None], target[None])
         self._since_training += 1
         if (
             len(self.buffer) < max(self.learning_starts, 1)
@@ -132,7 +144,7 @@ class OnlineDynamics:
         # Training dropout masks come from torch's global RNG: draw them from a stream seeded
         # by this learner's generator, leaving the global state as it was.
         stream_seed = int(torch.randint(2**62, (1,), generator=self.generator))
-        with torch.random.fork_rng(devices=[]):
+        with torch.random.fork_rng(devices=[]), autograd_enabled():
             torch.manual_seed(stream_seed)
             losses = self.trainer.fit(self.buffer, n_steps, generator=self.generator)
         finite = [loss for loss in losses if math.isfinite(loss)]

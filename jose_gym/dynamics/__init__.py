@@ -20,6 +20,7 @@ Example:
 
 from __future__ import annotations
 
+from jose_gym.dynamics import fork_safety as _fork_safety  # noqa: F401  (one thread per fork)
 from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.checkpoint import (
     FORMAT_TAG,
@@ -35,6 +36,7 @@ from jose_gym.dynamics.trainer import (
     DynamicsTrainer,
     NLLForward,
     NLLUpdate,
+    autograd_enabled,
     nll_forward,
     nll_step,
     nll_update,
@@ -51,6 +53,7 @@ __all__ = [
     "NLLUpdate",
     "RunningNormalizer",
     "TransitionBuffer",
+    "autograd_enabled",
     "evaluate_nll",
     "gaussian_nll",
     "load_dynamics",

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NamedTuple
 
 import torch
@@ -15,6 +16,28 @@ from jose_gym.dynamics.loss import gaussian_nll
 from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
 
 _SCHEDULES = ("constant", "linear")
+
+
+@contextlib.contextmanager
+def autograd_enabled() -> Iterator[None]:
+    """Autograd on, whatever the caller's context, and the caller's context back on exit.
+
+    RL libraries often step their envs inside ``torch.no_grad()`` or
+    ``torch.inference_mode()``; a dynamics model that trains (or is built, or stores
+    transitions) during such a step would otherwise lose its graph ("element 0 of tensors does
+    not require grad") or turn its weights and buffers into inference tensors that no later
+    update may touch. Usable as a decorator.
+
+    Example:
+        >>> with torch.inference_mode():
+        ...     with autograd_enabled():
+        ...         x = torch.ones(1, requires_grad=True)
+        ...         (2 * x).sum().backward()
+        ...     print(torch.is_grad_enabled(), x.grad.tolist())
+        False [2.0]
+    """
+    with torch.inference_mode(False), torch.enable_grad():
+        yield
 
 
 class NLLUpdate(NamedTuple):
@@ -39,6 +62,7 @@ class NLLForward(NamedTuple):
     params: DynamicsParams | None
 
 
+@autograd_enabled()
 def nll_forward(
     model: ControlAffineDynamics,
     states: Tensor,
@@ -65,6 +89,7 @@ def nll_forward(
     return NLLForward(gaussian_nll(params, a, y), detached)
 
 
+@autograd_enabled()
 def nll_step(
     model: ControlAffineDynamics,
     optimizer: torch.optim.Optimizer,
