@@ -26,9 +26,17 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import torch
 from scipy.linalg import lapack
 
-__all__ = ["RANK_COLLAPSE_TOL", "LatentActionMap", "PrecoderGuard", "precoder_is_healthy"]
+__all__ = [
+    "RANK_COLLAPSE_TOL",
+    "LatentActionMap",
+    "PrecoderGuard",
+    "fallback_basis",
+    "healthy_precoders",
+    "precoder_is_healthy",
+]
 
 RANK_COLLAPSE_TOL = 1e-6
 """A precoder counts as collapsed when a column's squared distance from the span of the
@@ -58,11 +66,44 @@ def precoder_is_healthy(precoder: np.ndarray, tol: float = RANK_COLLAPSE_TOL) ->
     return info == 0 and bool(np.diagonal(factor).min() ** 2 > tol)
 
 
+def healthy_precoders(precoders: torch.Tensor, tol: float = RANK_COLLAPSE_TOL) -> torch.Tensor:
+    """:func:`precoder_is_healthy` for a torch batch ``(..., m, k)``: a bool mask ``(...)``.
+
+    The same test (finite, and every squared Cholesky diagonal of the Gram matrix above
+    ``tol``), batched for JoSEPi's replay batches; it agrees with the numpy test entry by
+    entry (checked in the tests). The Gram matrix is factorised in float64.
+
+    Example:
+        >>> batch = torch.stack([torch.eye(3)[:, :2], torch.ones(3, 2)])
+        >>> healthy_precoders(batch).tolist()
+        [True, False]
+    """
+    theta = precoders.detach().to(torch.float64)
+    finite = torch.isfinite(theta).flatten(-2).all(-1)
+    theta = torch.where(finite[..., None, None], theta, torch.zeros_like(theta))
+    factor, info = torch.linalg.cholesky_ex(theta.mT @ theta)
+    diagonal = torch.diagonal(factor, dim1=-2, dim2=-1)
+    return finite & (info == 0) & (diagonal.square().amin(-1) > tol)
+
+
+def fallback_basis(action_dim: int, latent_dim: int, seed: int | None) -> np.ndarray:
+    """The fixed random orthonormal basis ``(m, k)`` a guard falls back to, drawn from ``seed``.
+
+    Example:
+        >>> basis = fallback_basis(5, 2, seed=0)
+        >>> bool(np.allclose(basis.T @ basis, np.eye(2), atol=1e-6))
+        True
+    """
+    draws = np.random.default_rng(seed).normal(size=(action_dim, latent_dim))
+    return np.linalg.qr(draws)[0].astype(np.float32)
+
+
 class PrecoderGuard:
     """Replace non-finite or rank-collapsed precoders by a fallback, and count it.
 
     The fallback of each of ``batch`` envs is its last healthy precoder; before the first one,
-    a fixed random orthonormal basis drawn from ``seed``.
+    :func:`fallback_basis` of ``seed``. (JoSEPi guards replay batches, whose rows have no
+    "last" precoder, with the same test and the same basis: :func:`healthy_precoders`.)
 
     Args:
         batch: Number of envs guarded (1 for a single env).
@@ -81,8 +122,8 @@ class PrecoderGuard:
     """
 
     def __init__(self, batch: int, *, action_dim: int, latent_dim: int, seed: int | None) -> None:
-        draws = np.random.default_rng(seed).normal(size=(batch, action_dim, latent_dim))
-        self._last = np.linalg.qr(draws)[0].astype(np.float32)
+        basis = fallback_basis(action_dim, latent_dim, seed)
+        self._last = np.repeat(basis[None], batch, axis=0)
         self.fallbacks = 0
 
     def __call__(self, precoders: np.ndarray) -> np.ndarray:

@@ -24,6 +24,8 @@ import mujoco
 import numpy as np
 
 __all__ = [
+    "STATE_KEY",
+    "VELOCITY_KEY",
     "BodyLayout",
     "LayoutReader",
     "activation_slots",
@@ -34,6 +36,11 @@ __all__ = [
     "muscle_actuators",
     "physics_state",
 ]
+
+STATE_KEY = "physics_state"
+"""Key of the physics state ``s`` wherever it travels with a step (observation or info)."""
+VELOCITY_KEY = "joint_velocity"
+"""Key of the controlled DoFs' ``qvel`` (after a step: the model's target ``y'``)."""
 
 # Joint types with one DoF (one qpos entry per qvel entry).
 _SCALAR_JOINTS = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
@@ -479,6 +486,8 @@ class LayoutReader:
         >>> reader = LayoutReader(env, BodyLayout.from_env(env, actuators="all"))
         >>> reader.state().shape, reader.target().shape
         ((4,), (1,))
+        >>> sorted(reader.capture())
+        ['joint_velocity', 'physics_state']
     """
 
     def __init__(self, env: Any, layout: BodyLayout) -> None:
@@ -500,3 +509,11 @@ class LayoutReader:
     def target(self) -> np.ndarray:
         """``qvel`` of the layout's DoFs as float32."""
         return self._data.qvel[self._dofs].astype(np.float32)
+
+    def capture(self) -> dict[str, np.ndarray]:
+        """``{STATE_KEY: state(), VELOCITY_KEY: target()}``: what JoSE needs of a step.
+
+        The one capture of the physics state: :class:`jose_gym.agents.PhysicsStateObservation`
+        puts it in the observation, :class:`jose_gym.vector.PhysicsStateInfo` in ``info``.
+        """
+        return {STATE_KEY: self.state(), VELOCITY_KEY: self.target()}

@@ -33,20 +33,18 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.dynamics import ControlAffineDynamics
 from jose_gym.manifold import LatentManifold, ThompsonMode
-from jose_gym.mujoco_access import BodyLayout, LayoutReader
+from jose_gym.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutReader
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
-
-STATE_KEY = "jose_state"
-TARGET_KEY = "jose_target"
-
 
 class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Report the JoSE physics state (and, after a step, the controlled velocities) in ``info``.
 
-    ``info["jose_state"]`` is ``concat(qpos, qvel, act)`` after ``reset``/``step`` and
-    ``info["jose_target"]`` the ``qvel`` of the layout's DoFs after ``step`` (zeros after a
-    reset), both float32. The layout is the attribute :attr:`jose_layout`.
+    ``info["physics_state"]`` is ``concat(qpos, qvel, act)`` and ``info["joint_velocity"]``
+    the ``qvel`` of the layout's DoFs, both float32, after ``reset`` and ``step``: the same
+    capture, under the same keys, as :class:`jose_gym.agents.PhysicsStateObservation`
+    (:meth:`~jose_gym.mujoco_access.LayoutReader.capture`). The layout is the attribute
+    :attr:`jose_layout`.
 
     Args:
         env: A MuJoCo-based env.
@@ -70,13 +68,11 @@ class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         self._reader.attach()  # an env may rebuild its simulation at reset
-        target = np.zeros(self.jose_layout.target_dim, np.float32)
-        return obs, {**info, STATE_KEY: self._reader.state(), TARGET_KEY: target}
+        return obs, {**info, **self._reader.capture()}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        info = {**info, STATE_KEY: self._reader.state(), TARGET_KEY: self._reader.target()}
-        return obs, reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, {**info, **self._reader.capture()}
 
 
 class JoSEVectorActionWrapper(VectorWrapper):
@@ -180,7 +176,7 @@ class JoSEVectorActionWrapper(VectorWrapper):
         inner, unit = self.manifold.act(z, self._states)
         obs, reward, terminated, truncated, info = self.env.step(inner)
         states = np.asarray(info[STATE_KEY], np.float32)
-        targets = np.asarray(info[TARGET_KEY], np.float32)
+        targets = np.asarray(info[VELOCITY_KEY], np.float32)
         autoreset = self._autoreset_next  # these sub-envs ignored the action and reset
         for i in np.flatnonzero(~autoreset):
             self.manifold.online.record(self._states[i], unit[i], targets[i])

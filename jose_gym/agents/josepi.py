@@ -73,7 +73,7 @@ from jose_gym.dynamics import (
     nll_step,
     precoder_of,
 )
-from jose_gym.grassmann import orthonormal_basis
+from jose_gym.latent_action import fallback_basis, healthy_precoders
 
 __all__ = ["JoSEPi", "JoSEPiPolicy", "ManifoldActor"]
 
@@ -91,8 +91,13 @@ class ManifoldActor(BasePolicy):
 
     Built by :meth:`JoSEPiPolicy.make_actor`. The dynamics model belongs to the policy (it is
     not a parameter of the actor, whose optimiser must not train it); the actor holds a plain
-    reference. A precoder that is not finite at some state (a diverged model) is replaced by
-    the policy's fixed random orthonormal basis at that state and counted.
+    reference. A precoder that is not finite or has collapsed in rank at some state (a diverged
+    model) is replaced by the policy's fixed random orthonormal basis at that state and
+    counted: the test and the basis of the wrappers' guard
+    (:func:`jose_gym.latent_action.healthy_precoders`,
+    :func:`~jose_gym.latent_action.fallback_basis`).
+    Actions are ``tanh(latent_scale * theta(s) z)``, the wrappers' map; the paper's (and the
+    default) gain is 1, since the latent Gaussian learns its own scale.
 
     Args:
         observation_space: The ``Dict`` observation space of
@@ -108,6 +113,7 @@ class ManifoldActor(BasePolicy):
         normalize_images: Unused (no images); kept for Stable-Baselines3.
         thompson: Sample the precoder by MC dropout when not deterministic.
         jitter: Jitter of the Gram matrix in the log-density.
+        latent_scale: Gain of the latent before the squash.
     """
 
     def __init__(
@@ -124,7 +130,10 @@ class ManifoldActor(BasePolicy):
         normalize_images: bool = True,
         thompson: bool = True,
         jitter: float = DEFAULT_JITTER,
+        latent_scale: float = 1.0,
     ) -> None:
+        if not latent_scale > 0:
+            raise ValueError(f"latent_scale must be positive, got {latent_scale!r}")
         super().__init__(
             observation_space,
             action_space,
@@ -141,6 +150,7 @@ class ManifoldActor(BasePolicy):
         self.activation_fn = activation_fn
         self.thompson = thompson
         self.jitter = jitter
+        self.latent_scale = float(latent_scale)
         self.latent_dim = int(fallback.shape[-1])
         self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
         last = net_arch[-1] if net_arch else features_dim
@@ -155,6 +165,7 @@ class ManifoldActor(BasePolicy):
             activation_fn=self.activation_fn,
             thompson=self.thompson,
             jitter=self.jitter,
+            latent_scale=self.latent_scale,
         )
         return data
 
@@ -166,7 +177,7 @@ class ManifoldActor(BasePolicy):
         return self.mu(hidden), log_std
 
     def precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
-        """``theta(s)`` at the observations' physics states, ``(B, m, k)``, without gradient.
+        """Guarded ``theta(s)`` at the observations' physics states, ``(B, m, k)``, no gradient.
 
         Args:
             obs: Observation batch with a ``"physics_state"`` entry.
@@ -179,8 +190,8 @@ class ManifoldActor(BasePolicy):
         return self.guard(theta.to(self.mu.weight.dtype))
 
     def guard(self, theta: Tensor) -> Tensor:
-        """Replace the non-finite precoders of a batch ``(B, m, k)`` by the fallback; count them."""
-        healthy = torch.isfinite(theta).flatten(-2).all(-1)
+        """Replace the unhealthy precoders of a batch ``(B, m, k)`` by the fallback; count them."""
+        healthy = healthy_precoders(theta)
         if bool(healthy.all()):
             return theta
         self._fallback_counter += (~healthy).sum()
@@ -191,7 +202,7 @@ class ManifoldActor(BasePolicy):
         mean, log_std = self.latent_distribution(obs)
         z = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
         theta = self.precoder(obs, stochastic=self.thompson and not deterministic)
-        return torch.tanh(manifold_pre_activation(z, theta))
+        return torch.tanh(manifold_pre_activation(z, self.latent_scale * theta))
 
     def action_log_prob(
         self, obs: dict[str, Tensor], precoder: Tensor | None = None
@@ -208,6 +219,7 @@ class ManifoldActor(BasePolicy):
         z = mean + std * noise
         log_prob_z = (-0.5 * noise.square() - log_std - _HALF_LOG_2PI).sum(-1)
         theta = self.precoder(obs, stochastic=self.thompson) if precoder is None else precoder
+        theta = self.latent_scale * theta  # the Jacobian of the map includes the gain
         pre_activation = manifold_pre_activation(z, theta)
         log_prob = squashed_manifold_log_prob(log_prob_z, theta, pre_activation, self.jitter)
         return torch.tanh(pre_activation), log_prob
@@ -229,6 +241,7 @@ class JoSEPiPolicy(SACPolicy):
             sizes (``rank``, ``hidden_sizes``, ``dropout``; paper: 15, (400, 300), (0.5, 0.5)).
         thompson: MC-dropout sampling of the precoder when not deterministic.
         jitter: Gram-matrix jitter of the log-density (official MyoHand value 1e-6).
+        latent_scale: Gain of the latent before the squash (paper: 1).
         fallback_seed: Seed of the fixed random basis used where a precoder is not finite.
         features_extractor_class: Defaults to :class:`ObservationKeyExtractor`.
         features_extractor_kwargs: Its kwargs.
@@ -251,6 +264,7 @@ class JoSEPiPolicy(SACPolicy):
         dynamics_kwargs: dict[str, Any] | None = None,
         thompson: bool = True,
         jitter: float = DEFAULT_JITTER,
+        latent_scale: float = 1.0,
         fallback_seed: int = 0,
         features_extractor_class: type[BaseFeaturesExtractor] = ObservationKeyExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
@@ -279,6 +293,7 @@ class JoSEPiPolicy(SACPolicy):
         }
         self.thompson = thompson
         self.jitter = jitter
+        self.latent_scale = latent_scale
         self.fallback_seed = fallback_seed
         super().__init__(
             observation_space,
@@ -308,9 +323,8 @@ class JoSEPiPolicy(SACPolicy):
             **self.dynamics_kwargs,
         )
         k = self.dynamics.target_dim if self.dynamics.rank is None else self.dynamics.rank
-        generator = torch.Generator().manual_seed(self.fallback_seed)
-        random = torch.randn(self.dynamics.action_dim, k, generator=generator)
-        self.register_buffer("fallback_basis", orthonormal_basis(random))
+        basis = fallback_basis(self.dynamics.action_dim, k, self.fallback_seed)
+        self.register_buffer("fallback_basis", torch.from_numpy(basis))
         self.register_buffer("precoder_fallbacks", torch.zeros((), dtype=torch.long))
         super()._build(lr_schedule)
 
@@ -324,6 +338,7 @@ class JoSEPiPolicy(SACPolicy):
             fallback_counter=self.precoder_fallbacks,
             thompson=self.thompson,
             jitter=self.jitter,
+            latent_scale=self.latent_scale,
             **actor_kwargs,
         ).to(self.device)
 
@@ -335,6 +350,7 @@ class JoSEPiPolicy(SACPolicy):
             dynamics_kwargs=self.dynamics_kwargs,
             thompson=self.thompson,
             jitter=self.jitter,
+            latent_scale=self.latent_scale,
             fallback_seed=self.fallback_seed,
         )
         return data
@@ -373,6 +389,8 @@ class JoSEPi(SAC):
         learn_dynamics: Train the dynamics model (``False`` freezes the manifold).
         thompson: MC-dropout sampling of the precoder when not deterministic.
         jitter: Gram-matrix jitter of the log-density.
+        latent_scale: Gain before the squash, ``a = tanh(latent_scale * theta(s) z)`` (paper: 1;
+            the wrappers' box latent uses ``sqrt(3 m / k)``).
         overlap_dynamics: Run the dynamics backward pass and Adam step in a worker thread
             while SAC updates (same values; faster with a spare core, see :meth:`train`).
         policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
@@ -419,6 +437,7 @@ class JoSEPi(SAC):
         learn_dynamics: bool = True,
         thompson: bool = True,
         jitter: float = DEFAULT_JITTER,
+        latent_scale: float = 1.0,
         overlap_dynamics: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
@@ -446,6 +465,7 @@ class JoSEPi(SAC):
         policy_kwargs.setdefault("dynamics_kwargs", dynamics_kwargs)
         policy_kwargs.setdefault("thompson", thompson)
         policy_kwargs.setdefault("jitter", jitter)
+        policy_kwargs.setdefault("latent_scale", latent_scale)
         self.dynamics_learning_rate = float(dynamics_learning_rate)
         self.dynamics_lr_schedule = dynamics_lr_schedule
         self.learn_dynamics = learn_dynamics

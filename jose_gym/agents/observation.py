@@ -34,7 +34,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-from jose_gym.mujoco_access import BodyLayout, LayoutReader
+from jose_gym.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutReader
 
 __all__ = [
     "OBSERVATION_KEY",
@@ -45,8 +45,6 @@ __all__ = [
 ]
 
 OBSERVATION_KEY = "observation"
-STATE_KEY = "physics_state"
-VELOCITY_KEY = "joint_velocity"
 
 
 class PhysicsStateObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -108,11 +106,7 @@ class PhysicsStateObservation(gym.ObservationWrapper, gym.utils.RecordConstructo
 
     def observation(self, observation: np.ndarray) -> dict[str, np.ndarray]:
         """The dict observation at the current physics state."""
-        return {
-            OBSERVATION_KEY: observation,
-            STATE_KEY: self._reader.state(),
-            VELOCITY_KEY: self._reader.target(),
-        }
+        return {OBSERVATION_KEY: observation, **self._reader.capture()}
 
 
 class ObservationKeyExtractor(BaseFeaturesExtractor):

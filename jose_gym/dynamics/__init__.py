@@ -30,7 +30,12 @@ from jose_gym.dynamics.checkpoint import (
     save_dynamics,
 )
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
-from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams, precoder_of
+from jose_gym.dynamics.network import (
+    ControlAffineDynamics,
+    DynamicsParams,
+    HeadLayout,
+    precoder_of,
+)
 from jose_gym.dynamics.normalizer import RunningNormalizer
 from jose_gym.dynamics.trainer import (
     DynamicsTrainer,
@@ -49,6 +54,7 @@ __all__ = [
     "DynamicsCheckpointError",
     "DynamicsParams",
     "DynamicsTrainer",
+    "HeadLayout",
     "NLLForward",
     "NLLUpdate",
     "RunningNormalizer",

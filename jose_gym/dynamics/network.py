@@ -18,6 +18,7 @@ evaluates the network in one batched pass over ``K * batch`` rows.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import torch
@@ -65,6 +66,53 @@ class DynamicsParams(NamedTuple):
     def noise_var(self) -> Tensor:
         """Diagonal of ``Q(s)``, shape ``[..., n]``."""
         return self.noise_std**2
+
+
+@dataclass(frozen=True)
+class HeadLayout:
+    """Where each channel parameter lies in the output of the model's linear head.
+
+    The one definition of the head's layout: the torch model splits its head with it and the
+    numpy :class:`~jose_gym.dynamics.snapshot.PrecoderSnapshot` copies the rows it needs with
+    it. The head is ``f (n)``, then ``L (n x k)`` and ``R (k x m)`` (low rank) or ``G (n x m)``
+    (full rank), each row-major, then ``q~ (n)``.
+
+    Attributes:
+        drift: ``f``. left: ``L`` (``None`` for full rank). right: ``R`` (``None`` for full
+        rank). gain: ``G`` (``None`` for low rank). noise: ``q~``.
+        size: Width of the head.
+
+    Example:
+        >>> layout = HeadLayout.of(target_dim=2, action_dim=3, rank=1)
+        >>> layout.drift, layout.left, layout.right, layout.noise, layout.size
+        (slice(0, 2, None), slice(2, 4, None), slice(4, 7, None), slice(7, 9, None), 9)
+    """
+
+    drift: slice
+    left: slice | None
+    right: slice | None
+    gain: slice | None
+    noise: slice
+    size: int
+
+    @classmethod
+    def of(cls, target_dim: int, action_dim: int, rank: int | None) -> HeadLayout:
+        """The layout for ``n = target_dim``, ``m = action_dim`` and ``rank`` (``None``: full)."""
+        n, m, k = target_dim, action_dim, rank
+        if k is None:
+            return cls(slice(0, n), None, None, slice(n, n + n * m), *_tail(n + n * m, n))
+        left = slice(n, n + n * k)
+        right = slice(left.stop, left.stop + k * m)
+        return cls(slice(0, n), left, right, None, *_tail(right.stop, n))
+
+    @property
+    def precoder_rows(self) -> slice:
+        """The head rows whose row space is the manifold: ``R`` (low rank), else ``G``."""
+        return self.right if self.right is not None else self.gain  # type: ignore[return-value]
+
+
+def _tail(start: int, n: int) -> tuple[slice, int]:
+    return slice(start, start + n), start + n
 
 
 def precoder_of(params: DynamicsParams) -> Tensor:
@@ -167,10 +215,8 @@ class ControlAffineDynamics(nn.Module):
             self.linears.append(nn.Linear(width, h))
             self.norms.append(nn.LayerNorm(h))
             width = h
-        n, m = target_dim, action_dim
-        g_size = n * m if rank is None else n * rank + rank * m
-        self._split = (n, g_size, n)
-        self.head = nn.Linear(width, sum(self._split))
+        self.head_layout = HeadLayout.of(target_dim, action_dim, rank)
+        self.head = nn.Linear(width, self.head_layout.size)
 
     @property
     def config(self) -> dict[str, Any]:
@@ -234,22 +280,20 @@ class ControlAffineDynamics(nn.Module):
 
     def _right_factor(self, flat: Tensor, masks: Sequence[Tensor | None]) -> Tensor:
         """Only ``R`` (``[rows, k, m]``) of a low-rank model: the head rows of ``R`` alone."""
-        n, k = self.target_dim, self.rank
-        start = n + n * k
-        stop = start + k * self.action_dim
+        rows = self.head_layout.right
         h = self._hidden(flat, masks)
-        right = F.linear(h, self.head.weight[start:stop], self.head.bias[start:stop])
-        return right.reshape(-1, k, self.action_dim)
+        right = F.linear(h, self.head.weight[rows], self.head.bias[rows])
+        return right.reshape(-1, self.rank, self.action_dim)
 
     def _params(self, flat: Tensor, masks: Sequence[Tensor | None]) -> DynamicsParams:
         out = self.head(self._hidden(flat, masks))
-        f, g, q = torch.split(out, self._split, dim=-1)
-        n, m, k = self.target_dim, self.action_dim, self.rank
-        noise_std = F.softplus(q) + self.min_std
+        layout, n, m, k = self.head_layout, self.target_dim, self.action_dim, self.rank
+        f = out[:, layout.drift]
+        noise_std = F.softplus(out[:, layout.noise]) + self.min_std
         if k is None:
-            return DynamicsParams(f, g.reshape(-1, n, m), noise_std)
-        left = g[:, : n * k].reshape(-1, n, k)
-        right = g[:, n * k :].reshape(-1, k, m)
+            return DynamicsParams(f, out[:, layout.gain].reshape(-1, n, m), noise_std)
+        left = out[:, layout.left].reshape(-1, n, k)
+        right = out[:, layout.right].reshape(-1, k, m)
         return DynamicsParams(f, left @ right, noise_std, left, right)
 
     @staticmethod

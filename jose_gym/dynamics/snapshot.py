@@ -102,17 +102,15 @@ class PrecoderSnapshot:
             )
             for linear, ln, p in zip(model.linears, model.norms, model.dropout, strict=True)
         ]
-        n, m, k = model.target_dim, model.action_dim, model.rank
+        head = model.head_layout
         weight, bias = _numpy(model.head.weight).T, _numpy(model.head.bias)
-        if k is None:  # head: f (n), G (n*m), q~ (n); precoder rows: whitened G
-            rows = slice(n, n + n * m)
-            noise = slice(n + n * m, 2 * n + n * m)
-            noise_weight, noise_bias = weight[:, noise].copy(), bias[noise].copy()
-            latent = n
-        else:  # head: f (n), L (n*k), R (k*m), q~ (n); precoder rows: R
-            rows = slice(n + n * k, n + n * k + k * m)
+        rows = head.precoder_rows
+        if model.rank is None:  # precoder rows: G, whitened by the noise rows
+            noise_weight, noise_bias = weight[:, head.noise].copy(), bias[head.noise].copy()
+            latent = model.target_dim
+        else:  # precoder rows: R
             noise_weight = noise_bias = None
-            latent = k
+            latent = model.rank
         return cls(
             mean=norm.mean.to(torch.float32).numpy().copy(),
             std=torch.sqrt(norm.var + norm.eps).to(torch.float32).numpy().copy(),
@@ -124,7 +122,7 @@ class PrecoderSnapshot:
             noise_bias=noise_bias,
             min_std=model.min_std,
             latent_dim=latent,
-            action_dim=m,
+            action_dim=model.action_dim,
         )
 
     def sample_masks(self, batch: int, rng: np.random.Generator) -> list[np.ndarray | None]:
