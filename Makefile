@@ -1,15 +1,16 @@
 # Two commands do all set-up on a fresh machine (Python 3.11):
 #   make demo   train JoSEPi on a small muscle body for a few minutes: run directory + learning curves
 #   make test   lint and run the test suite
+# CI also runs make wheel-check: build the wheel, install it into a fresh venv, check it there.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 DEMO_TASK ?= MuscleFinger
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup demo test lint lock clean
+.PHONY: setup demo test lint wheel-check lock clean
 
-$(VENV)/.installed: setup.cfg requirements/lock.txt
+$(VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements/lock.txt
@@ -32,9 +33,17 @@ lint: setup
 test: lint
 	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests
 
+# What `pip install .` ships, outside the editable install the tests use: builds the wheel,
+# installs it into a fresh venv in a temp dir, runs `jose --help`, imports every module and steps
+# an env there (.ci/wheel_check.sh). WHEEL_CHECK_DEPS=fresh installs its dependencies anew too.
+wheel-check: setup
+	VENV_PYTHON=$(abspath $(BIN)/python) bash .ci/wheel_check.sh
+
+# --all keeps setuptools (pinned: wheel-check builds the wheel with .venv's); pip is left out.
 lock: setup
 	{ echo "# Exact versions the README's make targets install (Python 3.11, CPU). Regenerate with: make lock"; \
-	  $(BIN)/python -m pip freeze --exclude-editable | grep -vi '^jose' | sed 's/+cpu$$//'; } > requirements/lock.txt
+	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -vi '^jose' | grep -v '^pip==' \
+	  | sed 's/+cpu$$//'; } > requirements/lock.txt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis
