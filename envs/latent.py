@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import inspect
 from typing import Any
 
 import gymnasium as gym
+from gymnasium.envs.registration import EnvSpec, load_env_creator
+
+from jose_gym.manifold.config import unknown_setting_error
 
 __all__ = ["make_latent_env"]
 
@@ -14,8 +18,9 @@ __all__ = ["make_latent_env"]
 def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
     """Make the raw task ``raw_id`` and wrap it in :class:`jose_gym.JoSEActionWrapper`.
 
-    Keyword arguments that :class:`~jose_gym.JoSEActionWrapper` accepts (``rank``,
-    ``dynamics``, ``learn``, ``thompson``, ...) configure the wrapper; the others go to the raw
+    Keyword arguments that :class:`~jose_gym.JoSEActionWrapper` accepts (the fields of
+    :class:`~jose_gym.manifold.ManifoldConfig` such as ``rank``, ``learn``, ``thompson``, and
+    ``dynamics``, ``actuators``, ``dofs``) configure the wrapper; the others go to the raw
     env. The raw env is made without its time limit: the latent id carries the episode length
     (``gymnasium.make`` puts the ``TimeLimit`` outside the wrapper).
 
@@ -27,7 +32,10 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
         The latent env.
 
     Raises:
-        TypeError: If ``dynamics`` is a model object: ``gymnasium.make`` records its kwargs in
+        TypeError: If a keyword is neither the wrapper's nor a named parameter of the raw env
+            but is close to a wrapper setting (a typo that the raw env, MyoSuite's in
+            particular, would swallow); the message names the setting. Also if ``dynamics``
+            is a model object: ``gymnasium.make`` records its kwargs in
             ``env.spec``, which must stay rebuildable; save the model and pass its path.
 
     Example:
@@ -36,10 +44,17 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
         >>> env.action_space.shape, env.unwrapped.__class__.__name__
         ((3,), 'MuscleFingerReachEnv')
     """
+    from jose_gym.manifold import ManifoldConfig
     from jose_gym.wrapper import JoSEActionWrapper
 
-    accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env"}
+    accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
+    accepted |= set(ManifoldConfig.names())
     wrapper_kwargs = {name: kwargs.pop(name) for name in list(kwargs) if name in accepted}
+    env_parameters = _named_parameters(gym.spec(raw_id))
+    for name in kwargs:
+        close = difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.75)
+        if close and name not in env_parameters:
+            raise unknown_setting_error(name, sorted(accepted), "JoSE manifold setting")
     dynamics = wrapper_kwargs.get("dynamics")
     if (
         dynamics is not None
@@ -54,3 +69,18 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
     return JoSEActionWrapper(env, **wrapper_kwargs)
+
+
+def _named_parameters(spec: EnvSpec) -> set[str]:
+    """Keyword names the env of ``spec`` declares: its classes' ``__init__`` and, for
+    MyoSuite, ``_setup`` (where MyoSuite's ``**kwargs`` end up)."""
+    creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
+    names: set[str] = set()
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    for klass in getattr(creator, "__mro__", (creator,)):
+        for method in ("__init__", "_setup"):
+            function = vars(klass).get(method) if isinstance(klass, type) else klass
+            if callable(function):
+                parameters = inspect.signature(function).parameters.values()
+                names |= {p.name for p in parameters if p.kind in kinds}
+    return names

@@ -38,6 +38,7 @@ __all__ = [
     "latent_env_id",
     "raw_env_id",
     "register_jose_envs",
+    "split_latent_id",
     "task_names",
 ]
 
@@ -167,6 +168,32 @@ def latent_env_id(name: str) -> str:
     return f"JoSE-{name}-v0"
 
 
+def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
+    """The raw id behind a JoSE id, and the latent id's wrapper settings.
+
+    A latent id ``JoSE-<name>-v0`` gives its raw id and its own settings (such as
+    ``JoSE-MuscleFinger-v0``'s ``rank=3``); a raw id gives itself and the settings of its
+    latent twin; any other id gives itself and no settings.
+
+    Example:
+        >>> _ = register_jose_envs()
+        >>> split_latent_id("JoSE-MuscleFinger-v0")
+        ('JoSE-MuscleFinger-Muscles-v0', {'rank': 3})
+        >>> split_latent_id("JoSE-MuscleFinger-Muscles-v0")
+        ('JoSE-MuscleFinger-Muscles-v0', {'rank': 3})
+    """
+    for spec in gym.registry.values():
+        if spec.entry_point != _LATENT_ENTRY_POINT:
+            continue
+        raw_id = spec.kwargs["raw_id"]
+        if env_id in (spec.id, raw_id):
+            return raw_id, {k: v for k, v in spec.kwargs.items() if k != "raw_id"}
+    return env_id, {}
+
+
+_LATENT_ENTRY_POINT = "jose_gym.envs.latent:make_latent_env"
+
+
 def _register_once(env_id: str, entry_point: str, steps: int, kwargs: dict, wrappers) -> None:
     existing = gym.registry.get(env_id)
     if (
@@ -207,7 +234,7 @@ def register_jose_envs() -> tuple[str, ...]:
         latent_id = latent_env_id(task.name)
         _register_once(
             latent_id,
-            "jose_gym.envs.latent:make_latent_env",
+            _LATENT_ENTRY_POINT,
             task.max_episode_steps,
             {"raw_id": raw_id, **task.latent_kwargs},
             (),

@@ -52,7 +52,7 @@ class PlayData:
         states: ``[N, state_dim]`` physics states before each step.
         actions: ``[N, action_dim]`` commands of the layout's actuators in unit coordinates:
             rescaled from the env action bounds to ``[-1, 1]``, the coordinates of the dynamics
-            model and of :mod:`jose_gym.latent_action` (for MyoSuite, the env action itself).
+            model and of :mod:`jose_gym.manifold.action_map` (for MyoSuite, the env action itself).
         targets: ``[N, target_dim]`` next ``qvel`` of the layout's DoFs.
         dropped: Transitions discarded while collecting because the simulation went unstable.
 

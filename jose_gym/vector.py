@@ -32,7 +32,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.manifold import LatentManifold, ThompsonMode
+from jose_gym.envs.registration import split_latent_id
+from jose_gym.manifold import DynamicsSource, LatentManifold, ManifoldConfig
 from jose_gym.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutReader
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
@@ -78,39 +79,28 @@ class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
 class JoSEVectorActionWrapper(VectorWrapper):
     """The latent JoSE action over a vector env whose sub-envs carry :class:`PhysicsStateInfo`.
 
-    Same arguments and behaviour as :class:`jose_gym.JoSEActionWrapper` (``rank``,
-    ``dynamics``, ``learn``, ``thompson``, ``latent_scale`` and the online-learning cadence,
-    counted in env steps of all sub-envs together), with one model shared by every sub-env.
+    Same arguments and behaviour as :class:`jose_gym.JoSEActionWrapper` (a
+    :class:`~jose_gym.manifold.ManifoldConfig` and/or its fields as keywords, and
+    ``dynamics``; the online-learning cadence counts env steps of all sub-envs together), with
+    one model shared by every sub-env.
     Transitions across an autoreset are not recorded (the vector env ignores the action of
     that step). ``info["jose"]`` holds the batched ``muscle_action`` and the counters.
 
     Args:
         env: A vector env (``"next_step"`` autoreset) of raw envs wrapped in
             :class:`PhysicsStateInfo`; see :func:`make_jose_vector_env`.
-        rank, dynamics, learn, thompson, latent_scale, hidden_sizes, dropout, buffer_size,
-        learning_starts, train_every, gradient_steps, batch_size, lr, seed: As for
-            :class:`jose_gym.JoSEActionWrapper`.
+        config, dynamics, **settings: As for :class:`jose_gym.JoSEActionWrapper`.
     """
 
     def __init__(
         self,
         env: VectorEnv,
-        rank: int | None = 15,
-        dynamics: str | os.PathLike[str] | ControlAffineDynamics | None = None,
-        learn: bool = True,
+        config: ManifoldConfig | None = None,
         *,
-        thompson: ThompsonMode = "step",
-        latent_scale: float | None = None,
-        hidden_sizes: Sequence[int] = (400, 300),
-        dropout: Sequence[float] = (0.5, 0.5),
-        buffer_size: int = 100_000,
-        learning_starts: int = 1_000,
-        train_every: int = 500,
-        gradient_steps: int = 10,
-        batch_size: int = 256,
-        lr: float = 1e-3,
-        seed: int | None = None,
+        dynamics: DynamicsSource = None,
+        **settings: Any,
     ) -> None:
+        config = ManifoldConfig.from_kwargs(settings, base=config)
         super().__init__(env)
         if env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP) != AutoresetMode.NEXT_STEP:
             raise ValueError("JoSEVectorActionWrapper needs a vector env with next-step autoreset")
@@ -118,29 +108,14 @@ class JoSEVectorActionWrapper(VectorWrapper):
         if any(layout != layouts[0] for layout in layouts):
             raise ValueError("all sub-envs must share one body layout (the same env)")
         self.layout: BodyLayout = layouts[0]
+        self.config = config
         self.manifold = LatentManifold(
-            self.layout,
-            env.single_action_space,
-            self.num_envs,
-            rank=rank,
-            dynamics=dynamics,
-            learn=learn,
-            thompson=thompson,
-            latent_scale=latent_scale,
-            hidden_sizes=hidden_sizes,
-            dropout=dropout,
-            buffer_size=buffer_size,
-            learning_starts=learning_starts,
-            train_every=train_every,
-            gradient_steps=gradient_steps,
-            batch_size=batch_size,
-            lr=lr,
-            seed=seed,
+            self.layout, env.single_action_space, self.num_envs, config=config, dynamics=dynamics
         )
         self.latent_dim = self.manifold.latent_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32)
         self.action_space = spaces.Box(
-            -1.0, 1.0, (self.num_envs, self.latent_dim), np.float32, seed=seed
+            -1.0, 1.0, (self.num_envs, self.latent_dim), np.float32, seed=config.seed
         )
         self._states = np.zeros((self.num_envs, self.layout.state_dim), np.float32)
         self._autoreset_next = np.zeros(self.num_envs, bool)  # sub-envs whose next step resets
@@ -203,8 +178,9 @@ def make_jose_vector_env(
     """A vector of ``num_envs`` raw envs ``env_id`` behind one batched JoSE latent action.
 
     Args:
-        env_id: A raw (muscle-action) id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``; a latent id
-            ``JoSE-<task>-v0`` is mapped to its raw id.
+        env_id: A raw (muscle-action) id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``, or a latent id
+            ``JoSE-<task>-v0``, mapped to its raw id. The latent id's own wrapper settings
+            (such as ``JoSE-MuscleFinger-v0``'s rank 3) are the defaults either way.
         num_envs: Number of sub-envs.
         vectorization_mode: ``"sync"`` or ``"async"``.
         vector_kwargs: Passed to the vector env (e.g. ``{"context": "spawn"}``).
@@ -213,9 +189,8 @@ def make_jose_vector_env(
         env_kwargs: Keyword arguments of the raw env.
         **wrapper_kwargs: Keyword arguments of :class:`JoSEVectorActionWrapper`.
     """
-    spec = gym.spec(env_id)
-    if spec.entry_point == "jose_gym.envs.latent:make_latent_env":
-        env_id = spec.kwargs["raw_id"]
+    env_id, latent_defaults = split_latent_id(env_id)
+    wrapper_kwargs = {**latent_defaults, **wrapper_kwargs}
     envs = gym.make_vec(
         env_id,
         num_envs=num_envs,

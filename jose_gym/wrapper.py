@@ -11,7 +11,13 @@ import numpy as np
 from gymnasium import spaces
 
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.manifold import LatentManifold, ThompsonMode, recorded_dynamics
+from jose_gym.manifold import (
+    DynamicsSource,
+    LatentManifold,
+    ManifoldConfig,
+    ThompsonMode,
+    recorded_dynamics,
+)
 from jose_gym.mujoco_access import BodyLayout, LayoutReader
 
 __all__ = ["JoSEActionWrapper"]
@@ -24,8 +30,8 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     ``theta(s)`` (``m x k``: the normalised rows of ``R(s)`` of the low-rank dynamics model, or
     of ``Q^-1/2 G`` for the full-rank one) and
     sends the inner env ``tanh(latent_scale * theta(s) z)``, rescaled from ``[-1, 1]`` to the
-    inner action bounds of the muscle actuators (see :mod:`jose_gym.latent_action`), in the
-    inner action dtype. Any RL library can then learn on the manifold.
+    inner action bounds of the muscle actuators (see :mod:`jose_gym.manifold.action_map`), in
+    the inner action dtype. Any RL library can then learn on the manifold.
 
     The dynamics model ``p(qvel'[dofs] | s, u)`` is either learned online from the wrapper's
     own transitions (``dynamics=None``, the default: usable from the first step, where the
@@ -36,33 +42,30 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     If the model yields a non-finite or rank-collapsed precoder at some state, the wrapper
     uses the last healthy one (or, before any, a fixed random orthonormal basis drawn from
-    ``seed``) and counts it in ``info["jose"]["fallbacks"]``.
+    ``seed``) and counts it in ``info["jose"]["fallbacks"]`` (:mod:`jose_gym.manifold.guard`).
 
     Args:
         env: A MuJoCo-based env whose action entry ``i`` drives actuator ``i``.
-        rank: Manifold dimension ``k`` (low-rank model ``G = L R``); ``None`` for the
-            full-rank model, whose manifold has one dimension per controlled DoF. With a
-            checkpoint it must match the checkpoint's rank.
+        config: The manifold's settings, a :class:`~jose_gym.manifold.ManifoldConfig`
+            (default: its defaults, the reason for each given there).
         dynamics: ``None`` (new model), a checkpoint path written by
             :func:`jose_gym.dynamics.save_dynamics` or :meth:`save_dynamics`, or a model.
             Only a path is recorded in the constructor arguments (``env.spec``), so that
-            ``gymnasium.make(env.spec)`` can rebuild the env.
-        learn: Train the model online (``False`` freezes it).
-        thompson: ``"step"``, ``"episode"`` or ``"off"`` (see above).
-        latent_scale: Gain before the squashing; ``None`` gives ``sqrt(3 m / k)``.
+            ``gymnasium.make(env.spec)`` can rebuild the env. A checkpoint or model must have
+            the configured ``rank``.
         actuators: ``"muscles"`` (muscle actuators only) or ``"all"`` (every actuator: motor-
             or tendon-driven bodies such as the Adroit hand).
         dofs: The controlled DoFs (ids or joint names); default: all the actuators move.
-        hidden_sizes: Hidden layers of a new model (paper: ``(400, 300)``).
-        dropout: Dropout rates of a new model (paper: ``(0.5, 0.5)``).
-        buffer_size: Replay memory of online learning.
-        learning_starts: Transitions before the first update.
-        train_every: Env steps between training rounds.
-        gradient_steps: Updates per training round.
-        batch_size: Transitions per update.
-        lr: Learning rate of online learning (constant).
-        seed: Seeds a new model's weights, the fallback basis, the dropout samples and the
-            batch draws; ``reset(seed=...)`` reseeds the latter two.
+        **settings: Any :class:`~jose_gym.manifold.ManifoldConfig` field, replacing the
+            one of ``config``: ``rank`` (``None``: full rank), ``learn``, ``thompson``
+            (``"step"``, ``"episode"`` or ``"off"``), ``latent_scale``, ``hidden_sizes``,
+            ``dropout``, ``buffer_size``, ``learning_starts``, ``train_every``,
+            ``gradient_steps``, ``batch_size``, ``lr`` and ``seed`` (a new model's weights,
+            the fallback basis, the dropout samples and the batch draws;
+            ``reset(seed=...)`` reseeds the latter two).
+
+    Raises:
+        TypeError: For a keyword that is not a setting (the message names the nearest).
 
     Example:
         >>> import gymnasium as gym
@@ -79,53 +82,36 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        rank: int | None = 15,
-        dynamics: str | os.PathLike[str] | ControlAffineDynamics | None = None,
-        learn: bool = True,
+        config: ManifoldConfig | None = None,
         *,
-        thompson: ThompsonMode = "step",
-        latent_scale: float | None = None,
+        dynamics: DynamicsSource = None,
         actuators: Literal["muscles", "all"] = "muscles",
         dofs: Sequence[int | str] | None = None,
-        hidden_sizes: Sequence[int] = (400, 300),
-        dropout: Sequence[float] = (0.5, 0.5),
-        buffer_size: int = 100_000,
-        learning_starts: int = 1_000,
-        train_every: int = 500,
-        gradient_steps: int = 10,
-        batch_size: int = 256,
-        lr: float = 1e-3,
-        seed: int | None = None,
+        **settings: Any,
     ) -> None:
-        manifold_kwargs = {
-            "rank": rank,
-            "learn": learn,
-            "thompson": thompson,
-            "latent_scale": latent_scale,
-            "hidden_sizes": list(hidden_sizes),
-            "dropout": list(dropout),
-            "buffer_size": buffer_size,
-            "learning_starts": learning_starts,
-            "train_every": train_every,
-            "gradient_steps": gradient_steps,
-            "batch_size": batch_size,
-            "lr": lr,
-            "seed": seed,
-        }
+        if config is not None and not isinstance(config, ManifoldConfig):
+            raise TypeError(
+                f"config must be a ManifoldConfig, got {type(config).__name__}; pass settings "
+                "by keyword (rank=..., learn=...) or as ManifoldConfig(...)"
+            )
+        config = ManifoldConfig.from_kwargs(settings, base=config)
         gym.utils.RecordConstructorArgs.__init__(
             self,
             dynamics=recorded_dynamics(dynamics),
             actuators=actuators,
             dofs=None if dofs is None else list(dofs),
-            **manifold_kwargs,
+            **config.as_kwargs(),
         )
         gym.ActionWrapper.__init__(self, env)
+        self.config = config
         self.layout = BodyLayout.from_env(env, actuators=actuators, dofs=dofs)
         self.manifold = LatentManifold(
-            self.layout, env.action_space, dynamics=dynamics, **manifold_kwargs
+            self.layout, env.action_space, config=config, dynamics=dynamics
         )
         self.latent_dim = self.manifold.latent_dim
-        self.action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32, seed=seed)
+        self.action_space = spaces.Box(
+            -1.0, 1.0, (self.latent_dim,), np.float32, seed=config.seed
+        )
         self._reader = LayoutReader(env, self.layout)
 
     @property

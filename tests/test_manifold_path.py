@@ -19,7 +19,7 @@ from jose_gym.action_density import manifold_pre_activation
 from jose_gym.agents import JoSEPi, PhysicsStateObservation
 from jose_gym.dynamics import ControlAffineDynamics, HeadLayout
 from jose_gym.dynamics.snapshot import PrecoderSnapshot
-from jose_gym.latent_action import (
+from jose_gym.manifold import (
     RANK_COLLAPSE_TOL,
     LatentActionMap,
     PrecoderGuard,

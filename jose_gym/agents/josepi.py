@@ -73,7 +73,7 @@ from jose_gym.dynamics import (
     nll_step,
     precoder_of,
 )
-from jose_gym.latent_action import fallback_basis, healthy_precoders
+from jose_gym.manifold.guard import fallback_basis, healthy_precoders
 
 __all__ = ["JoSEPi", "JoSEPiPolicy", "ManifoldActor"]
 
@@ -94,8 +94,8 @@ class ManifoldActor(BasePolicy):
     reference. A precoder that is not finite or has collapsed in rank at some state (a diverged
     model) is replaced by the policy's fixed random orthonormal basis at that state and
     counted: the test and the basis of the wrappers' guard
-    (:func:`jose_gym.latent_action.healthy_precoders`,
-    :func:`~jose_gym.latent_action.fallback_basis`).
+    (:func:`jose_gym.manifold.guard.healthy_precoders`,
+    :func:`~jose_gym.manifold.guard.fallback_basis`).
     Actions are ``tanh(latent_scale * theta(s) z)``, the wrappers' map; the paper's (and the
     default) gain is 1, since the latent Gaussian learns its own scale.
 

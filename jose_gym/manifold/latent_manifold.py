@@ -3,18 +3,19 @@
 :class:`LatentManifold` serves ``batch`` envs of one body (1 for
 :class:`jose_gym.JoSEActionWrapper`, ``num_envs`` for the vector path): it owns the dynamics
 model (new, loaded or given; :func:`build_dynamics_model`), its online learner
-(:class:`~jose_gym.online.OnlineDynamics`), the latent-to-inner map
-(:class:`~jose_gym.latent_action.LatentActionMap`), the precoder guard
-(:class:`~jose_gym.latent_action.PrecoderGuard`) and the MC-dropout Thompson sampling of the
-precoder (per step, per episode or off).
+(:class:`~jose_gym.manifold.online.OnlineDynamics`), the latent-to-inner map
+(:class:`~jose_gym.manifold.action_map.LatentActionMap`), the precoder guard
+(:class:`~jose_gym.manifold.guard.PrecoderGuard`) and the MC-dropout Thompson sampling of the
+precoder (per step, per episode or off), all set by one
+:class:`~jose_gym.manifold.config.ManifoldConfig`.
 
 Example:
     >>> import numpy as np
     >>> from gymnasium import spaces
     >>> from jose_gym.mujoco_access import BodyLayout
     >>> layout = BodyLayout((0, 1, 2), (0,), state_dim=4, target_dim=1, action_dim=3)
-    >>> manifold = LatentManifold(layout, spaces.Box(0.0, 1.0, (3,)), rank=1,
-    ...                           hidden_sizes=(8,), dropout=(0.1,), seed=0)
+    >>> config = ManifoldConfig(rank=1, hidden_sizes=(8,), dropout=(0.1,), seed=0)
+    >>> manifold = LatentManifold(layout, spaces.Box(0.0, 1.0, (3,)), config=config)
     >>> inner, unit = manifold.act(np.zeros((1, 1), np.float32), np.zeros((1, 4), np.float32))
     >>> inner.round(3).tolist()
     [[0.5, 0.5, 0.5]]
@@ -23,8 +24,7 @@ Example:
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -36,42 +36,29 @@ from jose_gym.dynamics import (
     load_dynamics,
     save_dynamics,
 )
-from jose_gym.latent_action import LatentActionMap, PrecoderGuard
+from jose_gym.manifold.action_map import LatentActionMap
+from jose_gym.manifold.config import ManifoldConfig
+from jose_gym.manifold.guard import PrecoderGuard
+from jose_gym.manifold.online import OnlineDynamics
 from jose_gym.mujoco_access import BodyLayout
-from jose_gym.online import OnlineDynamics
 
-__all__ = [
-    "THOMPSON_MODES",
-    "LatentManifold",
-    "ThompsonMode",
-    "build_dynamics_model",
-    "recorded_dynamics",
-]
+__all__ = ["DynamicsSource", "LatentManifold", "build_dynamics_model", "recorded_dynamics"]
 
-ThompsonMode = Literal["step", "episode", "off"]
-THOMPSON_MODES = ("step", "episode", "off")
+DynamicsSource = str | os.PathLike[str] | ControlAffineDynamics | None
+"""What a manifold's model comes from: ``None`` (new), a checkpoint path, or a model."""
 
 
 @autograd_enabled()
 def build_dynamics_model(
-    dynamics: str | os.PathLike[str] | ControlAffineDynamics | None,
-    layout: BodyLayout,
-    *,
-    rank: int | None,
-    hidden_sizes: Sequence[int],
-    dropout: Sequence[float],
-    seed: int | None,
+    dynamics: DynamicsSource, layout: BodyLayout, config: ManifoldConfig
 ) -> ControlAffineDynamics:
     """The dynamics model a JoSE wrapper runs on: new, loaded from a path, or given.
 
     Args:
-        dynamics: ``None`` (a new model, weights seeded by ``seed``), a checkpoint path, or a
-            model.
+        dynamics: ``None`` (a new model of ``config``'s rank, hidden sizes and dropout,
+            weights seeded by its ``seed``), a checkpoint path, or a model.
         layout: The body layout the model must fit (state, target and action sizes).
-        rank: The rank asked for; a checkpoint or model must have it.
-        hidden_sizes: Hidden layers of a new model.
-        dropout: Dropout rates of a new model.
-        seed: Seed of a new model's weights (``None``: torch's global RNG).
+        config: The settings; a checkpoint or model must have its rank.
 
     Returns:
         The model, in float32.
@@ -86,12 +73,13 @@ def build_dynamics_model(
         "target_dim": layout.target_dim,
         "action_dim": layout.action_dim,
     }
+    rank = config.rank
     if dynamics is None:
         with torch.random.fork_rng(devices=[]):
-            if seed is not None:
-                torch.manual_seed(seed)
+            if config.seed is not None:
+                torch.manual_seed(config.seed)
             return ControlAffineDynamics(
-                **sizes, rank=rank, hidden_sizes=hidden_sizes, dropout=dropout
+                **sizes, rank=rank, hidden_sizes=config.hidden_sizes, dropout=config.dropout
             )
     if isinstance(dynamics, str | os.PathLike):
         model = load_dynamics(dynamics, **sizes)
@@ -130,11 +118,11 @@ class LatentManifold:
         layout: The body layout (actuators, DoFs, sizes).
         inner_space: The inner env's (single) action space, a 1-d Box.
         batch: Number of envs served.
-        rank, dynamics, learn, thompson, latent_scale, hidden_sizes, dropout, buffer_size,
-        learning_starts, train_every, gradient_steps, batch_size, lr, seed: As for
-            :class:`jose_gym.JoSEActionWrapper`.
+        config: The settings (default: :class:`ManifoldConfig`'s defaults).
+        dynamics: Where the model comes from (:func:`build_dynamics_model`).
 
     Attributes:
+        config: The settings.
         dynamics: The model. ``online``: its learner. ``action_map``, ``guard``: see above.
         latent_dim: ``k``.
     """
@@ -145,23 +133,10 @@ class LatentManifold:
         inner_space: spaces.Space,
         batch: int = 1,
         *,
-        rank: int | None = 15,
-        dynamics: str | os.PathLike[str] | ControlAffineDynamics | None = None,
-        learn: bool = True,
-        thompson: ThompsonMode = "step",
-        latent_scale: float | None = None,
-        hidden_sizes: Sequence[int] = (400, 300),
-        dropout: Sequence[float] = (0.5, 0.5),
-        buffer_size: int = 100_000,
-        learning_starts: int = 1_000,
-        train_every: int = 500,
-        gradient_steps: int = 10,
-        batch_size: int = 256,
-        lr: float = 1e-3,
-        seed: int | None = None,
+        config: ManifoldConfig | None = None,
+        dynamics: DynamicsSource = None,
     ) -> None:
-        if thompson not in THOMPSON_MODES:
-            raise ValueError(f"thompson must be one of {THOMPSON_MODES}, got {thompson!r}")
+        config = ManifoldConfig() if config is None else config
         if not isinstance(inner_space, spaces.Box) or len(inner_space.shape) != 1:
             raise TypeError(
                 "a JoSE manifold needs a 1-d Box inner action space (one command per "
@@ -169,34 +144,23 @@ class LatentManifold:
             )
         self.layout = layout
         self.batch = batch
-        self.thompson = thompson
-        self.dynamics = build_dynamics_model(
-            dynamics, layout, rank=rank, hidden_sizes=hidden_sizes, dropout=dropout, seed=seed
-        )
+        self.config = config
+        self.thompson = config.thompson
+        self.dynamics = build_dynamics_model(dynamics, layout, config)
         self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
-        self.online = OnlineDynamics(
-            self.dynamics,
-            learn=learn,
-            buffer_size=buffer_size,
-            learning_starts=learning_starts,
-            train_every=train_every,
-            gradient_steps=gradient_steps,
-            batch_size=batch_size,
-            lr=lr,
-            seed=seed,
-        )
+        self.online = OnlineDynamics(self.dynamics, config)
         self.action_map = LatentActionMap(
             inner_space.low,
             inner_space.high,
             actuator_ids=layout.actuator_ids,
             latent_dim=self.latent_dim,
-            latent_scale=latent_scale,
+            latent_scale=config.latent_scale,
             dtype=inner_space.dtype,
         )
         self.guard = PrecoderGuard(
-            batch, action_dim=layout.action_dim, latent_dim=self.latent_dim, seed=seed
+            batch, action_dim=layout.action_dim, latent_dim=self.latent_dim, seed=config.seed
         )
-        self._rng = np.random.default_rng(seed)
+        self._rng = np.random.default_rng(config.seed)
         self._masks: list[np.ndarray | None] | None = None
 
     def seed(self, seed: int | None) -> None:

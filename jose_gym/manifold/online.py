@@ -2,7 +2,7 @@
 
 :class:`OnlineDynamics` owns a :class:`~jose_gym.dynamics.ControlAffineDynamics`, a
 :class:`~jose_gym.dynamics.TransitionBuffer` of the transitions ``(s, u, y')`` seen so far
-(``u`` in unit action coordinates, see :mod:`jose_gym.latent_action`) and a
+(``u`` in unit action coordinates, see :mod:`jose_gym.manifold.action_map`) and a
 :class:`~jose_gym.dynamics.DynamicsTrainer`. Every ``train_every`` recorded transitions, once
 ``learning_starts`` are stored, it runs ``gradient_steps`` updates and refreshes the numpy
 :class:`~jose_gym.dynamics.snapshot.PrecoderSnapshot` that acting reads.
@@ -10,15 +10,18 @@
 The default cadence, 10 updates every 500 transitions, is deliberately far below the paper's
 one update per env step: one update at batch 256 costs about ten MyoHand steps on a CPU, so
 the paper's cadence inside ``env.step`` would make a plain ``gymnasium.make`` user ten times
-slower. JoSEPi (which trains its SAC networks at that cadence anyway) trains the model at the
-paper's cadence itself; see ``benchmarks/RESULTS.md`` for the measured cost of each setting.
+slower (:class:`~jose_gym.manifold.config.ManifoldConfig` gives each default's reason). JoSEPi
+(which trains its SAC networks at that cadence anyway) trains the model at the paper's cadence
+itself; see ``benchmarks/RESULTS.md`` for the measured cost of each setting.
 
 Example:
     >>> import numpy as np
     >>> from jose_gym.dynamics import ControlAffineDynamics
+    >>> from jose_gym.manifold.config import ManifoldConfig
     >>> model = ControlAffineDynamics(4, 2, 5, rank=2, hidden_sizes=(16,), dropout=(0.1,))
-    >>> online = OnlineDynamics(model, train_every=10, gradient_steps=2, learning_starts=20,
+    >>> config = ManifoldConfig(train_every=10, gradient_steps=2, learning_starts=20,
     ...                         batch_size=8, seed=0)
+    >>> online = OnlineDynamics(model, config)
     >>> rng = np.random.default_rng(0)
     >>> for _ in range(30):
     ...     _ = online.record(rng.normal(size=4), rng.uniform(-1, 1, 5), rng.normal(size=2))
@@ -40,14 +43,9 @@ from jose_gym.dynamics import (
     autograd_enabled,
 )
 from jose_gym.dynamics.snapshot import PrecoderSnapshot
+from jose_gym.manifold.config import ManifoldConfig
 
 __all__ = ["OnlineDynamics"]
-
-
-def _positive(name: str, value: int, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return int(value)
 
 
 class OnlineDynamics:
@@ -60,45 +58,27 @@ class OnlineDynamics:
 
     Args:
         model: The model to train in place (new or pretrained).
-        learn: ``False`` freezes the model: transitions are neither stored nor trained on.
-        buffer_size: Capacity of the replay memory (oldest transitions are overwritten).
-        learning_starts: Transitions stored before the first update.
-        train_every: Recorded transitions between training rounds.
-        gradient_steps: Updates per training round.
-        batch_size: Transitions per update.
-        lr: Adam learning rate, constant. Higher than the paper's 1e-5 because the model sees
-            far fewer updates than at the paper's cadence.
-        seed: Seed of the batch sampling.
+        config: Its settings (default: :class:`ManifoldConfig`'s): ``learn`` (``False``
+            freezes the model: transitions are neither stored nor trained on),
+            ``buffer_size`` (oldest transitions are overwritten), ``learning_starts``,
+            ``train_every`` (recorded transitions between rounds), ``gradient_steps``,
+            ``batch_size``, ``lr`` (constant) and ``seed`` (of the batch sampling).
     """
 
-    def __init__(
-        self,
-        model: ControlAffineDynamics,
-        *,
-        learn: bool = True,
-        buffer_size: int = 100_000,
-        learning_starts: int = 1_000,
-        train_every: int = 500,
-        gradient_steps: int = 10,
-        batch_size: int = 256,
-        lr: float = 1e-3,
-        seed: int | None = None,
-    ) -> None:
+    def __init__(self, model: ControlAffineDynamics, config: ManifoldConfig | None = None) -> None:
+        config = ManifoldConfig() if config is None else config
         self.model = model
-        self.learn = bool(learn)
-        self.learning_starts = _positive("learning_starts", learning_starts, 0)
-        self.train_every = _positive("train_every", train_every)
-        self.gradient_steps = _positive("gradient_steps", gradient_steps, 0)
+        self.learn = config.learn
+        self.learning_starts = config.learning_starts
+        self.train_every = config.train_every
+        self.gradient_steps = config.gradient_steps
         with autograd_enabled():  # not inference tensors, which no later update may write
             self.buffer = TransitionBuffer(
-                _positive("buffer_size", buffer_size),
-                model.state_dim,
-                model.action_dim,
-                model.target_dim,
+                config.buffer_size, model.state_dim, model.action_dim, model.target_dim
             )
-        self.trainer = DynamicsTrainer(model, lr=lr, batch_size=_positive("batch_size", batch_size))
+        self.trainer = DynamicsTrainer(model, lr=config.lr, batch_size=config.batch_size)
         self.generator = torch.Generator()
-        self.seed(seed)
+        self.seed(config.seed)
         self.updates = 0
         self.dropped = 0
         self.last_loss = math.nan

@@ -1,0 +1,156 @@
+"""``ManifoldConfig``: the one set of settings of a JoSE manifold and its online learner.
+
+The single wrapper, the vector wrapper, :class:`~jose_gym.manifold.LatentManifold` and
+:class:`~jose_gym.manifold.OnlineDynamics` all read their settings from one frozen
+:class:`ManifoldConfig`; the wrappers also take its fields as keyword arguments, which is how
+``gymnasium.make("JoSE-PenTwirl-v0", rank=15, learn=False)`` reaches it. Each default below
+carries its reason.
+
+Example:
+    >>> config = ManifoldConfig(rank=3, learn=False)
+    >>> config.thompson, config.replace(thompson="off").thompson
+    ('step', 'off')
+    >>> ManifoldConfig.from_kwargs({"rnak": 3})
+    Traceback (most recent call last):
+    ...
+    TypeError: unknown JoSE manifold setting 'rnak' (did you mean 'rank'?); the settings are: ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+__all__ = ["THOMPSON_MODES", "ManifoldConfig", "ThompsonMode", "unknown_setting_error"]
+
+ThompsonMode = Literal["step", "episode", "off"]
+THOMPSON_MODES: tuple[str, ...] = ("step", "episode", "off")
+
+
+def _int_at_least(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def unknown_setting_error(name: str, valid: Sequence[str], what: str) -> TypeError:
+    """A ``TypeError`` for an unknown keyword ``name`` that names the nearest valid one.
+
+    Example:
+        >>> print(unknown_setting_error("leran", ["learn", "lr"], "JoSE manifold setting"))
+        unknown JoSE manifold setting 'leran' (did you mean 'learn'?); the settings are: learn, lr
+    """
+    close = difflib.get_close_matches(name, valid, n=1, cutoff=0.5)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return TypeError(f"unknown {what} {name!r}{hint}; the settings are: {', '.join(valid)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ManifoldConfig:
+    """Settings of a JoSE latent action manifold and of the online learning of its model.
+
+    Attributes:
+        rank: Manifold dimension ``k`` of the low-rank model ``G = L R``; ``None`` for the
+            full-rank model (one dimension per controlled DoF). Default 15: the paper's
+            (Table II), and the effective rank of the MyoHand input matrix measured by finite
+            differences (normalised singular values under 0.02 beyond the 15th).
+        learn: Train the model online from the env's own transitions. Default ``True``, so
+            that ``gymnasium.make`` gives a working manifold with no pretraining step.
+        thompson: ``"step"`` (a fresh MC-dropout sample of the manifold every step, as
+            JoSEPi acts), ``"episode"`` (one per episode) or ``"off"`` (the deterministic
+            manifold, for evaluation). Default ``"step"``: the paper's Thompson sampling.
+        latent_scale: Gain before the squash ``tanh``. Default ``None``, i.e.
+            ``sqrt(3 m / k)``: for a latent uniform in the box and unit-norm precoder
+            columns, pre-activations have unit root-mean-square (strong, unsaturated muscles).
+        hidden_sizes: Hidden layers of a new model. Default ``(400, 300)``: Table II.
+        dropout: MC-dropout rate after each hidden layer. Default ``(0.5, 0.5)``: Table II.
+        buffer_size: Replay memory of online learning. Default 100 000 transitions (about
+            10 MB of float32 on MyoHand).
+        learning_starts: Transitions stored before the first update. Default 1000: a few
+            episodes, so the first batches are not all from one.
+        train_every: Env steps between training rounds. Default 500: see ``gradient_steps``.
+        gradient_steps: Updates per round. Default 10: one update at batch 256 costs about
+            ten MyoHand steps on a CPU, so the paper's one update per step inside ``step``
+            would make a plain ``gymnasium.make`` user ten times slower; 10 every 500 steps
+            costs about 20 %.
+        batch_size: Transitions per update. Default 256: Table I.
+        lr: Adam learning rate of online learning, constant. Default 1e-3, not the paper's
+            1e-5: at this cadence the model sees thousands of updates, not millions.
+        seed: Seeds a new model's weights, the fallback basis, the dropout samples and the
+            batch draws. Default ``None``: fresh entropy.
+    """
+
+    rank: int | None = 15
+    learn: bool = True
+    thompson: ThompsonMode = "step"
+    latent_scale: float | None = None
+    hidden_sizes: tuple[int, ...] = (400, 300)
+    dropout: tuple[float, ...] = (0.5, 0.5)
+    buffer_size: int = 100_000
+    learning_starts: int = 1_000
+    train_every: int = 500
+    gradient_steps: int = 10
+    batch_size: int = 256
+    lr: float = 1e-3
+    seed: int | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if self.rank is not None:
+            set_(self, "rank", _int_at_least("rank", self.rank, 1))
+        if not isinstance(self.learn, bool | np.bool_):
+            raise ValueError(f"learn must be True or False, got {self.learn!r}")
+        set_(self, "learn", bool(self.learn))
+        if self.thompson not in THOMPSON_MODES:
+            raise ValueError(f"thompson must be one of {THOMPSON_MODES}, got {self.thompson!r}")
+        if self.latent_scale is not None and not (
+            isinstance(self.latent_scale, int | float) and self.latent_scale > 0
+        ):
+            raise ValueError(f"latent_scale must be positive or None, got {self.latent_scale!r}")
+        set_(self, "hidden_sizes", tuple(self.hidden_sizes))
+        set_(self, "dropout", tuple(float(p) for p in self.dropout))
+        set_(self, "buffer_size", _int_at_least("buffer_size", self.buffer_size, 1))
+        set_(self, "learning_starts", _int_at_least("learning_starts", self.learning_starts, 0))
+        set_(self, "train_every", _int_at_least("train_every", self.train_every, 1))
+        set_(self, "gradient_steps", _int_at_least("gradient_steps", self.gradient_steps, 0))
+        set_(self, "batch_size", _int_at_least("batch_size", self.batch_size, 1))
+        if not (isinstance(self.lr, int | float) and self.lr > 0):
+            raise ValueError(f"lr must be positive, got {self.lr!r}")
+        if self.seed is not None:
+            set_(self, "seed", _int_at_least("seed", self.seed, 0))
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The setting names, in order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def from_kwargs(
+        cls, kwargs: Mapping[str, Any], base: ManifoldConfig | None = None
+    ) -> ManifoldConfig:
+        """``base`` (default: the defaults) with the settings in ``kwargs`` replaced.
+
+        Raises:
+            TypeError: For a name that is not a setting; the message names the nearest one.
+        """
+        names = cls.names()
+        for name in kwargs:
+            if name not in names:
+                raise unknown_setting_error(name, names, "JoSE manifold setting")
+        return dataclasses.replace(base or cls(), **kwargs)
+
+    def replace(self, **changes: Any) -> ManifoldConfig:
+        """A copy with ``changes`` (unknown names raise as in :meth:`from_kwargs`)."""
+        return ManifoldConfig.from_kwargs(changes, base=self)
+
+    def as_kwargs(self) -> dict[str, Any]:
+        """The settings as plain keyword arguments (tuples as lists: JSON-able, for specs)."""
+        return {
+            name: list(value) if isinstance(value, tuple) else value
+            for name, value in dataclasses.asdict(self).items()
+        }

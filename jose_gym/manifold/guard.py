@@ -1,0 +1,128 @@
+"""The precoder guard: one test of a healthy manifold basis, and what replaces a sick one.
+
+A diverged or untrained dynamics model can give a precoder with non-finite entries or with
+columns that have collapsed onto each other (rank loss); a latent action sent through it would
+be NaN, or would lose dimensions without a word. Every path that acts on the manifold (the
+wrappers in numpy, JoSEPi in torch) uses the same test, :func:`precoder_is_healthy` and its
+batched torch view :func:`healthy_precoders`, and the same replacement,
+:func:`fallback_basis`; the wrappers' :class:`PrecoderGuard` prefers an env's last healthy
+precoder (nearer the manifold than a random basis), which replay batches do not have.
+
+Example:
+    >>> guard = PrecoderGuard(1, action_dim=3, latent_dim=2, seed=0)
+    >>> sick = np.full((1, 3, 2), np.nan, np.float32)
+    >>> bool(np.isfinite(guard(sick)).all()), guard.fallbacks
+    (True, 1)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.linalg import lapack
+
+__all__ = [
+    "RANK_COLLAPSE_TOL",
+    "PrecoderGuard",
+    "fallback_basis",
+    "healthy_precoders",
+    "precoder_is_healthy",
+]
+
+RANK_COLLAPSE_TOL = 1e-6
+"""A precoder counts as collapsed when a column's squared distance from the span of the
+columns before it (a squared diagonal entry of the Cholesky factor of the Gram matrix, the
+columns having unit norm) falls below this value."""
+
+
+def precoder_is_healthy(precoder: np.ndarray, tol: float = RANK_COLLAPSE_TOL) -> bool:
+    """Whether a precoder with unit-norm columns is finite and of full column rank.
+
+    Runs once per env step, so it calls LAPACK's Cholesky directly (a few microseconds,
+    against tens for ``numpy.linalg``); a non-finite entry makes the factor non-finite and
+    the test false.
+
+    Example:
+        >>> precoder_is_healthy(np.eye(3, dtype=np.float32)[:, :2])
+        True
+        >>> precoder_is_healthy(np.ones((3, 2), dtype=np.float32))
+        False
+    """
+    gram = precoder.T @ precoder
+    factor, info = (
+        lapack.spotrf(gram, lower=1, clean=0)
+        if gram.dtype == np.float32
+        else (lapack.dpotrf(gram, lower=1, clean=0))
+    )
+    return info == 0 and bool(np.diagonal(factor).min() ** 2 > tol)
+
+
+def healthy_precoders(precoders: torch.Tensor, tol: float = RANK_COLLAPSE_TOL) -> torch.Tensor:
+    """:func:`precoder_is_healthy` for a torch batch ``(..., m, k)``: a bool mask ``(...)``.
+
+    The same test (finite, and every squared Cholesky diagonal of the Gram matrix above
+    ``tol``), batched for JoSEPi's replay batches; it agrees with the numpy test entry by
+    entry (checked in the tests). The Gram matrix is factorised in float64.
+
+    Example:
+        >>> batch = torch.stack([torch.eye(3)[:, :2], torch.ones(3, 2)])
+        >>> healthy_precoders(batch).tolist()
+        [True, False]
+    """
+    theta = precoders.detach().to(torch.float64)
+    finite = torch.isfinite(theta).flatten(-2).all(-1)
+    theta = torch.where(finite[..., None, None], theta, torch.zeros_like(theta))
+    factor, info = torch.linalg.cholesky_ex(theta.mT @ theta)
+    diagonal = torch.diagonal(factor, dim1=-2, dim2=-1)
+    return finite & (info == 0) & (diagonal.square().amin(-1) > tol)
+
+
+def fallback_basis(action_dim: int, latent_dim: int, seed: int | None) -> np.ndarray:
+    """The fixed random orthonormal basis ``(m, k)`` a guard falls back to, drawn from ``seed``.
+
+    Example:
+        >>> basis = fallback_basis(5, 2, seed=0)
+        >>> bool(np.allclose(basis.T @ basis, np.eye(2), atol=1e-6))
+        True
+    """
+    draws = np.random.default_rng(seed).normal(size=(action_dim, latent_dim))
+    return np.linalg.qr(draws)[0].astype(np.float32)
+
+
+class PrecoderGuard:
+    """Replace non-finite or rank-collapsed precoders by a fallback, and count it.
+
+    The fallback of each of ``batch`` envs is its last healthy precoder; before the first one,
+    :func:`fallback_basis` of ``seed``. (JoSEPi guards replay batches, whose rows have no
+    "last" precoder, with the same test and the same basis: :func:`healthy_precoders`.)
+
+    Args:
+        batch: Number of envs guarded (1 for a single env).
+        action_dim: Rows ``m`` of the precoders.
+        latent_dim: Columns ``k``.
+        seed: Seed of the initial fallback basis.
+
+    Attributes:
+        fallbacks: Number of precoders replaced so far.
+
+    Example:
+        >>> guard = PrecoderGuard(1, action_dim=3, latent_dim=2, seed=0)
+        >>> bad = np.full((1, 3, 2), np.nan, np.float32)
+        >>> bool(np.isfinite(guard(bad)).all()), guard.fallbacks
+        (True, 1)
+    """
+
+    def __init__(self, batch: int, *, action_dim: int, latent_dim: int, seed: int | None) -> None:
+        basis = fallback_basis(action_dim, latent_dim, seed)
+        self._last = np.repeat(basis[None], batch, axis=0)
+        self.fallbacks = 0
+
+    def __call__(self, precoders: np.ndarray) -> np.ndarray:
+        """Guard precoders ``(batch, m, k)``; returns them with bad ones replaced."""
+        for i, precoder in enumerate(precoders):
+            if precoder_is_healthy(precoder):
+                self._last[i] = precoder
+            else:
+                precoders[i] = self._last[i]
+                self.fallbacks += 1
+        return precoders
