@@ -30,6 +30,7 @@ __all__ = [
     "numerical_rank",
     "optimal_precoder",
     "precoder_capacity",
+    "symmetric_orthonormal_basis",
     "waterfilling",
     "whiten",
 ]
@@ -172,6 +173,36 @@ def normalized_row_basis(rows: Tensor, eps: float = 1e-12) -> Tensor:
     _check_matrix("rows", rows)
     norms = torch.linalg.vector_norm(rows, dim=-1, keepdim=True).clamp_min(eps)
     return (rows / norms).mT
+
+
+def symmetric_orthonormal_basis(basis: Tensor) -> Tensor:
+    """The orthonormal basis nearest ``basis``, of the same span: ``theta (theta^T theta)^-1/2``.
+
+    Löwdin's symmetric orthonormalisation, the polar factor ``U V^T`` of ``theta = U S V^T``:
+    of all orthonormal bases of ``span(theta)`` it moves each column least (in Frobenius norm),
+    treats every column alike (no order, unlike Gram-Schmidt) and is as continuous in the state
+    as ``theta`` itself (unlike the singular vectors, which swap and flip sign). Through a box
+    latent and a squash, orthonormal columns do not overlap, so they reach more than the
+    correlated unit-norm rows of :func:`normalized_row_basis` (``benchmarks/RESULTS.md``).
+
+    Args:
+        basis: ``(..., m, k)`` of full column rank (the Gram matrix is inverted; computed in
+            float64 and cast back).
+
+    Returns:
+        ``(..., m, k)`` with orthonormal columns spanning the same subspace.
+
+    Example:
+        >>> theta = torch.tensor([[1.0, 1.0], [0.0, 1.0], [0.0, 0.0]])
+        >>> q = symmetric_orthonormal_basis(theta)
+        >>> torch.allclose(q.mT @ q, torch.eye(2), atol=1e-6)
+        True
+    """
+    _check_matrix("basis", basis)
+    theta = basis.to(torch.float64)
+    eigenvalues, vectors = torch.linalg.eigh(theta.mT @ theta)
+    inv_sqrt = (vectors * eigenvalues.rsqrt().unsqueeze(-2)) @ vectors.mT
+    return (theta @ inv_sqrt).to(basis.dtype)
 
 
 def waterfilling(singular_values: Tensor, power: float | Tensor) -> Tensor:

@@ -38,6 +38,7 @@ from jose_gym.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutRe
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
 
+
 class PhysicsStateInfo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Report the JoSE physics state (and, after a step, the controlled velocities) in ``info``.
 

@@ -109,9 +109,7 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             self.layout, env.action_space, config=config, dynamics=dynamics
         )
         self.latent_dim = self.manifold.latent_dim
-        self.action_space = spaces.Box(
-            -1.0, 1.0, (self.latent_dim,), np.float32, seed=config.seed
-        )
+        self.action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32, seed=config.seed)
         self._reader = LayoutReader(env, self.layout)
 
     @property

@@ -53,10 +53,8 @@ def test_bad_settings_are_named(bad, message):
     ids=["wrapper", "gymnasium.make", "vector"],
 )
 def test_a_misspelt_setting_names_the_nearest(make):
-    with pytest.raises(
-        TypeError,
-        match=r"unknown JoSE manifold setting 'lerning_starts' \(did you mean 'learning_starts'\?\)",
-    ):
+    expected = r"unknown JoSE manifold setting 'lerning_starts' \(did you mean 'learning_starts'"
+    with pytest.raises(TypeError, match=expected):
         make(lerning_starts=5)
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+from jose_gym.manifold import apply_basis
 from jose_gym.vector import JoSEVectorActionWrapper, make_jose_vector_env
 from jose_gym.wrapper import JoSEActionWrapper
 
@@ -24,7 +25,12 @@ def test_batched_precoders_and_actions_match_the_single_env_maps():
     for _ in range(10):
         states = envs._states.copy()
         batched = envs.precoder()
-        singles = np.stack([envs.manifold.online.snapshot(s[None])[0] for s in states])
+        singles = np.stack(  # each sub-env's precoder, alone, in the configured basis
+            [
+                apply_basis(envs.manifold.online.snapshot(s[None]), envs.config.basis)[0]
+                for s in states
+            ]
+        )
         np.testing.assert_allclose(batched, singles, atol=1e-6)
         z = rng.uniform(-1, 1, (3, 2)).astype(np.float32)
         expected = np.stack(

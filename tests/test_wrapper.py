@@ -13,6 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from jose_gym.dynamics import ControlAffineDynamics, DynamicsCheckpointError, save_dynamics
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+from jose_gym.manifold import apply_basis
 from jose_gym.wrapper import JoSEActionWrapper
 
 SMALL = {"hidden_sizes": (32, 32), "dropout": (0.2, 0.2)}
@@ -190,7 +191,8 @@ def test_nan_model_falls_back_and_counts(monkeypatch):
     assert info["jose"]["fallbacks"] == 1
     assert np.isfinite(info["jose"]["muscle_action"]).all()
     np.testing.assert_allclose(
-        info["jose"]["muscle_action"], env.manifold.action_map.to_inner(z, healthy)[0]
+        info["jose"]["muscle_action"],
+        env.manifold.action_map.to_inner(z, apply_basis(healthy[None], env.config.basis)[0])[0],
     )
     env.step(z)
     assert env.diagnostics()["fallbacks"] == 2

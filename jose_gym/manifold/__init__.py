@@ -1,7 +1,8 @@
 """The JoSE manifold: how ``theta(s)`` turns latent actions into muscle commands.
 
 Where the manifold is configured (:mod:`~jose_gym.manifold.config`), guarded
-(:mod:`~jose_gym.manifold.guard`), mapped from latents to commands
+(:mod:`~jose_gym.manifold.guard`), given the basis latents weight
+(:mod:`~jose_gym.manifold.basis`), mapped from latents to commands
 (:mod:`~jose_gym.manifold.action_map`), learned while acting
 (:mod:`~jose_gym.manifold.online`) and put together for a batch of envs of one body
 (:mod:`~jose_gym.manifold.latent_manifold`). The wrappers (:class:`jose_gym.JoSEActionWrapper`,
@@ -12,6 +13,7 @@ in torch. The precoder itself is the dynamics model's (:meth:`ControlAffineDynam
 """
 
 from jose_gym.manifold.action_map import LatentActionMap
+from jose_gym.manifold.basis import BASES, Basis, apply_basis
 from jose_gym.manifold.config import THOMPSON_MODES, ManifoldConfig, ThompsonMode
 from jose_gym.manifold.guard import (
     RANK_COLLAPSE_TOL,
@@ -29,8 +31,10 @@ from jose_gym.manifold.latent_manifold import (
 from jose_gym.manifold.online import OnlineDynamics
 
 __all__ = [
+    "BASES",
     "RANK_COLLAPSE_TOL",
     "THOMPSON_MODES",
+    "Basis",
     "DynamicsSource",
     "LatentActionMap",
     "LatentManifold",
@@ -38,6 +42,7 @@ __all__ = [
     "OnlineDynamics",
     "PrecoderGuard",
     "ThompsonMode",
+    "apply_basis",
     "build_dynamics_model",
     "fallback_basis",
     "healthy_precoders",

@@ -29,6 +29,7 @@ import numpy as np
 
 __all__ = ["LatentActionMap"]
 
+
 class LatentActionMap:
     """The affine and squashing maps between latent, unit and inner actions.
 

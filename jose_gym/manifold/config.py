@@ -26,6 +26,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from jose_gym.manifold.basis import BASES, Basis
+
 __all__ = ["THOMPSON_MODES", "ManifoldConfig", "ThompsonMode", "unknown_setting_error"]
 
 ThompsonMode = Literal["step", "episode", "off"]
@@ -64,6 +66,11 @@ class ManifoldConfig:
         thompson: ``"step"`` (a fresh MC-dropout sample of the manifold every step, as
             JoSEPi acts), ``"episode"`` (one per episode) or ``"off"`` (the deterministic
             manifold, for evaluation). Default ``"step"``: the paper's Thompson sampling.
+        basis: The basis of the manifold that latents weight: ``"symmetric"`` (the nearest
+            orthonormal basis of the model's subspace) or ``"rows"`` (the unit-norm rows of
+            ``R(s)``, the paper's). Default ``"symmetric"``: with the same model and the same
+            continuity along episodes it reaches more of the simulator's per-state spread
+            (:mod:`jose_gym.manifold.basis`).
         latent_scale: Gain before the squash ``tanh``. Default ``None``, i.e.
             ``sqrt(3 m / k)``: for a latent uniform in the box and unit-norm precoder
             columns, pre-activations have unit root-mean-square (strong, unsaturated muscles).
@@ -88,6 +95,7 @@ class ManifoldConfig:
     rank: int | None = 15
     learn: bool = True
     thompson: ThompsonMode = "step"
+    basis: Basis = "symmetric"
     latent_scale: float | None = None
     hidden_sizes: tuple[int, ...] = (400, 300)
     dropout: tuple[float, ...] = (0.5, 0.5)
@@ -108,6 +116,8 @@ class ManifoldConfig:
         set_(self, "learn", bool(self.learn))
         if self.thompson not in THOMPSON_MODES:
             raise ValueError(f"thompson must be one of {THOMPSON_MODES}, got {self.thompson!r}")
+        if self.basis not in BASES:
+            raise ValueError(f"basis must be one of {BASES}, got {self.basis!r}")
         if self.latent_scale is not None and not (
             isinstance(self.latent_scale, int | float) and self.latent_scale > 0
         ):

@@ -37,6 +37,7 @@ from jose_gym.dynamics import (
     save_dynamics,
 )
 from jose_gym.manifold.action_map import LatentActionMap
+from jose_gym.manifold.basis import apply_basis
 from jose_gym.manifold.config import ManifoldConfig
 from jose_gym.manifold.guard import PrecoderGuard
 from jose_gym.manifold.online import OnlineDynamics
@@ -208,9 +209,10 @@ class LatentManifold:
         return z.astype(np.float32)
 
     def precoders(self, states: np.ndarray, *, sample: bool = True) -> np.ndarray:
-        """Guarded precoders ``(batch, m, k)`` at ``states``; ``sample=False``: no dropout."""
+        """The latent bases ``(batch, m, k)`` at ``states``: guarded, then in the configured
+        basis (:mod:`~jose_gym.manifold.basis`); ``sample=False``: no dropout."""
         masks = self._draw_masks() if sample else None
-        return self.guard(self.online.snapshot(states, masks))
+        return apply_basis(self.guard(self.online.snapshot(states, masks)), self.config.basis)
 
     def act(self, latents: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inner and unit actions ``(batch, ...)`` for float32 latents ``(batch, k)``."""

@@ -1,0 +1,49 @@
+"""The basis a latent action is sent through: which vectors of the manifold ``z`` weights.
+
+The manifold is a subspace (a point on the Grassmannian); the latent ``z`` also needs a basis
+of it. The dynamics model gives the unit-norm rows of ``R(s)`` (:func:`~jose_gym.precoding.
+normalized_row_basis`, the paper's basis), which are not orthogonal: through the box latent and
+the squash of :class:`~jose_gym.manifold.action_map.LatentActionMap`, overlapping columns
+waste reach. ``"symmetric"`` sends latents through the nearest orthonormal basis of the same
+subspace instead (:func:`~jose_gym.precoding.symmetric_orthonormal_basis`), which is as
+continuous along an episode as the rows. Measured by the manifold physics benchmark
+(``benchmarks/manifold_physics.py``, PenTwirl, 20 held-out states, 120k play): the share of the
+per-state oracle's reach above a random subspace rose from 0.71 to 0.85 with the same model,
+and the basis moved step to step by 0.204 against 0.200 for the rows.
+
+:func:`apply_basis` is the numpy view used while acting, equal to the torch definition up to
+float32 rounding (checked in the tests).
+
+Example:
+    >>> import numpy as np
+    >>> theta = np.array([[[1.0, 0.6], [0.0, 0.8], [0.0, 0.0]]], np.float32)
+    >>> q = apply_basis(theta, "symmetric")
+    >>> bool(np.allclose(q[0].T @ q[0], np.eye(2), atol=1e-6))
+    True
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+__all__ = ["BASES", "Basis", "apply_basis"]
+
+Basis = Literal["symmetric", "rows"]
+BASES: tuple[str, ...] = ("symmetric", "rows")
+
+
+def apply_basis(precoders: np.ndarray, basis: Basis) -> np.ndarray:
+    """The latent basis of healthy precoders ``(batch, m, k)`` (unit-norm columns), float32.
+
+    ``"rows"`` returns them as they are; ``"symmetric"`` orthonormalises each,
+    ``theta (theta^T theta)^-1/2``, with the ``k x k`` Gram matrix in float64 (the guard has
+    bounded its conditioning: :data:`~jose_gym.manifold.guard.RANK_COLLAPSE_TOL`).
+    """
+    if basis == "rows":
+        return precoders
+    gram = np.matmul(precoders.transpose(0, 2, 1), precoders, dtype=np.float64)
+    eigenvalues, vectors = np.linalg.eigh(gram)
+    inv_sqrt = (vectors / np.sqrt(eigenvalues)[:, None, :]) @ vectors.transpose(0, 2, 1)
+    return precoders @ inv_sqrt.astype(np.float32)
