@@ -15,8 +15,14 @@ from jose_gym.manifold.config import unknown_setting_error
 __all__ = ["make_latent_env"]
 
 
-def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
+def make_latent_env(
+    raw_id: str, pretrained_name: str | None = None, *, pretrained: bool = False, **kwargs: Any
+) -> gym.Env:
     """Make the raw task ``raw_id`` and wrap it in :class:`jose_gym.JoSEActionWrapper`.
+
+    ``pretrained=True`` acts on the manifold that ships for the task's body
+    (``pretrained_name``, set by the registration; :mod:`jose_gym.pretrained`), frozen and
+    deterministic: ``learn=False`` and ``thompson="off"`` unless given.
 
     Keyword arguments that :class:`~jose_gym.JoSEActionWrapper` accepts (the fields of
     :class:`~jose_gym.manifold.ManifoldConfig` such as ``rank``, ``learn``, ``thompson``, and
@@ -26,12 +32,15 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
 
     Args:
         raw_id: A raw id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``.
+        pretrained_name: The shipped checkpoint of the task's body (from the registration).
+        pretrained: Act on that checkpoint.
         **kwargs: Wrapper and env keyword arguments, as given to ``gymnasium.make``.
 
     Returns:
         The latent env.
 
     Raises:
+        ValueError: If ``pretrained=True`` but no manifold ships for the task.
         TypeError: If a keyword is neither the wrapper's nor a named parameter of the raw env
             but is close to a wrapper setting (a typo that the raw env, MyoSuite's in
             particular, would swallow); the message names the setting. Also if ``dynamics``
@@ -45,7 +54,23 @@ def make_latent_env(raw_id: str, **kwargs: Any) -> gym.Env:
         ((3,), 'MuscleFingerReachEnv')
     """
     from jose_gym.manifold import ManifoldConfig
+    from jose_gym.pretrained import pretrained_path
     from jose_gym.wrapper import JoSEActionWrapper
+
+    if pretrained:
+        if kwargs.get("dynamics") is not None:
+            raise TypeError("pass pretrained=True or dynamics=PATH, not both")
+        if pretrained_name is None:
+            raise ValueError(
+                f"no pretrained manifold ships for {raw_id}; train one (jose pretrain {raw_id}) "
+                "and pass dynamics=PATH"
+            )
+        kwargs = {
+            "learn": False,
+            "thompson": "off",
+            **kwargs,
+            "dynamics": str(pretrained_path(pretrained_name)),
+        }
 
     accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
     accepted |= set(ManifoldConfig.names())

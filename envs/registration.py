@@ -64,6 +64,9 @@ class MyoHandTask(NamedTuple):
         base_id: The MyoSuite 3.0.0 id the task is built on (``None`` for jose_gym's own).
         latent_kwargs: Default :class:`jose_gym.JoSEActionWrapper` kwargs of the latent id.
         wrappers: Extra wrappers of the raw id.
+        pretrained: Name of the shipped manifold for the task's body
+            (:func:`jose_gym.pretrained.pretrained_path`), which
+            ``gymnasium.make("JoSE-<name>-v0", pretrained=True)`` acts on; ``None`` if none.
     """
 
     name: str
@@ -73,9 +76,12 @@ class MyoHandTask(NamedTuple):
     base_id: str | None
     latent_kwargs: Mapping[str, Any] = MappingProxyType({})
     wrappers: tuple[WrapperSpec, ...] = ()
+    pretrained: str | None = None
 
 
-def _task(name: str, cls: str, steps: int, base_id: str, **kwargs: Any) -> MyoHandTask:
+def _task(
+    name: str, cls: str, steps: int, base_id: str, pretrained: str, **kwargs: Any
+) -> MyoHandTask:
     return MyoHandTask(
         name,
         f"{_MODULE}:{cls}",
@@ -83,19 +89,35 @@ def _task(name: str, cls: str, steps: int, base_id: str, **kwargs: Any) -> MyoHa
         MappingProxyType(kwargs),
         base_id,
         wrappers=(INSTABILITY_WRAPPER,),
+        pretrained=pretrained,
     )
 
 
+_REORIENT = "reorient_rank15"  # one body and state layout for the whole family
+
 MYOHAND_TASKS: tuple[MyoHandTask, ...] = (
-    _task("Baoding", "JoSEBaodingEnv", 200, "myoChallengeBaodingP1-v1"),
-    _task("DieReorient", "JoSEDieReorientEnv", 150, "myoChallengeDieReorientP2-v0"),
-    _task("PenTwirl", "JoSEPenTwirlEnv", 50, "myoHandPenTwirlRandom-v0"),
-    _task("KeyTurn", "JoSEKeyTurnEnv", 200, "myoHandKeyTurnRandom-v0"),
-    _task("Reorient8", "JoSEReorient8Env", 50, "myoHandReorient8-v0"),
-    _task("Reorient8Sparse", "JoSEReorient8Env", 50, "myoHandReorient8-v0", reward_type="sparse"),
-    _task("Reorient100", "JoSEReorient100Env", 50, "myoHandReorient100-v0"),
-    _task("ReorientID", "JoSEReorientIDEnv", 50, "myoHandReorientID-v0"),
-    _task("ReorientOOD", "JoSEReorientOODEnv", 50, "myoHandReorientOOD-v0"),
+    _task("Baoding", "JoSEBaodingEnv", 200, "myoChallengeBaodingP1-v1", "baoding_rank15"),
+    _task(
+        "DieReorient",
+        "JoSEDieReorientEnv",
+        150,
+        "myoChallengeDieReorientP2-v0",
+        "diereorient_rank15",
+    ),
+    _task("PenTwirl", "JoSEPenTwirlEnv", 50, "myoHandPenTwirlRandom-v0", "pentwirl_rank15"),
+    _task("KeyTurn", "JoSEKeyTurnEnv", 200, "myoHandKeyTurnRandom-v0", "keyturn_rank15"),
+    _task("Reorient8", "JoSEReorient8Env", 50, "myoHandReorient8-v0", _REORIENT),
+    _task(
+        "Reorient8Sparse",
+        "JoSEReorient8Env",
+        50,
+        "myoHandReorient8-v0",
+        _REORIENT,
+        reward_type="sparse",
+    ),
+    _task("Reorient100", "JoSEReorient100Env", 50, "myoHandReorient100-v0", _REORIENT),
+    _task("ReorientID", "JoSEReorientIDEnv", 50, "myoHandReorientID-v0", _REORIENT),
+    _task("ReorientOOD", "JoSEReorientOODEnv", 50, "myoHandReorientOOD-v0", _REORIENT),
 )
 """The paper's MyoHand tasks, in the paper's order."""
 
@@ -119,6 +141,7 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
         MappingProxyType({}),
         "myoHandReachRandom-v0",
         wrappers=(INSTABILITY_WRAPPER,),
+        pretrained="handreach_rank15",
     ),
 )
 """MyoSuite tasks outside the paper where learning shows within a 2-core CPU budget."""
@@ -187,7 +210,8 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
             continue
         raw_id = spec.kwargs["raw_id"]
         if env_id in (spec.id, raw_id):
-            return raw_id, {k: v for k, v in spec.kwargs.items() if k != "raw_id"}
+            internal = ("raw_id", "pretrained_name")
+            return raw_id, {k: v for k, v in spec.kwargs.items() if k not in internal}
     return env_id, {}
 
 
@@ -236,7 +260,7 @@ def register_jose_envs() -> tuple[str, ...]:
             latent_id,
             _LATENT_ENTRY_POINT,
             task.max_episode_steps,
-            {"raw_id": raw_id, **task.latent_kwargs},
+            {"raw_id": raw_id, "pretrained_name": task.pretrained, **task.latent_kwargs},
             (),
         )
         raw.append(raw_id)
