@@ -94,7 +94,7 @@ def test_bad_command_lines_are_clear_usage_errors(tmp_path):
     assert code == 2 and "not a run directory" in err and "one" in err
     code, _, err = run_cli("train", "PenTwril", "--algo", "sac")
     assert code == 2 and "did you mean" in err and "PenTwirl" in err
-    code, _, err = run_cli("train", "MuscleFinger", "--algo", "ppo")
+    code, _, err = run_cli("train", "MuscleFinger", "--algo", "dqn")
     assert code == 2 and "invalid choice" in err and "josepi" in err
     code, _, err = run_cli("train", "--resume")
     assert code == 2 and "--out" in err

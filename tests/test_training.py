@@ -78,7 +78,7 @@ def test_resolve_task_and_defaults():
     with pytest.raises(ValueError, match="synergies"):
         make_env("MuscleFinger", "sar")
     with pytest.raises(ValueError, match="unknown algorithm"):
-        make_env("MuscleFinger", "ppo")
+        make_env("MuscleFinger", "dqn")
 
 
 def test_episode_statistics_report_the_fraction_solved():
@@ -172,7 +172,7 @@ def test_run_directory_errors_name_the_problem(tmp_path):
         start_run(tmp_path / "bad", tiny_spec("josepi", agent_kwargs={"rank": 9}), progress=False)
     assert not (tmp_path / "bad").exists()
     with pytest.raises(RunError, match="unknown algorithm"):
-        tiny_spec("ppo")
+        tiny_spec("dqn")
 
 
 @pytest.mark.parametrize("algo", ["sar", "sdsar"])

@@ -23,8 +23,9 @@ from jose_gym.cli._common import (
     positive_int,
     rank_or_task,
 )
+from jose_gym.training.algorithms import ALGORITHMS, TABLE_I
 from jose_gym.training.checkpoint import CheckpointError
-from jose_gym.training.factory import ALGORITHMS, SAC_DEFAULTS, UnknownTaskError, default_rank
+from jose_gym.training.factory import UnknownTaskError, default_rank, latent_task
 from jose_gym.training.run import (
     EVALUATIONS_FILE,
     PLOT_FILE,
@@ -42,12 +43,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     """Add ``jose train`` to the ``jose`` subcommands."""
     parser = commands.add_parser(
         "train",
-        help="train JoSEPi, SAC, SAR or SD-SAR on a task (CSV/TensorBoard logs, checkpoints)",
+        help="train JoSEPi, SAC, TD3, PPO, SAR or SD-SAR on a task (logs, checkpoints)",
         description=(
-            "Train an agent on the raw muscle env of TASK with the paper's SAC settings "
-            "(Table I) and write a run directory: run.json, episodes.csv, evaluations.csv, "
-            "logs/ (CSV, TensorBoard), checkpoint/ and learning_curves.png. --resume "
-            "continues an interrupted run exactly."
+            "Train an agent on TASK with the paper's settings (Table I) and write a run "
+            "directory: run.json, episodes.csv, evaluations.csv, logs/ (CSV, TensorBoard), "
+            "checkpoint/ and learning_curves.png. sac, td3 and ppo act in the task id's own "
+            "action: on a latent id (JoSE-PenTwirl-v0) the JoSE latent space of a frozen "
+            "manifold (the task's shipped one, or --dynamics), on a raw id or bare name the "
+            "39 muscles. josepi, sar and sdsar bring their own action. --resume continues an "
+            "interrupted run exactly."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -55,10 +59,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "task",
         metavar="TASK",
         nargs="?",
-        help="task name or id: PenTwirl, JoSE-PenTwirl-v0 and JoSE-PenTwirl-Muscles-v0 all "
-        "train on the raw muscle env; omit it with --resume",
+        help="task name or id: JoSE-PenTwirl-v0 (latent), JoSE-PenTwirl-Muscles-v0 or PenTwirl "
+        "(muscles); omit it with --resume",
     )
-    parser.add_argument("--algo", choices=ALGORITHMS, default="josepi")
+    parser.add_argument(
+        "--algo",
+        choices=list(ALGORITHMS),
+        default="josepi",
+        help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()),
+    )
     parser.add_argument("--steps", type=positive_int, default=20_000, help="env steps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -67,17 +76,62 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out")
     parser.add_argument("--label", default=None, help="legend label (default: the algorithm)")
     parser.add_argument("--eval-freq", type=int, default=5_000, help="env steps between evals")
-    parser.add_argument("--eval-episodes", type=positive_int, default=10)
-    parser.add_argument("--checkpoint-freq", type=positive_int, default=5_000)
-    sac = parser.add_argument_group("SAC (all algorithms; paper Table I)")
-    sac.add_argument(
-        "--learning-starts", type=int, default=SAC_DEFAULTS["learning_starts"], help="random steps"
+    parser.add_argument(
+        "--eval-episodes", type=positive_int, default=10, help="episodes per evaluation"
     )
-    sac.add_argument("--batch-size", type=positive_int, default=SAC_DEFAULTS["batch_size"])
-    sac.add_argument("--buffer-size", type=positive_int, default=SAC_DEFAULTS["buffer_size"])
-    sac.add_argument("--gradient-steps", type=positive_int, default=SAC_DEFAULTS["gradient_steps"])
-    sac.add_argument("--lr", type=positive_float, default=SAC_DEFAULTS["learning_rate"])
+    parser.add_argument(
+        "--checkpoint-freq",
+        type=positive_int,
+        default=5_000,
+        help="env steps between checkpoints (one is always written at the end)",
+    )
+    sac = parser.add_argument_group(
+        "agent settings (unset: the algorithm's default; Table I for the off-policy ones)"
+    )
+    table = dict(TABLE_I)
+    sac.add_argument(
+        "--learning-starts",
+        type=int,
+        default=None,
+        help=f"random steps (off-policy; Table I: {table['learning_starts']})",
+    )
+    sac.add_argument(
+        "--batch-size",
+        type=positive_int,
+        default=None,
+        help=f"batch size (Table I: {table['batch_size']}; PPO: its minibatch)",
+    )
+    sac.add_argument(
+        "--buffer-size",
+        type=positive_int,
+        default=None,
+        help=f"replay buffer (off-policy; Table I: {table['buffer_size']})",
+    )
+    sac.add_argument(
+        "--gradient-steps",
+        type=positive_int,
+        default=None,
+        help=f"gradient steps per env step (off-policy; Table I: {table['gradient_steps']})",
+    )
+    sac.add_argument(
+        "--train-freq",
+        type=positive_int,
+        default=None,
+        help=f"env steps between updates (off-policy; Table I: {table['train_freq']})",
+    )
+    sac.add_argument(
+        "--lr",
+        type=positive_float,
+        default=None,
+        help=f"learning rate (Table I: {table['learning_rate']})",
+    )
     sac.add_argument("--hidden", type=hidden_sizes, default=(400, 300), help="actor and critic")
+    latent = parser.add_argument_group("the latent env (sac, td3, ppo on a latent id)")
+    latent.add_argument(
+        "--pretrained",
+        action="store_true",
+        help="act on the task's shipped manifold (the default when no --dynamics is given)",
+    )
     jose = parser.add_argument_group("JoSEPi (paper Table II)")
     jose.add_argument(
         "--rank",
@@ -96,13 +150,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--dynamics",
         type=Path,
         default=None,
-        help="start from a jose pretrain checkpoint (the decoupled setting)",
+        help="a jose pretrain checkpoint: JoSEPi starts from it (the decoupled setting); a "
+        "latent env acts on it, frozen",
     )
     jose.add_argument(
         "--freeze-dynamics", action="store_true", help="keep the manifold fixed (decoupled)"
     )
     jose.add_argument(
-        "--no-thompson", action="store_true", help="deterministic manifold while acting"
+        "--no-thompson",
+        action="store_true",
+        help="deterministic manifold while acting (JoSEPi; a latent env given --dynamics)",
     )
     jose.add_argument(
         "--overlap-dynamics",
@@ -124,14 +181,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {
+    given = {
         "learning_starts": args.learning_starts,
         "batch_size": args.batch_size,
         "buffer_size": args.buffer_size,
         "gradient_steps": args.gradient_steps,
+        "train_freq": args.train_freq,
         "learning_rate": args.lr,
-        "policy_kwargs": {"net_arch": list(args.hidden)},
     }
+    kwargs: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
+    kwargs["policy_kwargs"] = {"net_arch": list(args.hidden)}
     if args.algo == "josepi":
         kwargs.update(
             rank=default_rank(args.task) if args.rank == "task" else args.rank,
@@ -144,10 +203,33 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             overlap_dynamics=args.overlap_dynamics,
         )
         if args.dynamics is not None:
-            if not args.dynamics.is_file():
-                raise UsageError(f"--dynamics {args.dynamics}: no such file (jose pretrain)")
-            kwargs["dynamics"] = str(args.dynamics)
+            kwargs["dynamics"] = _checkpoint(args.dynamics)
     return kwargs
+
+
+def _checkpoint(path: Path) -> str:
+    if not path.is_file():
+        raise UsageError(f"--dynamics {path}: no such file (jose pretrain writes one)")
+    return str(path)
+
+
+def _manifold(args: argparse.Namespace) -> dict[str, Any]:
+    """The latent env's settings of a run that acts on a latent id (else empty)."""
+    if latent_task(args.task, args.algo) is None:
+        if args.pretrained:
+            raise UsageError(
+                f"--pretrained applies to sac, td3 or ppo on a latent id (JoSE-<task>-v0), not "
+                f"to {args.algo} on {args.task}"
+            )
+        return {}
+    if args.pretrained and args.dynamics is not None:
+        raise UsageError("give --pretrained or --dynamics PATH, not both")
+    if args.dynamics is None:
+        return {"pretrained": True}
+    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics), "learn": False}
+    if args.no_thompson:
+        manifold["thompson"] = "off"
+    return manifold
 
 
 def _spec(args: argparse.Namespace) -> RunSpec:
@@ -170,6 +252,7 @@ def _spec(args: argparse.Namespace) -> RunSpec:
         n_synergies=args.synergies,
         sdsar_steps=args.sdsar_steps,
         device=args.device,
+        manifold=_manifold(args),
     )
 
 

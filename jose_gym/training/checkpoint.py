@@ -6,7 +6,7 @@ A checkpoint is a folder ``checkpoint/`` in the run directory:
 |---|---|
 | ``agent.zip`` | the Stable-Baselines3 save of the agent (networks, optimisers, counters) |
 | ``vecnormalize.pkl`` | the observation normaliser's running statistics |
-| ``replay.npz`` | the filled part of the replay buffer |
+| ``replay.npz`` | the filled part of the replay buffer (PPO: its rollout buffer) |
 | ``state.pkl`` | random states, episode snapshots, run bookkeeping (below) |
 
 ``state.pkl`` holds the RNG states (torch, numpy, python, the agent's action space), each
@@ -30,13 +30,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = [
     "CHECKPOINT_DIR",
     "CheckpointError",
+    "agent_buffer",
     "capture_rng",
     "checkpoint_path",
     "load_replay",
@@ -58,7 +60,12 @@ class CheckpointError(RuntimeError):
     """A missing or unreadable checkpoint."""
 
 
-def capture_rng(agent: OffPolicyAlgorithm) -> dict[str, Any]:
+def agent_buffer(agent: BaseAlgorithm) -> BaseBuffer:
+    """The buffer a checkpoint keeps: the replay buffer, or an on-policy agent's rollout."""
+    return agent.replay_buffer if isinstance(agent, OffPolicyAlgorithm) else agent.rollout_buffer
+
+
+def capture_rng(agent: BaseAlgorithm) -> dict[str, Any]:
     """The random states a run consumes: torch (CPU and CUDA), numpy, python, action space."""
     state = {
         "torch": torch.get_rng_state(),
@@ -71,7 +78,7 @@ def capture_rng(agent: OffPolicyAlgorithm) -> dict[str, Any]:
     return state
 
 
-def restore_rng(agent: OffPolicyAlgorithm, state: dict[str, Any]) -> None:
+def restore_rng(agent: BaseAlgorithm, state: dict[str, Any]) -> None:
     """Put back the random states of :func:`capture_rng`."""
     torch.set_rng_state(state["torch"])
     np.random.set_state(state["numpy"])  # noqa: NPY002
@@ -81,7 +88,7 @@ def restore_rng(agent: OffPolicyAlgorithm, state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _buffer_arrays(buffer: ReplayBuffer) -> dict[str, np.ndarray]:
+def _buffer_arrays(buffer: BaseBuffer) -> dict[str, np.ndarray]:
     arrays = {}
     for name, value in vars(buffer).items():
         if isinstance(value, np.ndarray):
@@ -91,7 +98,7 @@ def _buffer_arrays(buffer: ReplayBuffer) -> dict[str, np.ndarray]:
     return arrays
 
 
-def save_replay(buffer: ReplayBuffer, path: Path) -> None:
+def save_replay(buffer: BaseBuffer, path: Path) -> None:
     """Write the filled rows of a (dict) replay buffer and its position to ``path`` (npz)."""
     filled = buffer.buffer_size if buffer.full else buffer.pos
     arrays = {name: value[:filled] for name, value in _buffer_arrays(buffer).items()}
@@ -99,7 +106,7 @@ def save_replay(buffer: ReplayBuffer, path: Path) -> None:
         np.savez(file, __pos=np.array(buffer.pos), __full=np.array(buffer.full), **arrays)
 
 
-def load_replay(buffer: ReplayBuffer, path: Path) -> None:
+def load_replay(buffer: BaseBuffer, path: Path) -> None:
     """Fill a fresh buffer of the same layout from :func:`save_replay`'s file."""
     with np.load(path) as data:
         own = _buffer_arrays(buffer)
@@ -123,7 +130,7 @@ def _fsync_tree(folder: Path) -> None:
             os.fsync(file.fileno())
 
 
-def save_checkpoint(run_dir: Path, agent: OffPolicyAlgorithm, state: dict[str, Any]) -> Path:
+def save_checkpoint(run_dir: Path, agent: BaseAlgorithm, state: dict[str, Any]) -> Path:
     """Write the agent, its normaliser, its replay buffer and ``state`` atomically.
 
     Args:
@@ -138,12 +145,12 @@ def save_checkpoint(run_dir: Path, agent: OffPolicyAlgorithm, state: dict[str, A
     final, old = run_dir / CHECKPOINT_DIR, run_dir / _OLD
     staging = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp"))
     try:
-        agent.save(staging / AGENT_FILE, exclude=["replay_buffer"])
+        agent.save(staging / AGENT_FILE, exclude=["replay_buffer", "rollout_buffer"])
         normalizer = agent.get_vec_normalize_env()
         if not isinstance(normalizer, VecNormalize):
             raise TypeError("save_checkpoint needs an agent trained on a VecNormalize env")
         normalizer.save(staging / NORMALIZER_FILE)
-        save_replay(agent.replay_buffer, staging / REPLAY_FILE)
+        save_replay(agent_buffer(agent), staging / REPLAY_FILE)
         with open(staging / STATE_FILE, "wb") as file:
             pickle.dump(state, file)
         _fsync_tree(staging)

@@ -1,21 +1,19 @@
-"""Build the envs and agents of ``jose train``: JoSEPi and the paper's baselines, same settings.
+"""Build the envs and agents of ``jose train``: JoSEPi, standard agents and the baselines.
 
-Every algorithm trains on the raw muscle env of a task (``JoSE-<task>-Muscles-v0``) through
-the same stack, so that the comparison differs only in the action representation:
+Every algorithm (:mod:`jose_gym.training.algorithms`) trains through the same stack, so that a
+comparison differs only in the action representation:
 
-| algo | env wrapper | agent |
-|---|---|---|
-| ``josepi`` | ``PhysicsStateObservation`` | :class:`~jose_gym.agents.JoSEPi` |
-| ``sac`` | none | Stable-Baselines3 ``SAC`` on the muscles |
-| ``sar`` | ``SARActionWrapper`` (:mod:`jose_gym.baselines.synergy_wrappers`) | ``SAC`` |
-| ``sdsar`` | ``SDSARActionWrapper`` (same module) | ``SAC`` |
+| ``algo`` and task | env |
+|---|---|
+| ``sac``, ``td3``, ``ppo`` on a latent id | ``JoSE-<task>-v0``, frozen manifold (``manifold``) |
+| ``sac``, ``td3``, ``ppo`` on a raw id or name | the raw muscles ``JoSE-<task>-Muscles-v0`` |
+| ``josepi`` | ``PhysicsStateObservation`` over the raw muscles |
+| ``sar`` / ``sdsar`` | ``SARActionWrapper`` / ``SDSARActionWrapper`` (:mod:`jose_gym.baselines`) |
 
 then :class:`~jose_gym.training.episodes.FiniteSteps` (a non-finite step ends the episode
 and is counted), :class:`~jose_gym.training.episodes.EpisodeStatistics`,
 :class:`~jose_gym.training.episodes.ReplayableEpisodes`, a ``DummyVecEnv`` and ``VecNormalize``
 (running mean and std of the observation, clipped at 10, no reward normalisation: Table I).
-Agent defaults are the paper's Table I (:data:`SAC_DEFAULTS`); with one env, one gradient
-step per env step.
 
 Example:
     >>> env = make_vec_env("MuscleFinger", "sac", seed=0)
@@ -32,14 +30,15 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
-from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-from jose_gym.agents import OBSERVATION_KEY, JoSEPi, PhysicsStateObservation
+from jose_gym.agents import OBSERVATION_KEY, PhysicsStateObservation
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import SARActionWrapper, SDSARActionWrapper
-from jose_gym.envs.registration import task_names
+from jose_gym.envs.registration import split_latent_id, task_names
+from jose_gym.training.algorithms import ALGORITHMS, NET_ARCH, algorithm
 from jose_gym.training.episodes import EpisodeStatistics, FiniteSteps, ReplayableEpisodes
 
 __all__ = [
@@ -48,28 +47,16 @@ __all__ = [
     "UnknownTaskError",
     "build_agent",
     "default_rank",
+    "latent_task",
     "make_env",
     "make_vec_env",
     "resolve_task",
+    "run_env_id",
 ]
 
-ALGORITHMS = ("josepi", "sac", "sar", "sdsar")
-"""Algorithms ``jose train`` knows."""
+SAC_DEFAULTS: Mapping[str, Any] = ALGORITHMS["sac"].defaults
+"""SAC's settings: paper Table I (:data:`jose_gym.training.algorithms.TABLE_I`)."""
 
-SAC_DEFAULTS: Mapping[str, Any] = {
-    "learning_rate": 3e-4,
-    "buffer_size": 300_000,
-    "learning_starts": 3000,
-    "batch_size": 256,
-    "tau": 0.02,
-    "gamma": 0.98,
-    "train_freq": 1,
-    "gradient_steps": 1,
-    "ent_coef": "auto",
-}
-"""Paper Table I, shared by every agent (networks [400, 300] come from :func:`build_agent`)."""
-
-NET_ARCH = [400, 300]
 OBS_CLIP = 10.0
 
 
@@ -127,36 +114,65 @@ def default_rank(task: str) -> int:
     return 15
 
 
-def _check_algo(algo: str) -> None:
-    if algo not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algo!r}; use one of {', '.join(ALGORITHMS)}")
+def latent_task(task: str, algo: str) -> str | None:
+    """The latent id ``algo`` trains on for ``task``, or ``None`` when it acts otherwise.
+
+    Only algorithms that act in the task's own action (``sac``, ``td3``, ``ppo``) and only
+    latent ids (``JoSE-<task>-v0``) train on a latent env.
+
+    Example:
+        >>> latent_task("JoSE-PenTwirl-v0", "ppo"), latent_task("JoSE-PenTwirl-v0", "josepi")
+        ('JoSE-PenTwirl-v0', None)
+        >>> latent_task("PenTwirl", "ppo") is None
+        True
+    """
+    if algorithm(algo).actions != "task":
+        return None
+    _register()
+    raw, _ = split_latent_id(task)
+    return task if raw != task else None
+
+
+def run_env_id(task: str, algo: str) -> str:
+    """The id of the env ``algo`` trains on for ``task``: latent (:func:`latent_task`) or raw."""
+    return latent_task(task, algo) or resolve_task(task)
 
 
 def make_env(
-    task: str, algo: str, *, synergies: SARSynergies | SDSARSynergies | None = None
+    task: str,
+    algo: str,
+    *,
+    synergies: SARSynergies | SDSARSynergies | None = None,
+    manifold: Mapping[str, Any] | None = None,
 ) -> gym.Env:
     """One env of ``algo`` on ``task`` (module table), with episode bookkeeping.
 
     Args:
         task: Task name or id (:func:`resolve_task`).
-        algo: One of :data:`ALGORITHMS`.
+        algo: A name of :data:`ALGORITHMS`.
         synergies: The fitted synergies of ``sar`` / ``sdsar``.
+        manifold: Keyword arguments of a latent env (:func:`latent_task`), e.g.
+            ``{"pretrained": True}``.
 
     Raises:
         ValueError: Unknown algorithm, or synergies missing or of the wrong kind.
     """
-    _check_algo(algo)
-    env = gym.make(resolve_task(task))
-    if algo == "josepi":
+    kind = algorithm(algo).actions
+    latent = latent_task(task, algo)
+    if latent is not None:
+        env = gym.make(latent, **dict(manifold or {}))
+    else:
+        env = gym.make(resolve_task(task))
+    if kind == "josepi":
         env = PhysicsStateObservation(env)
-    elif algo in ("sar", "sdsar"):
-        kind = SARSynergies if algo == "sar" else SDSARSynergies
-        if not isinstance(synergies, kind):
+    elif kind in ("sar", "sdsar"):
+        expected = SARSynergies if kind == "sar" else SDSARSynergies
+        if not isinstance(synergies, expected):
             raise ValueError(
-                f"algo {algo!r} needs {kind.__name__} synergies from a play phase, got "
+                f"algo {algo!r} needs {expected.__name__} synergies from a play phase, got "
                 f"{type(synergies).__name__}; fit them with jose_gym.training.fit_synergies"
             )
-        wrapper = SARActionWrapper if algo == "sar" else SDSARActionWrapper
+        wrapper = SARActionWrapper if kind == "sar" else SDSARActionWrapper
         env = wrapper(env, synergies)
     return ReplayableEpisodes(EpisodeStatistics(FiniteSteps(env)))
 
@@ -167,6 +183,7 @@ def make_vec_env(
     seed: int,
     *,
     synergies: SARSynergies | SDSARSynergies | None = None,
+    manifold: Mapping[str, Any] | None = None,
     n_envs: int = 1,
 ) -> VecNormalize:
     """``n_envs`` envs of :func:`make_env`, seeded from ``seed``, with observation normalisation.
@@ -174,37 +191,44 @@ def make_vec_env(
     Returns:
         A ``VecNormalize`` (observations only, clip 10) over a ``DummyVecEnv``.
     """
-    venv = DummyVecEnv([lambda: make_env(task, algo, synergies=synergies)] * n_envs)
+
+    def one_env() -> gym.Env:
+        return make_env(task, algo, synergies=synergies, manifold=manifold)
+
+    venv = DummyVecEnv([one_env] * n_envs)
     venv.seed(seed)
-    keys = [OBSERVATION_KEY] if algo == "josepi" else None
+    keys = [OBSERVATION_KEY] if algorithm(algo).actions == "josepi" else None
     return VecNormalize(
         venv,
         norm_obs=True,
         norm_reward=False,
         clip_obs=OBS_CLIP,
-        gamma=float(SAC_DEFAULTS["gamma"]),
+        gamma=float(SAC_DEFAULTS["gamma"]),  # unused: rewards are not normalised
         norm_obs_keys=keys,
     )
 
 
-def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) -> SAC:
-    """The agent of ``algo`` with Table I settings; ``overrides`` replace any of them.
+def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) -> BaseAlgorithm:
+    """The agent of ``algo`` with its registry defaults; ``overrides`` replace any of them.
 
     Args:
-        algo: One of :data:`ALGORITHMS`.
+        algo: A name of :data:`ALGORITHMS`.
         env: From :func:`make_vec_env` with the same ``algo``.
         seed: Seed of the agent (networks, sampling).
         **overrides: Agent kwargs (``learning_starts``, ``policy_kwargs``, JoSEPi's ``rank``,
             ``dynamics_learning_rate``, ``dynamics`` ...).
 
     Returns:
-        A :class:`~jose_gym.agents.JoSEPi` for ``"josepi"``, else a ``SAC``.
+        The agent, of the registry's class for ``algo``.
+
+    Raises:
+        ValueError: For an option the algorithm does not take (it names the algorithm).
     """
-    _check_algo(algo)
-    kwargs = {**SAC_DEFAULTS, "policy_kwargs": {"net_arch": list(NET_ARCH)}, **overrides}
-    if algo == "josepi":
-        return JoSEPi(env, seed=seed, **kwargs)
-    josepi_only = sorted(set(overrides) - set(SAC.__init__.__code__.co_varnames))
-    if josepi_only:
-        raise ValueError(f"options {josepi_only} apply to josepi only, not to {algo!r}")
-    return SAC("MlpPolicy", env, seed=seed, **kwargs)
+    entry = algorithm(algo)
+    foreign = sorted(set(overrides) - entry.settings())
+    if foreign:
+        owners = [a.name for a in ALGORITHMS.values() if set(foreign) <= a.settings()]
+        where = f" ({', '.join(owners)} only)" if owners else ""
+        raise ValueError(f"options {foreign} do not apply to {algo!r}{where}")
+    kwargs = {**entry.defaults, "policy_kwargs": {"net_arch": list(NET_ARCH)}, **overrides}
+    return entry.agent_class(policy=entry.policy, env=env, seed=seed, **kwargs)

@@ -12,10 +12,12 @@ A run directory holds:
 | ``synergies.pkl`` | SAR / SD-SAR synergies fitted on the run's play phase |
 | ``learning_curves.png`` | fraction solved and return against env steps, written at the end |
 
-Checkpoints are taken at the end of a rollout (every ``checkpoint_freq`` env steps and at the
-end); :func:`resume_run` rebuilds the envs from their episode snapshots, reloads the agent,
-its replay buffer, normaliser and random states, runs the training round that was due, and
-continues: the resumed run is the uninterrupted one, step for step.
+Checkpoints are taken at the end of a rollout (the first at or past every
+``checkpoint_freq`` env steps, and at the end); :func:`resume_run` rebuilds the envs from
+their episode snapshots, reloads the agent, its replay (or, for PPO, rollout) buffer,
+normaliser and random states, runs the training round that was due, and continues: the
+resumed run is the uninterrupted one, step for step. Evaluations likewise come at the first
+rollout end at or past each multiple of ``eval_freq``.
 
 Example:
     >>> import tempfile
@@ -45,14 +47,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize, sync_envs_normalization
 from tqdm import tqdm
 
-from jose_gym.agents import JoSEPi
 from jose_gym.atomic import atomic_write
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
@@ -60,8 +61,15 @@ from jose_gym.baselines.synergy_wrappers import load_synergies, save_synergies
 from jose_gym.results import EPISODE_COLUMNS as REQUIRED_EPISODE_COLUMNS
 from jose_gym.results import EVALUATION_COLUMNS
 from jose_gym.training import checkpoint as ckpt
+from jose_gym.training.algorithms import algorithm
 from jose_gym.training.evaluation import EvaluationResult, evaluate
-from jose_gym.training.factory import ALGORITHMS, build_agent, make_env, make_vec_env, resolve_task
+from jose_gym.training.factory import (
+    build_agent,
+    latent_task,
+    make_env,
+    make_vec_env,
+    run_env_id,
+)
 
 __all__ = [
     "RunError",
@@ -91,7 +99,7 @@ class RunSpec:
 
     Attributes:
         task: Task name or id (:func:`~jose_gym.training.factory.resolve_task`).
-        algo: One of :data:`~jose_gym.training.factory.ALGORITHMS`.
+        algo: A name of :data:`~jose_gym.training.algorithms.ALGORITHMS`.
         seed: Seed of the envs, the agent and the play phase.
         total_timesteps: Env steps of training.
         eval_freq: Env steps between deterministic evaluations (0: only at the end).
@@ -104,6 +112,10 @@ class RunSpec:
         n_synergies: Synergies of SAR / SD-SAR (paper: 20).
         sdsar_steps: Decoder training steps of SD-SAR.
         device: Torch device (``"auto"``: CUDA when present).
+        manifold: Keyword arguments of the latent env, for an algorithm that acts in a latent
+            id's action (``{"pretrained": True}``, ``{"dynamics": PATH}``): the manifold is
+            frozen (``learn=False``), since an online manifold's history cannot be replayed
+            for an exact resume. Empty: the task's shipped manifold.
     """
 
     task: str
@@ -120,10 +132,14 @@ class RunSpec:
     n_synergies: int = 20
     sdsar_steps: int = 5_000
     device: str = "auto"
+    manifold: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGORITHMS:
-            raise RunError(f"unknown algorithm {self.algo!r}; use one of {', '.join(ALGORITHMS)}")
+        try:
+            algorithm(self.algo)
+        except ValueError as error:
+            raise RunError(str(error)) from error
+        self.manifold = self._frozen_manifold(dict(self.manifold))
         for name in ("total_timesteps", "eval_episodes", "checkpoint_freq"):
             if int(getattr(self, name)) < 1:
                 raise RunError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -131,10 +147,29 @@ class RunSpec:
             raise RunError(f"eval_freq must be >= 0, got {self.eval_freq}")
         self.label = self.label or self.algo
 
+    def _frozen_manifold(self, manifold: dict[str, Any]) -> dict[str, Any]:
+        if latent_task(self.task, self.algo) is None:
+            if manifold:
+                raise RunError(
+                    f"manifold settings apply to an algorithm acting on a latent id (sac, td3, "
+                    f"ppo on JoSE-<task>-v0), not to {self.algo} on {self.task}"
+                )
+            return manifold
+        if manifold.get("learn", False):
+            raise RunError(
+                "jose train acts on a frozen manifold (an online one cannot resume exactly): "
+                "drop learn=True, or train JoSEPi, which learns its manifold as it goes"
+            )
+        if not manifold.get("pretrained") and manifold.get("dynamics") is None:
+            manifold["pretrained"] = True
+        if manifold.get("dynamics") is not None:
+            manifold["learn"] = False
+        return manifold
+
     @property
     def env_id(self) -> str:
-        """The raw muscle env id the run trains on."""
-        return resolve_task(self.task)
+        """The id of the env the run trains on: the latent id, or the raw muscle env's."""
+        return run_env_id(self.task, self.algo)
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -269,10 +304,10 @@ class _Session:
     """One process's share of a run: logging, evaluation, checkpoints, progress."""
 
     def __init__(
-        self, run_dir: Path, spec: RunSpec, agent: OffPolicyAlgorithm, synergies, progress: bool
+        self, run_dir: Path, spec: RunSpec, agent: BaseAlgorithm, synergies, progress: bool
     ) -> None:
         self.run_dir, self.spec, self.agent = run_dir, spec, agent
-        self.eval_env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+        self.eval_env = _eval_env(spec, synergies)
         self.recent: deque[tuple[float, float]] = deque(maxlen=20)
         self.last_eval: EvaluationResult | None = None
         start = agent.num_timesteps
@@ -287,10 +322,13 @@ class _Session:
         )
         self.shown = start
         self.unstable = 0
+        self.next_eval = self._next(start, spec.eval_freq)
+        self.next_checkpoint = self._next(start, spec.checkpoint_freq)
 
     @staticmethod
-    def _is_multiple(timesteps: int, every: int) -> bool:
-        return every > 0 and timesteps % every == 0
+    def _next(timesteps: int, every: int) -> float:
+        """The first multiple of ``every`` after ``timesteps`` (never, for 0)."""
+        return (timesteps // every + 1) * every if every > 0 else float("inf")
 
     def on_episode(self, timesteps: int, episode: dict[str, Any]) -> None:
         row = {
@@ -305,10 +343,12 @@ class _Session:
         self.unstable += int(episode.get("unstable", 0))
 
     def on_rollout_end(self, timesteps: int) -> None:
-        if self._is_multiple(timesteps, self.spec.eval_freq) or timesteps == self.total:
+        if timesteps >= self.next_eval or timesteps >= self.total:
             self.evaluate(timesteps)
-        if self._is_multiple(timesteps, self.spec.checkpoint_freq):
+            self.next_eval = self._next(timesteps, self.spec.eval_freq)
+        if timesteps >= self.next_checkpoint:
             self.checkpoint(pending_train=True)
+            self.next_checkpoint = self._next(timesteps, self.spec.checkpoint_freq)
         self.show(timesteps)
 
     @property
@@ -407,9 +447,11 @@ def start_run(
     try:
         if spec.algo in ("sar", "sdsar"):
             synergies = _fit_synergies(spec, progress)
-        env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
-        kwargs = {"buffer_size": 300_000, **spec.agent_kwargs}
-        kwargs["buffer_size"] = min(int(kwargs["buffer_size"]), spec.total_timesteps)
+        env = _eval_env(spec, synergies)
+        kwargs = dict(spec.agent_kwargs)
+        if algorithm(spec.algo).off_policy:  # no bigger than the run needs
+            size = kwargs.get("buffer_size", algorithm(spec.algo).defaults["buffer_size"])
+            kwargs["buffer_size"] = min(int(size), spec.total_timesteps)
         agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
     except (ValueError, TypeError) as error:  # bad settings for this body: nothing written
         raise RunError(f"cannot build {spec.algo} on {spec.env_id}: {error}") from error
@@ -433,22 +475,24 @@ def start_run(
     return run_dir
 
 
-def _agent_class(algo: str) -> type[OffPolicyAlgorithm]:
-    return JoSEPi if algo == "josepi" else SAC
+def _eval_env(spec: RunSpec, synergies) -> VecNormalize:
+    return make_vec_env(
+        spec.task, spec.algo, spec.seed, synergies=synergies, manifold=spec.manifold
+    )
 
 
 def _restore(
     run_dir: Path, spec: RunSpec, synergies, *, device: str, exact: bool
-) -> tuple[OffPolicyAlgorithm, dict[str, Any]]:
+) -> tuple[BaseAlgorithm, dict[str, Any]]:
     folder = ckpt.checkpoint_path(run_dir)
     state = ckpt.read_state(folder)
 
     def factory() -> Any:
-        return make_env(spec.task, spec.algo, synergies=synergies)
+        return make_env(spec.task, spec.algo, synergies=synergies, manifold=spec.manifold)
 
     venv = DummyVecEnv([factory] * len(state["episodes"]))
     env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
-    agent = _agent_class(spec.algo).load(
+    agent = algorithm(spec.algo).agent_class.load(
         folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
     )
     if exact:
@@ -472,22 +516,31 @@ def resume_run(
         agent, state = _restore(run_dir, spec, synergies, device=device or spec.device, exact=True)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    ckpt.load_replay(agent.replay_buffer, ckpt.checkpoint_path(run_dir) / ckpt.REPLAY_FILE)
+    ckpt.load_replay(ckpt.agent_buffer(agent), ckpt.checkpoint_path(run_dir) / ckpt.REPLAY_FILE)
     timesteps = int(state["timesteps"])
     for name in (EPISODES_FILE, EVALUATIONS_FILE):
         _truncate_rows(run_dir / name, timesteps)
     agent.set_logger(_make_logger(run_dir, timesteps))
     session = _Session(run_dir, spec, agent, synergies, progress)
     ckpt.restore_rng(agent, state["rng"])
-    if state["pending_train"] and agent.num_timesteps > agent.learning_starts:
-        agent.train(batch_size=agent.batch_size, gradient_steps=agent.gradient_steps)
+    if state["pending_train"]:
+        _train_due(agent)
     session.learn()
     return run_dir
 
 
+def _train_due(agent: BaseAlgorithm) -> None:
+    """The training round that followed the checkpoint's rollout in the uninterrupted run."""
+    if isinstance(agent, OnPolicyAlgorithm):  # PPO: progress, then the rollout's update
+        agent._update_current_progress_remaining(agent.num_timesteps, agent._total_timesteps)
+        agent.train()
+    elif agent.num_timesteps > agent.learning_starts:
+        agent.train(batch_size=agent.batch_size, gradient_steps=agent.gradient_steps)
+
+
 def load_trained(
     run_dir: str | os.PathLike[str], *, device: str = "auto"
-) -> tuple[OffPolicyAlgorithm, RunSpec, VecNormalize]:
+) -> tuple[BaseAlgorithm, RunSpec, VecNormalize]:
     """The agent of a run's latest checkpoint, its spec and an evaluation env.
 
     Raises:
@@ -500,6 +553,6 @@ def load_trained(
         agent, _ = _restore(run_dir, spec, synergies, device=device, exact=False)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    eval_env = make_vec_env(spec.task, spec.algo, spec.seed, synergies=synergies)
+    eval_env = _eval_env(spec, synergies)
     sync_envs_normalization(agent.get_env(), eval_env)
     return agent, spec, eval_env

@@ -1,0 +1,147 @@
+"""The algorithms ``jose train`` knows, in one registry: a new algorithm is one entry here.
+
+Each :class:`Algorithm` names its Stable-Baselines3 class and policy, the action the agent
+acts in, and its defaults:
+
+| name | agent | acts in |
+|---|---|---|
+| ``josepi`` | :class:`~jose_gym.agents.JoSEPi` (SAC on its own learned manifold) | the muscles |
+| ``sac`` | Stable-Baselines3 ``SAC`` | the task's action (below) |
+| ``td3`` | Stable-Baselines3 ``TD3`` | the task's action |
+| ``ppo`` | Stable-Baselines3 ``PPO`` | the task's action |
+| ``sar`` | ``SAC`` on SAR synergies + muscles (paper appendix F-C) | synergies |
+| ``sdsar`` | ``SAC`` on state-dependent SD-SAR synergies | synergies |
+
+"The task's action" is the latent manifold for a latent id (``JoSE-PenTwirl-v0``: the
+agent acts in the JoSE latent space and is saved that way) and the raw muscles for a raw id or
+a bare name (``JoSE-PenTwirl-Muscles-v0``, ``PenTwirl``).
+
+The off-policy defaults are the paper's Table I (:data:`TABLE_I`); PPO keeps
+Stable-Baselines3's own defaults but Table I's discount, so that every algorithm optimises the
+same return.
+
+Example:
+    >>> algorithm("ppo").off_policy, algorithm("sac").defaults["tau"]
+    (False, 0.02)
+    >>> algorithm("sacc")
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown algorithm 'sacc' (did you mean 'sac'?); use one of josepi, sac, td3, ...
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Literal
+
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from jose_gym.agents import JoSEPi
+
+__all__ = ["ALGORITHMS", "NET_ARCH", "TABLE_I", "ActionKind", "Algorithm", "algorithm"]
+
+ActionKind = Literal["task", "josepi", "sar", "sdsar"]
+
+TABLE_I: Mapping[str, Any] = MappingProxyType(
+    {
+        "learning_rate": 3e-4,
+        "buffer_size": 300_000,
+        "learning_starts": 3000,
+        "batch_size": 256,
+        "tau": 0.02,
+        "gamma": 0.98,
+        "train_freq": 1,
+        "gradient_steps": 1,
+    }
+)
+"""Paper Table I: the off-policy settings shared by every agent (with one env, one gradient
+step per env step; networks :data:`NET_ARCH`)."""
+
+NET_ARCH = (400, 300)
+"""Hidden layers of actor and critic (Table I)."""
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One algorithm of ``jose train``.
+
+    Attributes:
+        name: Its ``--algo`` name.
+        agent_class: The Stable-Baselines3 class (``load`` restores it).
+        policy: The policy name passed to it.
+        actions: What the agent acts in (module table): ``"task"`` (the task id's own
+            action: latent or raw), ``"josepi"`` (muscles, observing the physics state),
+            ``"sar"`` or ``"sdsar"`` (synergy actions fitted on a play phase).
+        defaults: Its default settings (overridden by the run's).
+        summary: One line for ``--help``.
+    """
+
+    name: str
+    agent_class: type[BaseAlgorithm]
+    policy: str
+    actions: ActionKind
+    defaults: Mapping[str, Any]
+    summary: str
+
+    @property
+    def off_policy(self) -> bool:
+        """Whether it learns from a replay buffer (else from rollouts, like PPO)."""
+        return issubclass(self.agent_class, OffPolicyAlgorithm)
+
+    def settings(self) -> frozenset[str]:
+        """The keyword arguments its agent class accepts."""
+        names: set[str] = set()
+        for klass in self.agent_class.__mro__:
+            init = vars(klass).get("__init__")
+            if init is not None:
+                names |= set(inspect.signature(init).parameters) - {"self", "kwargs", "args"}
+        return frozenset(names)
+
+
+def _with_table_i(*drop: str, **extra: Any) -> Mapping[str, Any]:
+    return MappingProxyType({**{k: v for k, v in TABLE_I.items() if k not in drop}, **extra})
+
+
+_SAC = _with_table_i(ent_coef="auto")
+
+ALGORITHMS: Mapping[str, Algorithm] = MappingProxyType(
+    {
+        a.name: a
+        for a in (
+            Algorithm("josepi", JoSEPi, "JoSEPiPolicy", "josepi", _SAC, "SAC on the JoSE manifold"),
+            Algorithm("sac", SAC, "MlpPolicy", "task", _SAC, "SAC on the task's action"),
+            Algorithm("td3", TD3, "MlpPolicy", "task", _with_table_i(), "TD3 on the task's action"),
+            Algorithm(
+                "ppo",
+                PPO,
+                "MlpPolicy",
+                "task",
+                MappingProxyType({"gamma": TABLE_I["gamma"]}),
+                "PPO on the task's action",
+            ),
+            Algorithm("sar", SAC, "MlpPolicy", "sar", _SAC, "SAC on SAR synergies"),
+            Algorithm("sdsar", SAC, "MlpPolicy", "sdsar", _SAC, "SAC on SD-SAR synergies"),
+        )
+    }
+)
+"""Every algorithm, by name, in ``--help`` order."""
+
+
+def algorithm(name: str) -> Algorithm:
+    """The registry entry of ``name``.
+
+    Raises:
+        ValueError: For an unknown name; the message names the nearest and lists them all.
+    """
+    found = ALGORITHMS.get(name)
+    if found is not None:
+        return found
+    close = difflib.get_close_matches(name, list(ALGORITHMS), n=1, cutoff=0.5)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise ValueError(f"unknown algorithm {name!r}{hint}; use one of {', '.join(ALGORITHMS)}")
