@@ -501,14 +501,25 @@ class LayoutReader:
         model, self._data = find_mujoco(self.env)
         self._slots = activation_slots(model, self._actuators)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # MjData pickles by value, so a pickled or deep-copied reader would hold a copy of the
+        # simulation that nothing steps (and read one frozen state until the next reset):
+        # the copy looks its env's own data up again at its first read.
+        return {**self.__dict__, "_data": None}
+
+    def _live(self) -> mujoco.MjData:
+        if self._data is None:
+            self.attach()
+        return self._data
+
     def state(self) -> np.ndarray:
         """``concat(qpos, qvel, act of the layout's actuators)`` as float32."""
-        data = self._data
+        data = self._live()
         return np.concatenate([data.qpos, data.qvel, data.act[self._slots]]).astype(np.float32)
 
     def target(self) -> np.ndarray:
         """``qvel`` of the layout's DoFs as float32."""
-        return self._data.qvel[self._dofs].astype(np.float32)
+        return self._live().qvel[self._dofs].astype(np.float32)
 
     def capture(self) -> dict[str, np.ndarray]:
         """``{STATE_KEY: state(), VELOCITY_KEY: target()}``: what JoSE needs of a step.

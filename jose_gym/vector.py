@@ -123,8 +123,12 @@ class JoSEVectorActionWrapper(VectorWrapper):
 
     @property
     def dynamics(self) -> ControlAffineDynamics:
-        """The dynamics model shared by all sub-envs."""
+        """The dynamics model shared by all sub-envs (after changing it: :meth:`refresh`)."""
         return self.manifold.dynamics
+
+    def refresh(self) -> None:
+        """Act on the model's current weights (as :meth:`jose_gym.JoSEActionWrapper.refresh`)."""
+        self.manifold.online.refresh()
 
     def precoder(self) -> np.ndarray:
         """Current precoders of all sub-envs, ``(num_envs, n_actuators, k)``, without dropout."""

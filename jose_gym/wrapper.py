@@ -114,8 +114,16 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     @property
     def dynamics(self) -> ControlAffineDynamics:
-        """The dynamics model behind the manifold."""
+        """The dynamics model behind the manifold.
+
+        Acting reads a numpy copy of its weights, taken at construction and after every
+        online training round; after changing the model yourself, call :meth:`refresh`.
+        """
         return self.manifold.dynamics
+
+    def refresh(self) -> None:
+        """Act on the model's current weights (see :attr:`dynamics`)."""
+        self.manifold.online.refresh()
 
     @property
     def thompson(self) -> ThompsonMode:

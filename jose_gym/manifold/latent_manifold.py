@@ -188,11 +188,17 @@ class LatentManifold:
         return self._masks
 
     def check_latents(self, latents: Any, shape: tuple[int, ...]) -> np.ndarray:
-        """Validate latent actions of the given shape; returns them as float32.
+        """Validate latent actions of the given shape; returns them clipped to the box, float32.
+
+        Entries outside ``[-1, 1]`` are clipped to it, before the cast (so that a float64
+        latent beyond float32's range, such as ``1e300``, is a saturated command, not an
+        infinite one): the action space is the box, as Gymnasium's ``ClipAction`` and
+        Stable-Baselines3 treat Box bounds, and libraries whose Gaussian policies sample past
+        the bounds keep working.
 
         Raises:
             TypeError: If they are not a float array.
-            ValueError: On a wrong shape or a NaN/inf entry.
+            ValueError: On a wrong shape or a NaN/inf entry (nothing is sent to the env then).
         """
         z = np.asarray(latents)
         if not np.issubdtype(z.dtype, np.floating):
@@ -206,7 +212,7 @@ class LatentManifold:
             )
         if not np.isfinite(z).all():
             raise ValueError(f"the latent action has NaN or inf entries: {z}")
-        return z.astype(np.float32)
+        return np.clip(z, -1.0, 1.0).astype(np.float32)
 
     def precoders(self, states: np.ndarray, *, sample: bool = True) -> np.ndarray:
         """The latent bases ``(batch, m, k)`` at ``states``: guarded, then in the configured

@@ -86,11 +86,18 @@ class OnlineDynamics:
         self.snapshot = PrecoderSnapshot.from_model(model)
 
     def seed(self, seed: int | None) -> None:
-        """Reseed the batch sampling (``None``: from fresh OS entropy)."""
+        """Reseed the batch sampling (``None``: from fresh OS entropy).
+
+        Any non-negative int is a seed, as for Gymnasium's ``reset(seed=...)``; those past
+        torch's 64 bits are hashed into them (:class:`numpy.random.SeedSequence`).
+        """
         if seed is None:
             self.generator.seed()
-        else:
-            self.generator.manual_seed(int(seed))
+            return
+        seed = int(seed)
+        if seed >= 2**63:
+            seed = int(np.random.SeedSequence(seed).generate_state(1, np.uint64)[0] >> 1)
+        self.generator.manual_seed(seed)
 
     def record(self, state: np.ndarray, unit_action: np.ndarray, target: np.ndarray) -> bool:
         """Store one transition and train if the cadence says so.
@@ -130,8 +137,15 @@ class OnlineDynamics:
         finite = [loss for loss in losses if math.isfinite(loss)]
         self.last_loss = float(np.mean(finite)) if finite else math.nan
         self.updates = self.trainer.num_updates
-        self.snapshot = PrecoderSnapshot.from_model(self.model)
+        self.refresh()
         return True
+
+    def refresh(self) -> None:
+        """Copy the model's current weights into the numpy snapshot that acting reads.
+
+        Training rounds do this themselves; call it after changing the model by hand.
+        """
+        self.snapshot = PrecoderSnapshot.from_model(self.model)
 
     def diagnostics(self) -> dict[str, float | int | None]:
         """Model loss (mean NLL of the last round in nats, ``None`` before any finite one),
