@@ -38,6 +38,16 @@ from jose_gym.training.run import (
 
 __all__ = ["add_parser", "run"]
 
+_AGENT_OPTIONS: dict[str, tuple[str, Any, str]] = {
+    "--learning-starts": ("learning_starts", int, "random steps (off-policy)"),
+    "--batch-size": ("batch_size", positive_int, "batch size (PPO: its minibatch)"),
+    "--buffer-size": ("buffer_size", positive_int, "replay buffer (off-policy)"),
+    "--gradient-steps": ("gradient_steps", positive_int, "gradient steps a round (off-policy)"),
+    "--train-freq": ("train_freq", positive_int, "env steps between rounds (off-policy)"),
+    "--lr": ("learning_rate", positive_float, "learning rate"),
+}
+"""Agent settings every algorithm may take: option -> (agent kwarg, type, help)."""
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     """Add ``jose train`` to the ``jose`` subcommands."""
@@ -88,43 +98,10 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     sac = parser.add_argument_group(
         "agent settings (unset: the algorithm's default; Table I for the off-policy ones)"
     )
-    table = dict(TABLE_I)
-    sac.add_argument(
-        "--learning-starts",
-        type=int,
-        default=None,
-        help=f"random steps (off-policy; Table I: {table['learning_starts']})",
-    )
-    sac.add_argument(
-        "--batch-size",
-        type=positive_int,
-        default=None,
-        help=f"batch size (Table I: {table['batch_size']}; PPO: its minibatch)",
-    )
-    sac.add_argument(
-        "--buffer-size",
-        type=positive_int,
-        default=None,
-        help=f"replay buffer (off-policy; Table I: {table['buffer_size']})",
-    )
-    sac.add_argument(
-        "--gradient-steps",
-        type=positive_int,
-        default=None,
-        help=f"gradient steps per env step (off-policy; Table I: {table['gradient_steps']})",
-    )
-    sac.add_argument(
-        "--train-freq",
-        type=positive_int,
-        default=None,
-        help=f"env steps between updates (off-policy; Table I: {table['train_freq']})",
-    )
-    sac.add_argument(
-        "--lr",
-        type=positive_float,
-        default=None,
-        help=f"learning rate (Table I: {table['learning_rate']})",
-    )
+    for option, (key, kind, what) in _AGENT_OPTIONS.items():
+        sac.add_argument(
+            option, type=kind, default=None, dest=key, help=f"{what}; Table I: {TABLE_I[key]}"
+        )
     sac.add_argument("--hidden", type=hidden_sizes, default=(400, 300), help="actor and critic")
     latent = parser.add_argument_group("the latent env (sac, td3, ppo on a latent id)")
     latent.add_argument(
@@ -181,15 +158,11 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 
 def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
-    given = {
-        "learning_starts": args.learning_starts,
-        "batch_size": args.batch_size,
-        "buffer_size": args.buffer_size,
-        "gradient_steps": args.gradient_steps,
-        "train_freq": args.train_freq,
-        "learning_rate": args.lr,
+    kwargs: dict[str, Any] = {
+        key: getattr(args, key)
+        for key, _, _ in _AGENT_OPTIONS.values()
+        if getattr(args, key) is not None
     }
-    kwargs: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     kwargs["policy_kwargs"] = {"net_arch": list(args.hidden)}
     if args.algo == "josepi":
         kwargs.update(
