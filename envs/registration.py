@@ -22,6 +22,8 @@ Example:
 
 from __future__ import annotations
 
+import difflib
+import importlib
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any, NamedTuple
@@ -35,9 +37,11 @@ __all__ = [
     "MYOHAND_TASKS",
     "SMALL_BUDGET_TASKS",
     "MyoHandTask",
+    "UnknownTaskError",
     "latent_env_id",
     "raw_env_id",
     "register_jose_envs",
+    "resolve_task",
     "split_latent_id",
     "task_names",
 ]
@@ -266,3 +270,55 @@ def register_jose_envs() -> tuple[str, ...]:
         raw.append(raw_id)
         latent.append(latent_id)
     return (*raw, *latent)
+
+
+class UnknownTaskError(ValueError):
+    """A task name that is not registered; the message lists what exists."""
+
+
+def _register_all() -> None:
+    """Register the JoSE ids, MyoSuite's, and Gymnasium-Robotics' where it is installed."""
+    register_jose_envs()
+    for module in ("myosuite", "gymnasium_robotics"):
+        try:
+            package = importlib.import_module(module)
+        except ImportError:
+            continue
+        if module == "gymnasium_robotics":
+            gym.register_envs(package)
+
+
+def resolve_task(task: str) -> str:
+    """The raw muscle env id of a task: a name, a latent id, a raw id or any registered id.
+
+    The one task resolver of every ``jose`` verb. ``"PenTwirl"``, ``"JoSE-PenTwirl-v0"``
+    and ``"JoSE-PenTwirl-Muscles-v0"`` all give ``"JoSE-PenTwirl-Muscles-v0"``; another
+    registered Gymnasium id (MyoSuite's, Gymnasium-Robotics') and a ``"module:Id"`` that
+    Gymnasium imports itself are returned unchanged.
+
+    Raises:
+        UnknownTaskError: If nothing of that name is registered; lists the JoSE tasks and
+            close matches.
+
+    Example:
+        >>> resolve_task("JoSE-PenTwirl-v0"), resolve_task("KeyTurn")
+        ('JoSE-PenTwirl-Muscles-v0', 'JoSE-KeyTurn-Muscles-v0')
+    """
+    _register_all()
+    names = task_names()
+    if task in names:
+        return raw_env_id(task)
+    if ":" in task or task in gym.registry:
+        return split_latent_id(task)[0]
+    by_lower = {name.lower(): name for name in [*names, *gym.registry]}
+    close = difflib.get_close_matches(task.lower(), list(by_lower), n=5, cutoff=0.6)
+    hint = (
+        "did you mean: " + ", ".join(by_lower[c] for c in close)
+        if close
+        else f"none of the {len(gym.registry)} registered ids is close (list them with "
+        "python -c 'import gymnasium, myosuite; print(*gymnasium.registry, sep=chr(10))')"
+    )
+    raise UnknownTaskError(
+        f"unknown task {task!r}; {hint}; JoSE tasks: {', '.join(names)}, or any registered "
+        "Gymnasium id of a muscle-driven MuJoCo env"
+    )

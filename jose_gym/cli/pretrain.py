@@ -20,7 +20,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import difflib
 import math
 import shlex
 import textwrap
@@ -48,7 +47,7 @@ from jose_gym.dynamics import (
     evaluate_nll,
     save_dynamics,
 )
-from jose_gym.envs.registration import raw_env_id, task_names
+from jose_gym.envs.registration import UnknownTaskError, resolve_task, task_names
 from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco, muscle_actuators
 from jose_gym.play import PlayData, collect_play_data
 from jose_gym.precoding import whiten
@@ -214,47 +213,6 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 # -------------------------------------------------------------------------- pretrain
 
 
-def _register_envs(task: str) -> None:
-    """Register the MyoSuite and jose_gym ids, and Gymnasium-Robotics' if needed and installed."""
-    import myosuite  # noqa: F401
-
-    import jose_gym  # noqa: F401  (registers the JoSE-<task>-v0 and -Muscles-v0 ids)
-
-    if task not in gymnasium.registry:
-        try:
-            import gymnasium_robotics
-        except ImportError:
-            return
-        gymnasium.register_envs(gymnasium_robotics)
-
-
-def _check_task(task: str) -> None:
-    if ":" in task or task in gymnasium.registry:  # "module:Id" lets Gymnasium import it
-        return
-    ids = list(gymnasium.registry)
-    by_lower = {name.lower(): name for name in ids}
-    close = difflib.get_close_matches(task.lower(), list(by_lower), n=6, cutoff=0.6)
-    hint = (
-        "did you mean: " + ", ".join(by_lower[name] for name in close)
-        if close
-        else f"none of the {len(ids)} registered ids is close (list them with "
-        "python -c 'import gymnasium, myosuite; print(*gymnasium.registry, sep=chr(10))')"
-    )
-    raise UsageError(f"unknown task {task!r}; {hint}")
-
-
-def _raw_task(task: str) -> str:
-    """The id to play on: a latent JoSE id (``JoSE-<task>-v0``) maps to its raw muscle id.
-
-    A latent id wraps its raw env in :class:`~jose_gym.JoSEActionWrapper`, whose action is the
-    k-d latent ``z``; play must drive the muscles themselves, so it uses the id recorded in the
-    latent spec's ``raw_id`` keyword. Any other id is returned unchanged.
-    """
-    spec = gymnasium.registry.get(task)
-    raw = None if spec is None else spec.kwargs.get("raw_id")
-    return raw if isinstance(raw, str) and raw in gymnasium.registry else task
-
-
 def _load_play(path: Path, layout: BodyLayout) -> PlayData:
     play = PlayData.load(path)
     sizes = (play.states.shape[1], play.actions.shape[1], play.targets.shape[1])
@@ -277,12 +235,11 @@ def _print_spectrum(spectrum: np.ndarray, per_row: int = 12) -> None:
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose pretrain``; returns the exit code."""
-    _register_envs(args.task)
-    if args.task in task_names():  # a bare JoSE task name, e.g. PenTwirl
-        args.task = raw_env_id(args.task)
-    _check_task(args.task)
-    task = _raw_task(args.task)
-    if task != args.task:
+    try:
+        task = resolve_task(args.task)
+    except UnknownTaskError as error:
+        raise UsageError(str(error)) from error
+    if task != args.task and args.task not in task_names():
         print(f"{args.task} is a latent JoSE id: playing on its raw muscle env {task}")
     n_play = args.play_steps
     if args.play is not None:

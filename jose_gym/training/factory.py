@@ -25,7 +25,6 @@ Example:
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping
 from typing import Any
 
@@ -37,7 +36,7 @@ from jose_gym.agents import OBSERVATION_KEY, PhysicsStateObservation
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import SARActionWrapper, SDSARActionWrapper
-from jose_gym.envs.registration import split_latent_id, task_names
+from jose_gym.envs.registration import UnknownTaskError, resolve_task, split_latent_id
 from jose_gym.training.algorithms import ALGORITHMS, NET_ARCH, algorithm
 from jose_gym.training.episodes import EpisodeStatistics, FiniteSteps, ReplayableEpisodes
 
@@ -58,46 +57,6 @@ SAC_DEFAULTS: Mapping[str, Any] = ALGORITHMS["sac"].defaults
 """SAC's settings: paper Table I (:data:`jose_gym.training.algorithms.TABLE_I`)."""
 
 OBS_CLIP = 10.0
-
-
-class UnknownTaskError(ValueError):
-    """A task name that is not registered; the message lists what exists."""
-
-
-def _register() -> None:
-    import myosuite  # noqa: F401  (registers MyoSuite's own ids)
-
-    import jose_gym  # noqa: F401  (registers the JoSE ids)
-
-
-def resolve_task(task: str) -> str:
-    """The raw muscle env id of a task: a name, a latent id, a raw id or any registered id.
-
-    ``"PenTwirl"``, ``"JoSE-PenTwirl-v0"`` and ``"JoSE-PenTwirl-Muscles-v0"`` all give
-    ``"JoSE-PenTwirl-Muscles-v0"``; another registered Gymnasium id is returned unchanged.
-
-    Raises:
-        UnknownTaskError: If nothing of that name is registered; lists the JoSE tasks and
-            close matches.
-
-    Example:
-        >>> resolve_task("JoSE-PenTwirl-v0")
-        'JoSE-PenTwirl-Muscles-v0'
-    """
-    _register()
-    names = task_names()
-    if task in names:
-        return f"JoSE-{task}-Muscles-v0"
-    spec = gym.registry.get(task)
-    if spec is not None:
-        raw = spec.kwargs.get("raw_id")
-        return raw if isinstance(raw, str) else task
-    close = difflib.get_close_matches(task, [*names, *gym.registry], n=5, cutoff=0.6)
-    hint = f" (did you mean {', '.join(close)}?)" if close else ""
-    raise UnknownTaskError(
-        f"unknown task {task!r}{hint}; JoSE tasks: {', '.join(names)}, or any registered "
-        "Gymnasium id of a muscle-driven MuJoCo env"
-    )
 
 
 def default_rank(task: str) -> int:
@@ -128,7 +87,7 @@ def latent_task(task: str, algo: str) -> str | None:
     """
     if algorithm(algo).actions != "task":
         return None
-    _register()
+    resolve_task(task)  # registers the ids, and names an unknown task
     raw, _ = split_latent_id(task)
     return task if raw != task else None
 
