@@ -43,6 +43,9 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     If the model yields a non-finite or rank-collapsed precoder at some state, the wrapper
     uses the last healthy one (or, before any, a fixed random orthonormal basis drawn from
     ``seed``) and counts it in ``info["jose"]["fallbacks"]`` (:mod:`jose_gym.manifold.guard`).
+    ``info["jose"]`` also holds the muscle action sent and the online learner's counters, all
+    typed and finite from the first step
+    (:meth:`~jose_gym.manifold.LatentManifold.step_info`).
 
     Args:
         env: A MuJoCo-based env whose action entry ``i`` drives actuator ``i``.

@@ -88,3 +88,22 @@ def test_a_frozen_wrapper_acts_on_the_model_after_refresh():
     np.testing.assert_array_equal(env.precoder(), before)  # the copy acting reads
     env.refresh()
     assert not np.allclose(env.precoder(), before)
+
+
+def test_every_info_value_is_typed_and_finite_from_the_first_step():
+    env = gym.make("JoSE-MuscleFinger-v0", seed=0, **SMALL)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    jose = info["jose"]
+    assert set(jose) == {
+        "muscle_action",
+        "fallbacks",
+        "model_loss",
+        "updates",
+        "skipped_updates",
+        "dropped_transitions",
+    }
+    assert jose["updates"] == 0 and jose["model_loss"] == 0.0  # before any update
+    for key, value in jose.items():
+        assert value is not None and np.isfinite(value).all(), key
+        assert isinstance(value, np.ndarray if key == "muscle_action" else (int, float)), key

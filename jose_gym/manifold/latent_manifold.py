@@ -229,13 +229,25 @@ class LatentManifold:
         return {"fallbacks": self.guard.fallbacks, **self.online.diagnostics()}
 
     def step_info(self, inner: np.ndarray) -> dict[str, Any]:
-        """The ``info["jose"]`` of a step: the muscle action sent and the counters.
+        """The ``info["jose"]`` of a step, every value present, typed and finite from step 0.
 
-        The replay-memory size is left out: it grows across episodes, and seeded resets must
-        give equal infos (Gymnasium's determinism check).
+        | key | value |
+        |---|---|
+        | ``muscle_action`` | the inner action sent (the inner dtype) |
+        | ``fallbacks`` | precoders replaced by the guard so far (int) |
+        | ``model_loss`` | mean NLL of the last round, nats (float; 0.0 until ``updates`` > 0) |
+        | ``updates`` | applied model updates (int) |
+        | ``skipped_updates`` | updates skipped on a non-finite batch, loss or gradient (int) |
+        | ``dropped_transitions`` | non-finite transitions not stored (int) |
+
+        Libraries that validate their buffers reject a ``None``, hence the 0.0. The
+        replay-memory size is left out: it grows across episodes, and seeded resets must give
+        equal infos (Gymnasium's determinism check).
         """
         info = self.diagnostics()
         del info["transitions"]
+        loss = info["model_loss"]
+        info["model_loss"] = 0.0 if loss is None else float(loss)
         return {"muscle_action": inner, **info}
 
     def save(self, path: str | os.PathLike[str], env_id: str | None) -> None:
