@@ -67,6 +67,7 @@ from jose_gym.agents.observation import (
     ObservationKeyExtractor,
 )
 from jose_gym.dynamics import (
+    TABLE_II,
     ControlAffineDynamics,
     load_dynamics,
     nll_forward,
@@ -286,9 +287,9 @@ class JoSEPiPolicy(SACPolicy):
                 "the env: PhysicsStateObservation(env)."
             )
         self.dynamics_kwargs = {
-            "rank": 15,
-            "hidden_sizes": (400, 300),
-            "dropout": (0.5, 0.5),
+            "rank": TABLE_II.rank,
+            "hidden_sizes": TABLE_II.hidden_sizes,
+            "dropout": TABLE_II.dropout,
             **(dynamics_kwargs or {}),
         }
         self.thompson = thompson
@@ -428,11 +429,11 @@ class JoSEPi(SAC):
         ent_coef: str | float = "auto",
         target_entropy: str | float = "auto",
         *,
-        rank: int | None = 15,
-        dynamics_hidden_sizes: Sequence[int] = (400, 300),
-        dynamics_dropout: Sequence[float] = (0.5, 0.5),
-        dynamics_learning_rate: float = 1e-5,
-        dynamics_lr_schedule: str = "linear",
+        rank: int | None = TABLE_II.rank,
+        dynamics_hidden_sizes: Sequence[int] = TABLE_II.hidden_sizes,
+        dynamics_dropout: Sequence[float] = TABLE_II.dropout,
+        dynamics_learning_rate: float = TABLE_II.learning_rate,
+        dynamics_lr_schedule: str = TABLE_II.lr_schedule,
         dynamics: str | os.PathLike[str] | None = None,
         learn_dynamics: bool = True,
         thompson: bool = True,

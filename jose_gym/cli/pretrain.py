@@ -41,6 +41,7 @@ from jose_gym.cli._common import (
     rank,
 )
 from jose_gym.dynamics import (
+    TABLE_II,
     ControlAffineDynamics,
     DynamicsTrainer,
     TransitionBuffer,
@@ -165,7 +166,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     pretrain.add_argument(
         "--rank",
         type=rank,
-        default=15,
+        default=TABLE_II.rank,
         help='rank k of G = L R, at most min(#DoFs, #actuators); "full" for a full-rank G',
     )
     pretrain.add_argument(
@@ -185,10 +186,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     pretrain.add_argument("--batch-size", type=positive_int, default=256, help="batch size")
     pretrain.add_argument(
-        "--hidden", type=hidden_sizes, default=(400, 300), help="hidden layer widths, e.g. 400,300"
+        "--hidden",
+        type=hidden_sizes,
+        default=TABLE_II.hidden_sizes,
+        help="hidden layer widths, e.g. 400,300",
     )
     pretrain.add_argument(
-        "--dropout", type=fraction(low_closed=True), default=0.5, help="MC dropout rate per layer"
+        "--dropout",
+        type=fraction(low_closed=True),
+        default=TABLE_II.dropout[0],
+        help="MC dropout rate per layer",
     )
     pretrain.add_argument(
         "--held-out",

@@ -23,7 +23,8 @@ from jose_gym.cli._common import (
     positive_int,
     rank_or_task,
 )
-from jose_gym.training.algorithms import ALGORITHMS, TABLE_I
+from jose_gym.dynamics import TABLE_II
+from jose_gym.training.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.training.checkpoint import CheckpointError
 from jose_gym.training.factory import UnknownTaskError, default_rank, latent_task
 from jose_gym.training.run import (
@@ -102,7 +103,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         sac.add_argument(
             option, type=kind, default=None, dest=key, help=f"{what}; Table I: {TABLE_I[key]}"
         )
-    sac.add_argument("--hidden", type=hidden_sizes, default=(400, 300), help="actor and critic")
+    sac.add_argument("--hidden", type=hidden_sizes, default=NET_ARCH, help="actor and critic")
     latent = parser.add_argument_group("the latent env (sac, td3, ppo on a latent id)")
     latent.add_argument(
         "--pretrained",
@@ -117,12 +118,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help='manifold dimension k, "full", or "task": 15 for MyoHand, the latent id\'s rank '
         "for jose_gym's own bodies (3 for MuscleFinger)",
     )
-    jose.add_argument("--dynamics-lr", type=positive_float, default=1e-5)
-    jose.add_argument("--dynamics-lr-schedule", choices=("linear", "constant"), default="linear")
+    jose.add_argument("--dynamics-lr", type=positive_float, default=TABLE_II.learning_rate)
     jose.add_argument(
-        "--dynamics-hidden", type=hidden_sizes, default=(400, 300), help="dynamics MLP"
+        "--dynamics-lr-schedule", choices=("linear", "constant"), default=TABLE_II.lr_schedule
     )
-    jose.add_argument("--dynamics-dropout", type=float, default=0.5, help="MC dropout rate")
+    jose.add_argument(
+        "--dynamics-hidden", type=hidden_sizes, default=TABLE_II.hidden_sizes, help="dynamics MLP"
+    )
+    jose.add_argument(
+        "--dynamics-dropout", type=float, default=TABLE_II.dropout[0], help="MC dropout rate"
+    )
     jose.add_argument(
         "--dynamics",
         type=Path,

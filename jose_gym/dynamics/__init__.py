@@ -37,6 +37,7 @@ from jose_gym.dynamics.network import (
     precoder_of,
 )
 from jose_gym.dynamics.normalizer import RunningNormalizer
+from jose_gym.dynamics.table_ii import TABLE_II, DynamicsSettings
 from jose_gym.dynamics.trainer import (
     DynamicsTrainer,
     NLLForward,
@@ -50,9 +51,11 @@ from jose_gym.dynamics.trainer import (
 __all__ = [
     "FORMAT_TAG",
     "FORMAT_VERSION",
+    "TABLE_II",
     "ControlAffineDynamics",
     "DynamicsCheckpointError",
     "DynamicsParams",
+    "DynamicsSettings",
     "DynamicsTrainer",
     "HeadLayout",
     "NLLForward",

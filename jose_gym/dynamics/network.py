@@ -27,6 +27,7 @@ from torch import Tensor, nn
 
 from jose_gym import precoding
 from jose_gym.dynamics.normalizer import RunningNormalizer
+from jose_gym.dynamics.table_ii import TABLE_II
 
 
 class DynamicsParams(NamedTuple):
@@ -172,9 +173,9 @@ class ControlAffineDynamics(nn.Module):
         target_dim: int,
         action_dim: int,
         *,
-        rank: int | None = 15,
-        hidden_sizes: Sequence[int] = (400, 300),
-        dropout: Sequence[float] = (0.5, 0.5),
+        rank: int | None = TABLE_II.rank,
+        hidden_sizes: Sequence[int] = TABLE_II.hidden_sizes,
+        dropout: Sequence[float] = TABLE_II.dropout,
         clip: float | None = 10.0,
         min_std: float = 1e-6,
     ) -> None:

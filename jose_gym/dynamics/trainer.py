@@ -14,6 +14,7 @@ from tqdm import tqdm
 from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.loss import gaussian_nll
 from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
+from jose_gym.dynamics.table_ii import TABLE_II
 
 _SCHEDULES = ("constant", "linear")
 
@@ -195,7 +196,7 @@ class DynamicsTrainer:
         self,
         model: ControlAffineDynamics,
         *,
-        lr: float = 1e-5,
+        lr: float = TABLE_II.learning_rate,
         lr_schedule: str = "constant",
         total_steps: int | None = None,
         batch_size: int = 256,

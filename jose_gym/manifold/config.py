@@ -26,6 +26,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from jose_gym.dynamics.table_ii import TABLE_II
 from jose_gym.manifold.basis import BASES, Basis
 
 __all__ = ["THOMPSON_MODES", "ManifoldConfig", "ThompsonMode", "unknown_setting_error"]
@@ -92,13 +93,13 @@ class ManifoldConfig:
             batch draws. Default ``None``: fresh entropy.
     """
 
-    rank: int | None = 15
+    rank: int | None = TABLE_II.rank
     learn: bool = True
     thompson: ThompsonMode = "step"
     basis: Basis = "symmetric"
     latent_scale: float | None = None
-    hidden_sizes: tuple[int, ...] = (400, 300)
-    dropout: tuple[float, ...] = (0.5, 0.5)
+    hidden_sizes: tuple[int, ...] = TABLE_II.hidden_sizes
+    dropout: tuple[float, ...] = TABLE_II.dropout
     buffer_size: int = 100_000
     learning_starts: int = 1_000
     train_every: int = 500
