@@ -2,7 +2,8 @@
 
 Variants, each stepped with random actions (latent ones for the wrapper), resetting at episode
 ends: the raw muscle env; the latent env frozen (``learn=False``, the cost of a pretrained
-manifold: state read, precoder evaluation with Thompson sampling, health check, squashing);
+manifold: state read, precoder evaluation with Thompson sampling, health check, symmetric
+orthonormalisation, squashing); the same with the paper's rows basis (no orthonormalisation);
 the same with ``thompson="off"`` (no dropout sample: evaluation, or a fixed pretrained
 manifold); the latent env learning online at its default cadence. Each is run in a single
 env and in a Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and frozen/online also
@@ -81,6 +82,7 @@ def main() -> None:
         "raw": make_single(raw),
         "latent frozen": make_single(latent, learn=False, seed=0),
         "latent frozen, thompson off": make_single(latent, learn=False, thompson="off", seed=0),
+        "latent frozen, rows basis": make_single(latent, learn=False, basis="rows", seed=0),
         "latent online": make_single(latent, seed=0),
         f"raw x{args.num_envs} (sync vector)": make_vector(raw, args.num_envs),
         f"latent frozen x{args.num_envs}": make_vector(latent, args.num_envs, learn=False, seed=0),
