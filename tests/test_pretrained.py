@@ -152,3 +152,33 @@ def test_pretrain_accepts_jose_ids_and_maps_latent_ids_to_raw(tmp_path, capsys):
     assert meta["lr_schedule"] == "constant" and meta["train_seconds"] > 0
     assert main(["pretrain", "JoSE-PenTwril-v0", *tiny]) == 2
     assert "did you mean: JoSE-PenTwirl-v0" in capsys.readouterr().err
+
+
+def _pretrained_tasks():
+    from jose_gym.envs.registration import CUSTOM_TASKS, MYOHAND_TASKS, SMALL_BUDGET_TASKS
+
+    myohand = MYOHAND_TASKS + SMALL_BUDGET_TASKS
+    assert all(task.pretrained is None for task in CUSTOM_TASKS)
+    return myohand
+
+
+@pytest.mark.parametrize("task", _pretrained_tasks(), ids=lambda task: task.name)
+def test_every_myohand_task_ships_a_manifold_that_pretrained_true_acts_on(task):
+    assert task.pretrained in available(), f"{task.name}: {task.pretrained}.pt does not ship"
+    env = gym.make(f"JoSE-{task.name}-v0", pretrained=True)
+    config = env.get_wrapper_attr("config")
+    assert (config.learn, config.thompson) == (False, "off")  # frozen, deterministic
+    metadata = env.get_wrapper_attr("dynamics").checkpoint_metadata
+    assert metadata["command"].startswith("jose pretrain")
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(env.action_space.sample())
+        assert np.isfinite(info["jose"]["muscle_action"]).all()
+    assert info["jose"]["fallbacks"] == 0
+
+
+def test_pretrained_conflicts_and_absence_are_clear_errors(tmp_path):
+    with pytest.raises(TypeError, match="pretrained=True or dynamics=PATH, not both"):
+        gym.make("JoSE-PenTwirl-v0", pretrained=True, dynamics=str(tmp_path / "x.pt"))
+    with pytest.raises(ValueError, match="no pretrained manifold ships for"):
+        gym.make("JoSE-MuscleFinger-v0", pretrained=True)
