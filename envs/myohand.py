@@ -79,7 +79,7 @@ BAODING_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
         "sparse": 0.0,
     }
 )
-"""Lattice / JoSE reward weights of BaodingBalls (REFERENCE §3)."""
+"""Lattice / JoSE reward weights of BaodingBalls (paper appendix F-A; the Lattice settings)."""
 
 DIE_REORIENT_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
     {
@@ -94,7 +94,7 @@ DIE_REORIENT_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
         "sparse": 0.0,
     }
 )
-"""Lattice / JoSE reward weights of DieReorient (REFERENCE §3)."""
+"""Lattice / JoSE reward weights of DieReorient (paper appendix F-A; the Lattice settings)."""
 
 REORIENT_REWARD_WEIGHTS: Mapping[str, float] = MappingProxyType(
     {"pos_align": 1.0, "rot_align": 1.0, "act_reg": 5.0, "drop": 5.0, "bonus": 10.0}

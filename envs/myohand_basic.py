@@ -1,9 +1,9 @@
 """A MyoSuite basic hand task where learning shows within a 2-core CPU budget.
 
 The paper's tasks show no solved step for SAC within the 10-20k env steps a 2-core machine
-affords (REFERENCE §5); MyoSuite's ``myoHandReachRandom-v0`` does show learning there (its
-return rises between 10k and 20k steps), so jose_gym registers it as ``HandReach`` for learning
-comparisons at small scale. The env is MyoSuite's, unchanged apart from a Python-bool
+affords (``benchmarks/RESULTS.md``); MyoSuite's ``myoHandReachRandom-v0`` does show learning
+there (its return rises between 10k and 20k steps), so jose_gym registers it as ``HandReach``
+for learning comparisons at small scale. The env is MyoSuite's, unchanged apart from a Python-bool
 ``info["solved"]``.
 """
 

@@ -63,7 +63,7 @@ class MyoHandTask(NamedTuple):
         name: Task name in the id, ``JoSE-<name>-Muscles-v0`` (the latent id the JoSE wrapper
             registers is meant to be ``JoSE-<name>-v0``).
         entry_point: ``"module:Class"`` of the env.
-        max_episode_steps: Episode length (REFERENCE §3 / paper appendix F-A).
+        max_episode_steps: Episode length (paper appendix F-A).
         kwargs: Constructor kwargs of the id (the class defaults are the paper's settings).
         base_id: The MyoSuite 3.0.0 id the task is built on (``None`` for jose_gym's own).
         latent_kwargs: Default :class:`jose_gym.JoSEActionWrapper` kwargs of the latent id.
