@@ -1,10 +1,12 @@
-"""The paper's baselines on the action side (appendix F-C): SAR and SD-SAR synergies.
+"""The baselines on the action side: SAR and SD-SAR synergies (appendix F-C), a static subspace.
 
 SAR fits ICAPCA synergies (:class:`SARSynergies`) to play-phase muscle activations; SD-SAR
 learns a state-dependent orthonormal decoder (:class:`SDSARSynergies`). Their action wrappers
 (:class:`SARActionWrapper`, :class:`SDSARActionWrapper`) give an env the action
 ``[synergy action, direct muscle action]`` blended 0.66 / 0.34, on which plain SAC trains;
 ``jose train --algo sar|sdsar`` (:mod:`jose_gym.training`) fits them on a play phase and does so.
+:class:`StaticSubspaceActionWrapper` sends a latent through one fixed subspace by the JoSE
+wrapper's own map (the control for "does the manifold's state dependence help?").
 """
 
 from jose_gym.baselines.sar import SYNERGY_WEIGHT, SARSynergies, top_episodes
@@ -15,6 +17,11 @@ from jose_gym.baselines.sdsar import (
     reconstruction_loss,
 )
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
+from jose_gym.baselines.static_subspace import (
+    StaticSubspaceActionWrapper,
+    mean_subspace_basis,
+    pca_basis,
+)
 from jose_gym.baselines.synergy_wrappers import (
     SARActionWrapper,
     SDSARActionWrapper,
@@ -29,9 +36,12 @@ __all__ = [
     "SDSARActionWrapper",
     "SDSARSynergies",
     "StateDependentDecoder",
+    "StaticSubspaceActionWrapper",
     "fit_state_dependent_decoder",
     "load_synergies",
+    "mean_subspace_basis",
     "modified_gram_schmidt",
+    "pca_basis",
     "reconstruction_loss",
     "save_synergies",
     "top_episodes",
