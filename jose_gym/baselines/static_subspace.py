@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from jose_gym.manifold import LatentActionMap
+from jose_gym.manifold.action_map import LatentActionMap, box_action
 
 __all__ = [
     "ORTHONORMAL_TOL",
@@ -280,14 +280,6 @@ class StaticSubspaceActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructor
         return self.action_map.to_inner(self._check(action), self._basis)[0]
 
     def _check(self, action: Any) -> np.ndarray:
-        z = np.asarray(action)
-        if not (np.issubdtype(z.dtype, np.floating) or np.issubdtype(z.dtype, np.integer)):
-            raise TypeError(f"the latent action must be a real array, got dtype {z.dtype}")
-        if z.shape != self.action_space.shape:
-            raise ValueError(
-                f"the latent action must have shape {self.action_space.shape} (the subspace "
-                f"dimension {self.latent_dim}), got {z.shape}"
-            )
-        if not np.isfinite(z).all():
-            raise ValueError(f"the latent action has NaN or inf entries: {z}")
+        layout = f"(the subspace dimension {self.latent_dim})"
+        z = box_action(action, self.action_space.shape, what="the latent action", layout=layout)
         return z.astype(np.float32)

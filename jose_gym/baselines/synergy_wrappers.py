@@ -35,6 +35,7 @@ from gymnasium import spaces
 from jose_gym.atomic import atomic_write
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
+from jose_gym.manifold.action_map import box_action
 from jose_gym.mujoco_access import BodyLayout, LayoutReader
 
 __all__ = ["SARActionWrapper", "SDSARActionWrapper", "load_synergies", "save_synergies"]
@@ -143,17 +144,10 @@ class _SynergyActionWrapper(gym.ActionWrapper):
 
     def _split(self, action: Any) -> tuple[np.ndarray, np.ndarray]:
         """Validate ``(w, a)``, clip it to the action space and split it."""
-        x = np.asarray(action)
-        if not (np.issubdtype(x.dtype, np.floating) or np.issubdtype(x.dtype, np.integer)):
-            raise TypeError(f"the action must be a real array, got dtype {x.dtype}")
-        if x.shape != self.action_space.shape:
-            raise ValueError(
-                f"the action must have shape {self.action_space.shape} ({self.n_synergies} "
-                f"synergy entries, then {self.n_muscles} direct muscle entries), got {x.shape}"
-            )
-        if not np.isfinite(x).all():
-            raise ValueError(f"the action has NaN or inf entries: {x}")
-        x = np.clip(x.astype(np.float64), -1.0, 1.0)
+        layout = (
+            f"({self.n_synergies} synergy entries, then {self.n_muscles} direct muscle entries)"
+        )
+        x = box_action(action, self.action_space.shape, layout=layout)
         return x[: self.n_synergies], x[self.n_synergies :]
 
     def _to_env(self, unit: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ in torch. The precoder itself is the dynamics model's (:meth:`ControlAffineDynam
 :class:`~jose_gym.dynamics.snapshot.PrecoderSnapshot`).
 """
 
-from jose_gym.manifold.action_map import LatentActionMap
+from jose_gym.manifold.action_map import LatentActionMap, box_action
 from jose_gym.manifold.basis import BASES, Basis, apply_basis
 from jose_gym.manifold.config import THOMPSON_MODES, ManifoldConfig, ThompsonMode
 from jose_gym.manifold.guard import (
@@ -43,6 +43,7 @@ __all__ = [
     "PrecoderGuard",
     "ThompsonMode",
     "apply_basis",
+    "box_action",
     "build_dynamics_model",
     "fallback_basis",
     "healthy_precoders",

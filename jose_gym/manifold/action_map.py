@@ -27,7 +27,51 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["LatentActionMap"]
+__all__ = ["LatentActionMap", "box_action"]
+
+
+def box_action(
+    action: object,
+    shape: tuple[int, ...],
+    *,
+    what: str = "the action",
+    layout: str = "",
+    integers: bool = True,
+) -> np.ndarray:
+    """Validate an action for a ``[-1, 1]`` Box; returns it clipped to the box, in float64.
+
+    Entries outside the box are clipped, before any cast (a float64 ``1e300`` is a saturated
+    command, not an infinite one), as Gymnasium's ``ClipAction`` and Stable-Baselines3 treat
+    Box bounds; the JoSE wrappers and the synergy baselines all validate this way.
+
+    Args:
+        action: The action.
+        shape: Its expected shape.
+        what: What the action is, for the messages (e.g. ``"the latent action"``).
+        layout: What its entries are, after the shape in the message (e.g. ``"(the manifold
+            rank 15)"``).
+        integers: Accept integer arrays too (else floats only).
+
+    Raises:
+        TypeError: If it is not a real array.
+        ValueError: On a wrong shape or a NaN/inf entry.
+
+    Example:
+        >>> box_action([2.0, -0.5], (2,)).tolist()
+        [1.0, -0.5]
+    """
+    x = np.asarray(action)
+    kinds = (np.floating, np.integer) if integers else (np.floating,)
+    if not any(np.issubdtype(x.dtype, kind) for kind in kinds):
+        kind = "real" if integers else "float"
+        raise TypeError(f"{what} must be a {kind} array of shape {shape}, got dtype {x.dtype}")
+    if x.shape != shape:
+        raise ValueError(
+            f"{what} must have shape {shape} {layout}, got {x.shape}".replace("  ", " ")
+        )
+    if not np.isfinite(x).all():
+        raise ValueError(f"{what} has NaN or inf entries: {x}")
+    return np.clip(x.astype(np.float64), -1.0, 1.0)
 
 
 class LatentActionMap:

@@ -36,7 +36,7 @@ from jose_gym.dynamics import (
     load_dynamics,
     save_dynamics,
 )
-from jose_gym.manifold.action_map import LatentActionMap
+from jose_gym.manifold.action_map import LatentActionMap, box_action
 from jose_gym.manifold.basis import apply_basis
 from jose_gym.manifold.config import ManifoldConfig
 from jose_gym.manifold.guard import PrecoderGuard
@@ -200,19 +200,9 @@ class LatentManifold:
             TypeError: If they are not a float array.
             ValueError: On a wrong shape or a NaN/inf entry (nothing is sent to the env then).
         """
-        z = np.asarray(latents)
-        if not np.issubdtype(z.dtype, np.floating):
-            raise TypeError(
-                f"the latent action must be a float array of shape {shape}, got dtype {z.dtype}"
-            )
-        if z.shape != shape:
-            raise ValueError(
-                f"the latent action must have shape {shape} (the manifold rank {self.latent_dim}"
-                f"), got {z.shape}"
-            )
-        if not np.isfinite(z).all():
-            raise ValueError(f"the latent action has NaN or inf entries: {z}")
-        return np.clip(z, -1.0, 1.0).astype(np.float32)
+        layout = f"(the manifold rank {self.latent_dim})"
+        z = box_action(latents, shape, what="the latent action", layout=layout, integers=False)
+        return z.astype(np.float32)
 
     def precoders(self, states: np.ndarray, *, sample: bool = True) -> np.ndarray:
         """The latent bases ``(batch, m, k)`` at ``states``: guarded, then in the configured
