@@ -24,7 +24,10 @@ the rows also carry statistics of the unit muscle commands sent (saturation, mea
 effective dimension) and the policy's entropy coefficient and action spread.
 
 Then it aggregates the complete runs: IQM with 95 % stratified-bootstrap confidence intervals
-(rliable's, or the same percentile bootstrap in numpy where rliable's cannot run) and mean ±
+(rliable's, or the same percentile bootstrap in numpy where rliable's cannot run; rliable 1.2.0
+declares ``arch < 8``, and arch 7.x does not import with pandas 3, so install it by hand:
+``pip install rliable==1.2.0 --no-deps && pip install arch==8.0.0 seaborn``, which this script
+adapts to) and mean ±
 s.e.m. of the final fraction solved and return, into ``ROOT/<task>/summary.md``, and learning
 curves (mean ± s.e.m. over seeds) into ``ROOT/<task>/learning_curves.png``.
 
