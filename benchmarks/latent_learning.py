@@ -65,6 +65,7 @@ EXTRA_VARIANTS = ("jose-off", "static-frechet")
 the static variant on the Fréchet mean of the manifold over the play states."""
 EVAL_SEED = 10_000
 SATURATION = 0.95
+LATE = 5
 EVAL_COLUMNS = (
     "timesteps",
     "wall_s",
@@ -682,9 +683,14 @@ def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000
         metric: {v: np.array([c[f"{metric}_mean"][1:].mean() for c in curves[v]]) for v in runs}
         for metric in ("solved", "return")
     }
+    late = {  # the last LATE evaluations: a final score with less single-episode noise
+        metric: {v: np.array([c[f"{metric}_mean"][-LATE:].mean() for c in curves[v]]) for v in runs}
+        for metric in ("solved", "return")
+    }
+    tables = {"final": final, "average": average, "late": late}
     estimates = {}
     backend = ""
-    for name, table in (("final", final), ("average", average)):
+    for name, table in tables.items():
         for metric, scores in table.items():
             estimates[name, metric], backend = interval_estimates(scores, reps, seed=0)
 
@@ -713,7 +719,7 @@ def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000
         for v in runs:
             cells = []
             for metric, digits in (("solved", 3), ("return", 1)):
-                scores = (final if name == "final" else average)[metric][v]
+                scores = tables[name][metric][v]
                 point, low, high = estimates[name, metric][v]
                 cells.append(f"{_fmt(point, digits)} [{_fmt(low, digits)}, {_fmt(high, digits)}]")
                 cells.append(f"{_fmt(scores.mean(), digits)} ± {_fmt(_sem(scores), digits)}")
@@ -722,6 +728,7 @@ def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000
         return [*out, ""]
 
     lines += table("final", "Final evaluation")
+    lines += table("late", f"Average over the last {LATE} evaluations")
     lines += table("average", "Average over the evaluations after step 0 (area under the curve)")
     lines += ["## Per seed (final fraction solved / final return)", ""]
     for v in runs:
