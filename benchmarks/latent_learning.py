@@ -31,11 +31,16 @@ adapts to) and mean ±
 s.e.m. of the final fraction solved and return, into ``ROOT/<task>/summary.md``, and learning
 curves (mean ± s.e.m. over seeds) into ``ROOT/<task>/learning_curves.png``.
 
-Example (the measured matrix; see the summary for the command that made it)::
+The defaults are the measured matrix (``runs/latent_learning/myoHandReachFixed-v0``): SB3 SAC,
+[256, 256], 25k steps, one update every 4 env steps, evaluation every 1000 steps on one
+episode (``myoHandReachFixed-v0`` resets deterministically: ten seeds gave ten identical
+episodes), on the manifold ``jose pretrain`` fitted to 60k pink-noise play of the task::
 
-    nice -n 5 .venv/bin/python benchmarks/latent_learning.py --task HandReach --seeds 0 1 2 3 4
-    .venv/bin/python benchmarks/latent_learning.py --quick        # smoke test, < 2 min
-    .venv/bin/python benchmarks/latent_learning.py --task HandReach --aggregate-only
+    nice -n 5 .venv/bin/python benchmarks/latent_learning.py               # resumes / skips
+    nice -n 5 .venv/bin/python benchmarks/latent_learning.py --variants jose-off static-frechet
+    nice -n 5 .venv/bin/python benchmarks/latent_learning.py --diagnose 20  # no training
+    .venv/bin/python benchmarks/latent_learning.py --aggregate-only
+    .venv/bin/python benchmarks/latent_learning.py --quick                  # smoke test, < 2 min
 """
 
 from __future__ import annotations
@@ -943,14 +948,20 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--task", default="HandReach", help="JoSE task name or a MyoSuite id")
+    p.add_argument("--task", default="myoHandReachFixed-v0", help="JoSE task name or a MyoSuite id")
     p.add_argument(
         "--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS + EXTRA_VARIANTS
     )
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
-    p.add_argument("--steps", type=int, default=20_000, help="env steps per run")
-    p.add_argument("--eval-freq", type=int, default=2_500)
-    p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument("--steps", type=int, default=25_000, help="env steps per run")
+    p.add_argument("--eval-freq", type=int, default=1_000)
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=1,
+        help="deterministic evaluation episodes (1 suffices for a task that resets "
+        "deterministically, such as myoHandReachFixed-v0; use 10 for random targets)",
+    )
     p.add_argument("--algo", choices=("sac", "ppo"), default="sac")
     p.add_argument("--net-arch", default="256,256", help="hidden widths of actor and critic")
     p.add_argument("--lr", type=float, default=3e-4)
