@@ -75,10 +75,9 @@ def make_latent_env(
     accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
     accepted |= set(ManifoldConfig.names())
     wrapper_kwargs = {name: kwargs.pop(name) for name in list(kwargs) if name in accepted}
-    env_parameters = _named_parameters(gym.spec(raw_id))
-    for name in kwargs:
+    for name in kwargs:  # the env's own keywords, or typos of the wrapper's
         close = difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.75)
-        if close and name not in env_parameters:
+        if close and name not in _named_parameters(gym.spec(raw_id)):
             raise unknown_setting_error(name, sorted(accepted), "JoSE manifold setting")
     dynamics = wrapper_kwargs.get("dynamics")
     if (

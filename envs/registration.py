@@ -152,6 +152,8 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
 
 _ALL_TASKS = MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS
 
+_LATENT_ENTRY_POINT = "jose_gym.envs.latent:make_latent_env"
+
 
 def task_names() -> list[str]:
     """Names of every registered task, in registration order.
@@ -217,9 +219,6 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
             internal = ("raw_id", "pretrained_name")
             return raw_id, {k: v for k, v in spec.kwargs.items() if k not in internal}
     return env_id, {}
-
-
-_LATENT_ENTRY_POINT = "jose_gym.envs.latent:make_latent_env"
 
 
 def _register_once(env_id: str, entry_point: str, steps: int, kwargs: dict, wrappers) -> None:

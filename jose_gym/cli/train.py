@@ -204,7 +204,7 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError("give --pretrained or --dynamics PATH, not both")
     if args.dynamics is None:
         return {"pretrained": True}
-    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics), "learn": False}
+    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics)}  # RunSpec freezes it
     if args.no_thompson:
         manifold["thompson"] = "off"
     return manifold

@@ -66,9 +66,8 @@ def box_action(
         kind = "real" if integers else "float"
         raise TypeError(f"{what} must be a {kind} array of shape {shape}, got dtype {x.dtype}")
     if x.shape != shape:
-        raise ValueError(
-            f"{what} must have shape {shape} {layout}, got {x.shape}".replace("  ", " ")
-        )
+        described = f"{shape} {layout}" if layout else f"{shape}"
+        raise ValueError(f"{what} must have shape {described}, got {x.shape}")
     if not np.isfinite(x).all():
         raise ValueError(f"{what} has NaN or inf entries: {x}")
     return np.clip(x.astype(np.float64), -1.0, 1.0)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -106,7 +106,7 @@ class ManifoldConfig:
     gradient_steps: int = 10
     batch_size: int = 256
     lr: float = 1e-3
-    seed: int | None = field(default=None)
+    seed: int | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__

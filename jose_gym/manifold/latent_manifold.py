@@ -38,7 +38,7 @@ from jose_gym.dynamics import (
 )
 from jose_gym.manifold.action_map import LatentActionMap, box_action
 from jose_gym.manifold.basis import apply_basis
-from jose_gym.manifold.config import ManifoldConfig
+from jose_gym.manifold.config import ManifoldConfig, ThompsonMode
 from jose_gym.manifold.guard import PrecoderGuard
 from jose_gym.manifold.online import OnlineDynamics
 from jose_gym.mujoco_access import BodyLayout
@@ -146,7 +146,6 @@ class LatentManifold:
         self.layout = layout
         self.batch = batch
         self.config = config
-        self.thompson = config.thompson
         self.dynamics = build_dynamics_model(dynamics, layout, config)
         self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
         self.online = OnlineDynamics(self.dynamics, config)
@@ -163,6 +162,11 @@ class LatentManifold:
         )
         self._rng = np.random.default_rng(config.seed)
         self._masks: list[np.ndarray | None] | None = None
+
+    @property
+    def thompson(self) -> ThompsonMode:
+        """How the precoder is sampled (the configured ``thompson``)."""
+        return self.config.thompson
 
     def seed(self, seed: int | None) -> None:
         """Reseed the dropout samples and the batch draws."""

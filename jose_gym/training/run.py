@@ -307,7 +307,7 @@ class _Session:
         self, run_dir: Path, spec: RunSpec, agent: BaseAlgorithm, synergies, progress: bool
     ) -> None:
         self.run_dir, self.spec, self.agent = run_dir, spec, agent
-        self.eval_env = _eval_env(spec, synergies)
+        self.eval_env = _vec_env(spec, synergies)  # the same stack, its own episodes
         self.recent: deque[tuple[float, float]] = deque(maxlen=20)
         self.last_eval: EvaluationResult | None = None
         start = agent.num_timesteps
@@ -447,7 +447,7 @@ def start_run(
     try:
         if spec.algo in ("sar", "sdsar"):
             synergies = _fit_synergies(spec, progress)
-        env = _eval_env(spec, synergies)
+        env = _vec_env(spec, synergies)
         kwargs = dict(spec.agent_kwargs)
         if algorithm(spec.algo).off_policy:  # no bigger than the run needs
             size = kwargs.get("buffer_size", algorithm(spec.algo).defaults["buffer_size"])
@@ -475,7 +475,7 @@ def start_run(
     return run_dir
 
 
-def _eval_env(spec: RunSpec, synergies) -> VecNormalize:
+def _vec_env(spec: RunSpec, synergies) -> VecNormalize:
     return make_vec_env(
         spec.task, spec.algo, spec.seed, synergies=synergies, manifold=spec.manifold
     )
@@ -553,6 +553,6 @@ def load_trained(
         agent, _ = _restore(run_dir, spec, synergies, device=device, exact=False)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    eval_env = _eval_env(spec, synergies)
+    eval_env = _vec_env(spec, synergies)
     sync_envs_normalization(agent.get_env(), eval_env)
     return agent, spec, eval_env
