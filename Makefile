@@ -1,6 +1,7 @@
 # Two commands do all set-up on a fresh machine (Python 3.11):
 #   make demo   train JoSEPi on a small muscle body for a few minutes: run directory + learning curves
 #   make test   lint and run the test suite
+#   make docs   the HTML documentation from the docstrings, README and tutorials (docs/_build/html)
 # CI also runs make wheel-check: build the wheel, install it into a fresh venv, check it there.
 PYTHON ?= python3
 VENV ?= .venv
@@ -8,7 +9,7 @@ BIN := $(VENV)/bin
 DEMO_TASK ?= MuscleFinger
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup demo test lint wheel-check lock clean
+.PHONY: setup demo test lint docs wheel-check lock clean
 
 $(VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +20,12 @@ $(VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt
 
 setup: $(VENV)/.installed
 
+# The documentation tools (requirements/docs.txt) go into .venv beside the runtime pins, which
+# constrain them so that none moves.
+$(VENV)/.docs-installed: $(VENV)/.installed requirements/docs.txt requirements/lock.txt
+	$(BIN)/python -m pip install --quiet -r requirements/docs.txt -c requirements/lock.txt
+	touch $@
+
 # Replaces $(DEMO_OUT) each time. The dynamics lr is 1e-3, not the paper's 1e-5, which is meant
 # for millions of updates (this run makes 4000).
 demo: setup
@@ -27,11 +34,16 @@ demo: setup
 	  --dynamics-lr 1e-3 --eval-freq 1000 --eval-episodes 5 --out $(DEMO_OUT)
 
 lint: setup
-	$(BIN)/ruff check jose_gym envs tests benchmarks
-	$(BIN)/ruff format --check jose_gym envs tests benchmarks
+	$(BIN)/ruff check jose_gym envs tests benchmarks docs
+	$(BIN)/ruff format --check jose_gym envs tests benchmarks docs
 
 test: lint
 	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests
+
+# Sphinx with furo and myst-nb (docs/conf.py); every warning fails the build. The notebooks are
+# rendered with their saved outputs, not run (the tests run them). About 15 s on two cores.
+docs: $(VENV)/.docs-installed
+	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
 
 # What `pip install .` ships, outside the editable install the tests use: builds the wheel,
 # installs it into a fresh venv in a temp dir, runs `jose --help`, imports every module and steps
@@ -39,11 +51,13 @@ test: lint
 wheel-check: setup
 	VENV_PYTHON=$(abspath $(BIN)/python) bash .ci/wheel_check.sh
 
-# --all keeps setuptools (pinned: wheel-check builds the wheel with .venv's); pip is left out.
+# --all keeps setuptools (pinned: wheel-check builds the wheel with .venv's); pip is left out, and
+# so are the documentation tools that make docs installs (requirements/docs.txt).
+DOCS_PINS := $(shell sed -n 's/==.*//p' requirements/docs.txt | paste -sd'|' -)
 lock: setup
 	{ echo "# Exact versions the README's make targets install (Python 3.11, CPU). Regenerate with: make lock"; \
 	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -vi '^jose' | grep -v '^pip==' \
-	  | sed 's/+cpu$$//'; } > requirements/lock.txt
+	  | grep -viE '^($(DOCS_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build

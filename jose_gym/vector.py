@@ -90,7 +90,9 @@ class JoSEVectorActionWrapper(VectorWrapper):
     Args:
         env: A vector env (``"next_step"`` autoreset) of raw envs wrapped in
             :class:`PhysicsStateInfo`; see :func:`make_jose_vector_env`.
-        config, dynamics, **settings: As for :class:`jose_gym.JoSEActionWrapper`.
+        config: As for :class:`jose_gym.JoSEActionWrapper`.
+        dynamics: As for :class:`jose_gym.JoSEActionWrapper`.
+        **settings: As for :class:`jose_gym.JoSEActionWrapper`.
     """
 
     def __init__(

@@ -1,7 +1,8 @@
 """The JoSE MyoHand task ids (raw 39-d muscle action) against the paper's settings.
 
-The expected values here are written from REFERENCE §3 and the docstring tables, not read
-from ``jose_gym.envs.registration`` or ``jose_gym.envs.myohand``.
+The expected values here are written from the paper's task settings (appendix F-A: MyoSuite's
+defaults, the Lattice settings for BaodingBalls and DieReorient) and the docstring tables, not
+read from ``jose_gym.envs.registration`` or ``jose_gym.envs.myohand``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from jose_gym.envs.registration import MYOHAND_TASKS, raw_env_id, register_jose_
 ALL_IDS = register_jose_envs()
 RAW_IDS = tuple(raw_env_id(task.name) for task in MYOHAND_TASKS)
 
-# id -> (episode length of REFERENCE §3, observation size of the docstring)
+# id -> (episode length of appendix F-A / MyoSuite's defaults, observation size of the docstring)
 EXPECTED = {
     "JoSE-Baoding-Muscles-v0": (200, 86),
     "JoSE-DieReorient-Muscles-v0": (150, 102),
@@ -99,7 +100,8 @@ LAYOUT = {
     },
 }
 
-# REFERENCE §3 weights.
+# Reward weights: BaodingBalls and DieReorient use the Lattice paper's configuration (the
+# JoSE paper's reference [12], adopted in appendix F-A), the Reorient family MyoSuite's own.
 BAODING_WEIGHTS = {
     "pos_dist_1": 1,
     "pos_dist_2": 1,

@@ -619,6 +619,17 @@ class JoSEPi(SAC):
         pass); SAC's round thus sees the manifold one dynamics step (at lr <= 1e-5) older than
         in a strictly sequential order. With ``overlap_dynamics`` the dynamics backward pass
         and Adam step run in a worker thread during SAC's update.
+
+        ``SAC.train`` has no hook for what differs here (it samples the batch, calls
+        ``actor.action_log_prob(obs)`` without a precoder and steps its optimisers inside one
+        loop), so its body is kept here, in step with the installed Stable-Baselines3
+        (checked against 2.9.2): the TD target discounts by the batch's ``discounts``
+        (n-step replay) when it has them, else by ``gamma``. Three things differ: the
+        dynamics update and the shared manifold samples, optimiser steps skipped when their
+        loss or a gradient is not finite (:meth:`_guarded_step`), and the extra log entries.
+        ``tests/test_josepi_sac_parity.py`` fails when the copy drifts: with a frozen,
+        dropout-free manifold one call of this method must equal ``SAC.train`` on the same
+        agent and batch, and ``SAC.train``'s source must be the one last compared.
         """
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
@@ -634,6 +645,9 @@ class JoSEPi(SAC):
         for gradient_step in range(gradient_steps):
             batch = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             obs, next_obs = batch.observations, batch.next_observations
+            # n-step replay gives gamma ** n per sample (less where the episode ended), as in SAC
+            discounts = getattr(batch, "discounts", None)
+            discounts = self.gamma if discounts is None else discounts
             self._finish_dynamics()  # the previous round's Adam step, before reading the model
             theta, next_theta = self._manifold_samples(batch)
 
@@ -656,7 +670,7 @@ class JoSEPi(SAC):
                 next_q = torch.cat(self.critic_target(next_obs, next_actions), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values
                 next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)
-                target_q = batch.rewards + (1 - batch.dones) * self.gamma * next_q
+                target_q = batch.rewards + (1 - batch.dones) * discounts * next_q
 
             current_q = self.critic(obs, batch.actions)
             critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in current_q)
