@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from jose_gym.atomic import atomic_write
+from jose_gym.finite_difference import next_qvel
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 
 __all__ = ["PlayData", "collect_play_data", "colored_noise"]
@@ -57,7 +58,7 @@ class PlayData:
         dropped: Transitions discarded while collecting because the simulation went unstable.
 
     Example:
-        >>> data = PlayData(np.zeros((10, 3)), np.zeros((10, 2)), np.zeros((10, 1)))
+        >>> data = PlayData(np.arange(30.0).reshape(10, 3), np.zeros((10, 2)), np.zeros((10, 1)))
         >>> train, held_out = data.split(0.2, seed=0)
         >>> len(train), len(held_out)
         (8, 2)
@@ -91,7 +92,11 @@ class PlayData:
         return PlayData(self.states[index], self.actions[index], self.targets[index], self.dropped)
 
     def split(self, fraction: float, seed: int = 0) -> tuple[PlayData, PlayData]:
-        """Split at random into a training part and a held-out part.
+        """Split at random into a training part and a held-out part, by visited state.
+
+        Consecutive rows with the same state (the branches of one state, see
+        :func:`collect_play_data`) go to the same part, so a held-out state is unseen in
+        training; without branches every row is its own state.
 
         Args:
             fraction: Share of the transitions to hold out, in (0, 1).
@@ -99,7 +104,8 @@ class PlayData:
 
         Returns:
             ``(train, held_out)``: disjoint, together all transitions; held-out has
-            ``round(fraction * N)`` rows. Both keep this data's ``dropped`` count.
+            ``round(fraction * N)`` rows, or the fewest whole states that reach it. Both keep
+            this data's ``dropped`` count.
 
         Raises:
             ValueError: If ``fraction`` would leave either part empty.
@@ -110,8 +116,18 @@ class PlayData:
                 f"split: fraction {fraction} of {len(self)} transitions leaves a part empty; "
                 "pick a fraction in (0, 1) with at least one transition on each side."
             )
-        order = np.random.default_rng(seed).permutation(len(self))
-        return self._rows(np.sort(order[n_held:])), self._rows(np.sort(order[:n_held]))
+        new_state = np.r_[True, (self.states[1:] != self.states[:-1]).any(axis=1)]
+        group = np.cumsum(new_state) - 1
+        order = np.random.default_rng(seed).permutation(int(group[-1]) + 1)
+        rows_so_far = np.cumsum(np.bincount(group)[order])
+        held_groups = order[: int(np.searchsorted(rows_so_far, n_held)) + 1]
+        if held_groups.size > group[-1]:
+            raise ValueError(
+                f"split: every state of these {len(self)} transitions would be held out; "
+                "use a smaller fraction or more play."
+            )
+        held = np.isin(group, held_groups)
+        return self._rows(np.flatnonzero(~held)), self._rows(np.flatnonzero(held))
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the data to a ``.npz`` file atomically (temporary file, then rename).
@@ -200,6 +216,13 @@ class _CommandSource:
     def restart(self) -> None:
         self.sequence, self.position = None, 0
 
+    def like_one_step(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``[n, dim]`` independent commands distributed like one step of :meth:`next`."""
+        if self.noise == "uniform":
+            return rng.uniform(self.low, self.high, size=(n, self.low.size))
+        unit = np.clip(PINK_STD * rng.standard_normal((n, self.low.size)), -1.0, 1.0)
+        return self.center + self.half * unit
+
     def next(self) -> np.ndarray:
         if self.noise == "uniform":
             return self.rng.uniform(self.low, self.high)
@@ -222,6 +245,7 @@ def collect_play_data(
     layout: BodyLayout | None = None,
     noise: Literal["pink", "uniform"] = "pink",
     seed: int = 0,
+    branches: int = 1,
     progress: bool = False,
 ) -> PlayData:
     """Drive the body with random commands and record ``n_steps`` transitions.
@@ -242,6 +266,7 @@ def collect_play_data(
         layout: Actuators and DoFs to use; default ``BodyLayout.from_env(env)`` (muscles).
         noise: ``"pink"`` or ``"uniform"``.
         seed: Seeds the env's first reset and the command noise.
+        branches: Transitions recorded per visited state (>= 1); ``n_steps`` counts them all.
         progress: Show a tqdm progress bar.
 
     Returns:
@@ -263,6 +288,8 @@ def collect_play_data(
         raise ValueError(f"n_steps must be a positive int, got {n_steps!r}.")
     if noise not in ("pink", "uniform"):
         raise ValueError(f'noise must be "pink" or "uniform", got {noise!r}.')
+    if isinstance(branches, bool) or not isinstance(branches, int | np.integer) or branches < 1:
+        raise ValueError(f"branches must be a positive int (1: no branching), got {branches!r}.")
     layout = BodyLayout.from_env(env) if layout is None else layout
     space = env.action_space
     low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
@@ -284,6 +311,7 @@ def collect_play_data(
     horizon = max(2, int(getattr(spec, "max_episode_steps", None) or DEFAULT_HORIZON))
     rng = np.random.default_rng(seed)
     commands = _CommandSource(noise, low[actuators], high[actuators], horizon, rng)
+    branch_rng = np.random.default_rng([seed, 1])
     action = ((low + high) / 2.0).astype(space.dtype)
     centre = (low[actuators] + high[actuators]) / 2.0
     half = (high[actuators] - low[actuators]) / 2.0
@@ -304,6 +332,11 @@ def collect_play_data(
         row = 0
         while row < n_steps:
             command = commands.next()
+            if branches > 1:
+                branch_commands = commands.like_one_step(branches - 1, branch_rng)
+                branch_actions = np.repeat(action[None], branches - 1, axis=0)
+                branch_actions[:, actuators] = branch_commands
+                branch_targets = next_qvel(env, branch_actions)[:, dofs]
             action[actuators] = command
             unstable_before = _instability_count(data)
             _, _, terminated, truncated, _ = env.step(action.copy())
@@ -324,6 +357,16 @@ def collect_play_data(
             targets[row] = data.qvel[dofs]
             row += 1
             bar.update(1)
+            if branches > 1:
+                finite = np.isfinite(branch_targets).all(axis=1)
+                dropped += int((~finite).sum())
+                keep = min(int(finite.sum()), n_steps - row)
+                rows = slice(row, row + keep)
+                states[rows] = state
+                actions[rows] = ((branch_commands[finite] - centre) / half)[:keep]
+                targets[rows] = branch_targets[finite][:keep]
+                row += keep
+                bar.update(keep)
             if dropped:
                 bar.set_postfix(dropped=dropped, refresh=False)
             if terminated or truncated:

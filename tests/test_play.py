@@ -155,6 +155,37 @@ def test_unstable_transitions_are_dropped(how):
     np.testing.assert_array_equal(play.targets, np.float32(qvel[kept]))
 
 
+def test_branches_keep_the_trajectory_and_simulate_each_branch_from_its_state(pen_env):
+    echo = Echo(pen_env)
+    plain = collect_play_data(pen_env, 12, seed=4)
+    branched = collect_play_data(echo, 12 * 3 - 1, seed=4, branches=3)  # the last state cut
+    assert len(branched) == 35 and branched.dropped == 0
+    # the trajectory rows are the plain play's rows: branching does not move the env
+    for name in ("states", "actions", "targets"):
+        np.testing.assert_array_equal(getattr(branched, name)[::3], getattr(plain, name))
+    states = branched.states[:33].reshape(11, 3, 97)  # rows of one state share it
+    np.testing.assert_array_equal(states, np.repeat(states[:, :1], 3, axis=1))
+    # each branch row is what env.step would give from that state: replay the trajectory
+    # on a fresh env and step the branch command instead of the trajectory's own
+    replay = gym.make(PEN_TASK)
+    dofs = list(BodyLayout.from_env(replay).dof_ids)
+    for step in (0, 5, 10):
+        for branch in (1, 2):
+            replay.reset(seed=4)
+            for action in echo.actions[:step]:
+                replay.step(action)
+            replay.step(branched.actions[3 * step + branch])
+            np.testing.assert_allclose(
+                branched.targets[3 * step + branch],
+                find_mujoco(replay)[1].qvel[dofs],
+                rtol=1e-5,
+                atol=1e-5,
+            )
+    # branch commands are fresh draws, not the trajectory's command again
+    assert not np.allclose(branched.actions[1::3], branched.actions[::3][:12])
+    assert branched.actions[1::3].std() == pytest.approx(PINK_STD, rel=0.25)
+
+
 def test_collection_gives_up_when_always_unstable():
     with pytest.raises(ValueError, match="unstable"):
         collect_play_data(Unstable(XmlEnv(), steps=range(1, 1000)), 10)
@@ -168,6 +199,8 @@ def test_collect_rejects_bad_arguments(pen_layout):
         collect_play_data(env, 5, noise="brown")
     with pytest.raises(ValueError, match="does not fit"):
         collect_play_data(env, 5, layout=pen_layout)
+    with pytest.raises(ValueError, match="branches"):
+        collect_play_data(env, 5, branches=0)
 
 
 # ---------------------------------------------------------------------------- noise
@@ -219,6 +252,24 @@ def test_split_sizes_disjoint_and_aligned():
     for fraction in (0.0, 1.0, 0.001):
         with pytest.raises(ValueError, match="fraction"):
             data.split(fraction)
+
+
+def test_split_keeps_the_branches_of_a_state_together():
+    base = _numbered(40)  # 40 states, 4 rows (branches) each
+    data = PlayData(
+        np.repeat(base.states, 4, axis=0),
+        np.arange(160, dtype=np.float32)[:, None],
+        np.zeros((160, 1)),
+    )
+    train, held_out = data.split(0.1, seed=3)
+    assert (len(train), len(held_out)) == (144, 16)  # 4 whole states held out
+    assert not set(train.states[:, 0]) & set(held_out.states[:, 0])
+    assert sorted(np.concatenate([train.actions, held_out.actions])[:, 0]) == list(range(160))
+    # a fraction between whole states rounds up to the next state
+    assert len(data.split(0.07, seed=3)[1]) == 12
+    single = PlayData(np.zeros((6, 2)), np.zeros((6, 1)), np.zeros((6, 1)))  # one state
+    with pytest.raises(ValueError, match="every state"):
+        single.split(0.5)
 
 
 def test_save_load_roundtrip(tmp_path):
