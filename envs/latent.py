@@ -41,6 +41,11 @@ def make_latent_env(
 
     Raises:
         ValueError: If ``pretrained=True`` but no manifold ships for the task.
+        DynamicsCheckpointError: If the ``dynamics`` checkpoint is unreadable, damaged or
+            made for another body: its metadata names a task outside
+            :func:`~jose_gym.envs.registration.same_body_ids` of ``raw_id`` (to transfer a
+            model on purpose, wrap the raw env yourself: ``JoSEActionWrapper(env,
+            dynamics=PATH)`` checks only the sizes), or its sizes differ.
         TypeError: If a keyword is neither the wrapper's nor a named parameter of the raw env
             but is close to a wrapper setting (a typo that the raw env, MyoSuite's in
             particular, would swallow); the message names the setting. Also if ``dynamics``
@@ -90,9 +95,20 @@ def make_latent_env(
             "checkpoint path here: save the model with jose_gym.dynamics.save_dynamics and "
             "pass the path, or wrap the raw env yourself: JoSEActionWrapper(env, dynamics=model)"
         )
+    if dynamics is not None and not pretrained:
+        _check_checkpoint_task(dynamics, raw_id)
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
     return JoSEActionWrapper(env, **wrapper_kwargs)
+
+
+def _check_checkpoint_task(dynamics: Any, raw_id: str) -> None:
+    """Refuse a checkpoint whose metadata names a task of another body (before the env is
+    built); the wrapper then loads it and checks its sizes."""
+    from jose_gym.dynamics import load_dynamics
+    from jose_gym.envs.registration import same_body_ids
+
+    load_dynamics(dynamics, task=same_body_ids(raw_id))
 
 
 def _named_parameters(spec: EnvSpec) -> set[str]:

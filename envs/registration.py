@@ -42,6 +42,7 @@ __all__ = [
     "raw_env_id",
     "register_jose_envs",
     "resolve_task",
+    "same_body_ids",
     "split_latent_id",
     "task_names",
 ]
@@ -219,6 +220,47 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
             internal = ("raw_id", "pretrained_name")
             return raw_id, {k: v for k, v in spec.kwargs.items() if k not in internal}
     return env_id, {}
+
+
+def same_body_ids(env_id: str) -> tuple[str, ...]:
+    """The ids a dynamics checkpoint for ``env_id``'s body may have been made on.
+
+    A checkpoint's metadata records the ``task`` it was trained on (``jose pretrain`` writes
+    the id it was given, resolved to a raw id when it was a JoSE name or latent id); it fits
+    ``env_id`` when that task is ``env_id``'s own (its raw id, latent id or the MyoSuite id it
+    is built on) or one of the tasks that share its shipped checkpoint, one body and state
+    layout (the Reorient family). For :func:`jose_gym.dynamics.load_dynamics`'s ``task``.
+
+    Args:
+        env_id: A JoSE task's raw or latent id, or the MyoSuite id a JoSE task is built on;
+            any other id gives just itself.
+
+    Returns:
+        The ids, ``env_id``'s raw id first.
+
+    Example:
+        >>> same_body_ids("JoSE-PenTwirl-v0")
+        ('JoSE-PenTwirl-Muscles-v0', 'JoSE-PenTwirl-v0', 'myoHandPenTwirlRandom-v0')
+        >>> "JoSE-Reorient100-Muscles-v0" in same_body_ids("JoSE-ReorientID-Muscles-v0")
+        True
+    """
+    raw, _ = split_latent_id(env_id)
+    own = next(
+        (task for task in _ALL_TASKS if raw in (f"JoSE-{task.name}-Muscles-v0", task.base_id)),
+        None,
+    )
+    if own is None:
+        return tuple(dict.fromkeys((raw, env_id)))
+    family = [own] + [
+        task
+        for task in _ALL_TASKS
+        if task is not own and own.pretrained is not None and task.pretrained == own.pretrained
+    ]
+    ids = [raw]
+    for task in family:
+        ids += [raw_env_id(task.name), latent_env_id(task.name)]
+        ids += [task.base_id] if task.base_id else []
+    return tuple(dict.fromkeys(ids))
 
 
 def _register_once(env_id: str, entry_point: str, steps: int, kwargs: dict, wrappers) -> None:

@@ -74,6 +74,7 @@ _INTEGER_COLUMNS = frozenset({"timesteps", "episodes", "length"})
 _REQUIRED_KEYS = ("task", "algo", "seed", "total_timesteps")
 _METRICS = ("solved", "return")
 _MAX_LISTED = 12
+_CHECKPOINT_FOLDERS = ("checkpoint", "checkpoint.old")  # jose_gym.training.checkpoint's
 
 
 class RunDirectoryError(ValueError):
@@ -200,8 +201,9 @@ def load_run(path: str | os.PathLike[str]) -> RunRecord:
 
     Raises:
         RunDirectoryError: The directory is missing or has no ``run.json`` (the message lists
-            the run directories next to it), ``run.json`` lacks a key or is not JSON, or a CSV
-            misses a column or holds a non-numeric value (the message names file and column).
+            the run directories next to it), ``run.json`` lacks a key, is not JSON or names
+            another run id than the run's checkpoint, or a CSV misses a column or holds a
+            non-numeric value (the message names file and column).
     """
     path = Path(path)
     meta_path = path / "run.json"
@@ -218,6 +220,7 @@ def load_run(path: str | os.PathLike[str]) -> RunRecord:
         )
         raise RunDirectoryError(f"{path} is not a run directory: it has no run.json{hint}")
     meta = _read_meta(meta_path)
+    _check_run_id(path, meta, meta_path)
     label = meta.get("label")
     if label is not None and not isinstance(label, str):
         raise RunDirectoryError(f"{meta_path}: 'label' must be a string, got {label!r}")
@@ -531,6 +534,28 @@ def _read_meta(meta_path: Path) -> dict[str, Any]:
     return meta
 
 
+def _check_run_id(path: Path, meta: Mapping[str, Any], meta_path: Path) -> None:
+    """Refuse a ``run.json`` whose run id differs from the one its checkpoint's manifest
+    records (``jose train`` writes both): a run file replaced by another run's."""
+    run_id = meta.get("run_id")
+    if not isinstance(run_id, str):
+        return  # written by hand or by an older jose_gym
+    for folder in _CHECKPOINT_FOLDERS:
+        manifest = path / folder / "manifest.json"
+        if not manifest.is_file():
+            continue
+        try:
+            recorded = json.loads(manifest.read_text()).get("run_id")
+        except (ValueError, OSError, AttributeError):
+            return  # a damaged manifest: the checkpoint readers name it
+        if isinstance(recorded, str) and recorded != run_id:
+            raise RunDirectoryError(
+                f"{meta_path} belongs to run {run_id}, but {manifest} to run {recorded}: "
+                "run.json was replaced by another run's; put back this run's own run.json"
+            )
+        return
+
+
 def _typed(meta: Mapping[str, Any], key: str, kind: type, meta_path: Path):
     value = meta[key]
     if not isinstance(value, kind) or isinstance(value, bool):
@@ -544,8 +569,11 @@ def _read_csv(path: Path, columns: Sequence[str]) -> list[np.ndarray]:
     A last line without its newline that does not parse is taken as still being written and
     is skipped, so a live run can be read.
     """
-    text = path.read_text() if path.is_file() else ""
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        text = path.read_text() if path.is_file() else ""
+        rows = list(csv.reader(io.StringIO(text)))
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise RunDirectoryError(f"{path} is not a readable CSV file: {error}") from None
     rows = [row for row in rows if any(cell.strip() for cell in row)]
     if not rows:
         return [np.zeros(0, np.int64 if c in _INTEGER_COLUMNS else np.float64) for c in columns]

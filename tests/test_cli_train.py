@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 
 import pytest
+import torch
 
 from jose_gym.cli import main
+from jose_gym.dynamics import ControlAffineDynamics, save_dynamics
 from jose_gym.play import PlayData
 from jose_gym.training import run as run_module
+from jose_gym.training.factory import resolve_task
 
 TRAIN = [
     "train",
@@ -39,6 +43,8 @@ TRAIN = [
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
+resolve_task("MuscleFinger")  # imports MyoSuite, Gymnasium-Robotics: their notices on stderr now
+
 
 def run_cli(*argv: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
@@ -48,9 +54,10 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
 
 
 def test_train_eval_plot_and_an_interrupted_run_resumed(tmp_path, monkeypatch):
-    code, out, _ = run_cli(*TRAIN, "--out", str(tmp_path / "runs" / "a"))
+    code, out, err = run_cli(*TRAIN, "--out", str(tmp_path / "runs" / "a"))
     assert code == 0, out
     assert "final evaluation at 300 steps: fraction solved" in out
+    assert "WARNING" not in err  # a healthy manifold: no fallback warning
 
     original = run_module._Session.on_rollout_end
 
@@ -68,6 +75,10 @@ def test_train_eval_plot_and_an_interrupted_run_resumed(tmp_path, monkeypatch):
     a, b = tmp_path / "runs" / "a", tmp_path / "runs" / "b"
     assert (a / "evaluations.csv").read_text() == (b / "evaluations.csv").read_text()
     assert (a / "episodes.csv").read_text() == (b / "episodes.csv").read_text()
+    for name in ("evaluations.csv", "episodes.csv"):  # byte for byte: one line end, \n
+        assert (a / name).read_bytes() == (b / name).read_bytes() and b"\r" not in (
+            b / name
+        ).read_bytes()
 
     code, out, _ = run_cli("eval", str(a), "--episodes", "3")
     assert code == 0 and "after 300 steps: fraction solved" in out and "over 3 episodes" in out
@@ -121,3 +132,93 @@ def test_decoupled_workflow_play_pretrain_train_frozen(tmp_path):
 
     agent = JoSEPi.load(tmp_path / "run" / "checkpoint" / "agent.zip")
     assert agent.dynamics_updates == 0 and agent.latent_dim == 3
+
+
+SAC = [
+    "train", "MuscleFinger", "--algo", "sac", "--steps", "200", "--learning-starts", "100",
+    "--batch-size", "32", "--hidden", "32", "--eval-freq", "0", "--eval-episodes", "1",
+    "--no-progress",
+]  # fmt: skip
+
+
+def finger_checkpoint(path, *, value=None, zero_head=False, task=None):
+    """A MuscleFinger-sized dynamics checkpoint (JoSEPi's 13 state entries, 3 DoFs, 7
+    muscles), optionally with a weight set to ``value`` (written without save_dynamics'
+    checks, as a diverged older run would have) or a zero input-matrix head."""
+    torch.manual_seed(0)
+    model = ControlAffineDynamics(13, 3, 7, rank=3, hidden_sizes=(32,), dropout=(0.5,))
+    if zero_head:  # finite, but every precoder collapses: the guard's fallback basis acts
+        with torch.no_grad():
+            model.head.weight.zero_()
+            model.head.bias.zero_()
+    save_dynamics(model, path, metadata={} if task is None else {"task": task})
+    if value is not None:
+        payload = torch.load(path, weights_only=True)
+        payload["state_dict"]["head.weight"][0, 0] = value
+        del payload["checksum"]
+        torch.save(payload, path)
+    return str(path)
+
+
+@pytest.mark.parametrize("value", [float("nan"), 1e20])
+@pytest.mark.parametrize("algo", ["josepi", "latent sac"])
+def test_a_non_finite_dynamics_checkpoint_stops_jose_train_before_it_runs(tmp_path, algo, value):
+    bad = finger_checkpoint(tmp_path / "bad.pt", value=value)
+    task, algo = ("JoSE-MuscleFinger-v0", "sac") if algo == "latent sac" else ("MuscleFinger", algo)
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        "train", task, "--algo", algo, "--dynamics", bad, "--out", str(out), "--no-progress"
+    )
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert "bad.pt holds unusable weights: head.weight" in err and not out.exists()
+
+
+def test_a_dynamics_checkpoint_of_another_task_is_refused(tmp_path):
+    pen = finger_checkpoint(tmp_path / "pen.pt", task="JoSE-PenTwirl-Muscles-v0")
+    code, _, err = run_cli(*TRAIN, "--dynamics", pen, "--out", str(tmp_path / "run"))
+    assert code == 2 and "pen.pt was trained on task 'JoSE-PenTwirl-Muscles-v0'" in err
+    assert "not on 'JoSE-MuscleFinger-Muscles-v0'" in err
+
+
+def test_a_run_mostly_on_the_fallback_basis_ends_with_a_loud_warning(tmp_path):
+    """A finite but collapsed manifold loads (nothing is wrong with the file), trains to the
+    end and exits 0 as before, but no longer silently: 100 of 100 policy steps fell back."""
+    zero = finger_checkpoint(tmp_path / "zero.pt", zero_head=True)
+    code, out, err = run_cli(
+        *TRAIN[:-1], "--dynamics", zero, "--freeze-dynamics", "--steps", "200",
+        "--out", str(tmp_path / "run"), "--no-progress",
+    )  # fmt: skip
+    assert code == 0, out
+    assert "WARNING: JoSEPi acted on its fixed random fallback basis" in err
+    assert "in 100 of its 100 policy steps (100%)" in err
+    assert run_module.fallback_warning(tmp_path / "run") is not None
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    command = [*SAC, "--checkpoint-freq", "1000", "--out", str(out)]
+    original = run_module._Session.on_rollout_end
+
+    def interrupt(self, timesteps):
+        original(self, timesteps)
+        if timesteps == 150:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(run_module._Session, "on_rollout_end", interrupt)
+    code, _, err = run_cli(*command)
+    assert code == 130 and "before the first checkpoint: there is nothing to resume" in err
+    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    first = json.loads((out / "run.json").read_text())["run_id"]
+
+    code, _, err = run_cli("train", "--resume", "--out", str(out))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "stopped before its first checkpoint" in err
+    assert f"Start it again with the same command, which replaces it: jose {command[0]}" in err
+
+    code, printed, _ = run_cli(*command)
+    assert code == 0 and "stopped before its first checkpoint: replacing it" in printed
+    assert json.loads((out / "run.json").read_text())["run_id"] != first
+    steps = [int(line.split(",")[0]) for line in (out / "episodes.csv").read_text().split()[1:]]
+    assert steps == [100, 200]  # the new run's episodes only, once each
+    code, _, err = run_cli(*command)  # now it holds a checkpoint: never replaced
+    assert code == 2 and "already holds a run; continue it with --resume" in err

@@ -2,20 +2,29 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
 
+import gymnasium as gym
 import pytest
 import torch
 
+import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.dynamics import (
     FORMAT_TAG,
     FORMAT_VERSION,
+    MAX_ABS_STATISTIC,
+    MAX_ABS_WEIGHT,
     ControlAffineDynamics,
     DynamicsCheckpointError,
     DynamicsTrainer,
     load_dynamics,
+    payload_checksum,
     save_dynamics,
 )
+from jose_gym.envs.registration import same_body_ids
+from jose_gym.pretrained import available, pretrained_path
 
 S, N, M = 4, 3, 6
 
@@ -160,3 +169,143 @@ def test_bad_metadata_is_refused_before_writing(tmp_path, trained):
     with pytest.raises(TypeError, match=r"metadata\['x'\] holds a object"):
         save_dynamics(trained, tmp_path / "dyn.pt", metadata={"x": object()})
     assert not list(tmp_path.iterdir())
+
+
+# ----------------------------------------------------------------- integrity (issue 12)
+
+
+def _resave(path, payload) -> None:
+    """Write ``payload`` as it is, like an older jose_gym or an edited file would."""
+    torch.save(payload, path)
+
+
+def test_a_checksum_is_recorded_and_a_flipped_byte_is_refused(tmp_path, trained):
+    path = save_dynamics(trained, tmp_path / "dyn.pt")
+    payload = torch.load(path, weights_only=True)
+    assert len(payload["checksum"]["sha256"]) == 64
+    weights = trained.head.weight.detach().numpy().tobytes()
+    data = bytearray(path.read_bytes())
+    where = data.find(weights)
+    assert where > 0  # the raw float32 bytes of head.weight, stored uncompressed
+    data[where + 5] ^= 0x01  # one bit of one weight: torch.load reads it without a word
+    path.write_bytes(bytes(data))
+    with pytest.raises(DynamicsCheckpointError, match=r"dyn\.pt is damaged: the SHA-256"):
+        load_dynamics(path)
+
+
+def test_an_edited_payload_with_a_stale_checksum_is_refused(tmp_path, trained):
+    path = save_dynamics(trained, tmp_path / "dyn.pt", metadata={"task": "X-v0"})
+    payload = torch.load(path, weights_only=True)
+    payload["metadata"]["task"] = "Y-v0"
+    _resave(path, payload)
+    with pytest.raises(DynamicsCheckpointError, match="is damaged"):
+        load_dynamics(path)
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [(float("nan"), "non-finite"), (float("inf"), "non-finite"), (1e20, "beyond the bound")],
+)
+@pytest.mark.parametrize("checksum", ["none", "valid"])
+def test_non_finite_or_absurd_weights_are_refused(tmp_path, trained, value, message, checksum):
+    """With no checksum (an older file) and with a matching one (a model that diverged)."""
+    path = save_dynamics(trained, tmp_path / "bad.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["state_dict"]["linears.0.weight"][0, 0] = value
+    del payload["checksum"]
+    if checksum == "valid":
+        keys = ("config", "dtype", "metadata", "state_dict")
+        payload["checksum"] = {"sha256": payload_checksum(*(payload[k] for k in keys))}
+    _resave(path, payload)
+    with pytest.raises(DynamicsCheckpointError, match=rf"bad\.pt.*linears\.0\.weight.*{message}"):
+        load_dynamics(path)
+
+
+def test_a_diverged_model_is_not_saved(tmp_path, trained):
+    with torch.no_grad():
+        trained.head.bias[0] = float("nan")
+    with pytest.raises(DynamicsCheckpointError, match=r"refusing to save.*head\.bias.*non-finite"):
+        save_dynamics(trained, tmp_path / "nan.pt")
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_bounds_leave_long_runs_and_large_states_alone(tmp_path, trained):
+    trained.normalizer.count.fill_(5e7)  # fifty million transitions: beyond the weight bound
+    trained.normalizer.var.fill_(1e9)
+    with torch.no_grad():
+        trained.head.weight[0, 0] = MAX_ABS_WEIGHT  # at the bound, not past it
+    loaded = load_dynamics(save_dynamics(trained, tmp_path / "long.pt"))
+    assert loaded.normalizer.count.item() == 5e7
+    assert MAX_ABS_STATISTIC > 1e9 and MAX_ABS_WEIGHT == 1e6
+
+
+def test_a_checkpoint_without_a_checksum_still_loads(tmp_path, trained):
+    path = save_dynamics(trained, tmp_path / "old.pt")
+    payload = torch.load(path, weights_only=True)
+    del payload["checksum"]
+    _resave(path, payload)
+    assert load_dynamics(path).config == trained.config
+
+
+@pytest.mark.parametrize("name", available())
+def test_the_shipped_checkpoints_load_unchanged(name):
+    path = pretrained_path(name)
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    model = load_dynamics(path, task=same_body_ids(model_task(path)))
+    assert model.rank == 15 and hashlib.sha256(path.read_bytes()).hexdigest() == before
+
+
+def model_task(path) -> str:
+    return torch.load(path, weights_only=True)["metadata"]["task"]
+
+
+def test_weights_that_do_not_fit_their_config_name_the_file_and_the_shapes(tmp_path, trained):
+    path = save_dynamics(trained, tmp_path / "dyn.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["state_dict"]["head.weight"] = torch.zeros(3, 8)
+    del payload["checksum"]
+    _resave(path, payload)
+    expected = tuple(trained.head.weight.shape)
+    with pytest.raises(
+        DynamicsCheckpointError,
+        match=rf"dyn\.pt holds weights that do not fit its own config \(state_dim=4, "
+        rf"target_dim=3, action_dim=6.*head\.weight: expected shape {re.escape(str(expected))}, "
+        r"found \(3, 8\)",
+    ):
+        load_dynamics(path)
+
+
+def test_a_checkpoint_of_another_task_is_refused_when_the_task_is_known(tmp_path, trained):
+    path = save_dynamics(
+        trained, tmp_path / "pen.pt", metadata={"task": "JoSE-PenTwirl-Muscles-v0"}
+    )
+    with pytest.raises(
+        DynamicsCheckpointError,
+        match=r"pen\.pt was trained on task 'JoSE-PenTwirl-Muscles-v0' .*not on "
+        r"'JoSE-KeyTurn-Muscles-v0'.*jose pretrain JoSE-KeyTurn-Muscles-v0",
+    ):
+        load_dynamics(path, task="JoSE-KeyTurn-Muscles-v0")
+    assert load_dynamics(path, task=same_body_ids("JoSE-PenTwirl-v0")).rank == 2
+    assert load_dynamics(path).rank == 2  # no task given: a transfer on purpose
+    untagged = save_dynamics(trained, tmp_path / "untagged.pt")  # e.g. a wrapper's save
+    assert load_dynamics(untagged, task="JoSE-KeyTurn-Muscles-v0").rank == 2
+
+
+def test_the_reorient_family_shares_one_body_and_checkpoint():
+    ids = same_body_ids("JoSE-Reorient8-v0")
+    assert ids[0] == "JoSE-Reorient8-Muscles-v0" and "JoSE-Reorient100-Muscles-v0" in ids
+    assert "JoSE-PenTwirl-Muscles-v0" not in ids
+    assert same_body_ids("myoHandPenTwirlRandom-v0")[1] == "JoSE-PenTwirl-Muscles-v0"
+
+
+def test_a_latent_env_refuses_a_checkpoint_of_another_task(tmp_path):
+    finger = ControlAffineDynamics(13, 3, 7, rank=3, hidden_sizes=(16,), dropout=(0.1,))
+    other = save_dynamics(finger, tmp_path / "o.pt", metadata={"task": "JoSE-KeyTurn-Muscles-v0"})
+    with pytest.raises(DynamicsCheckpointError, match=r"o\.pt was trained on task 'JoSE-KeyTurn"):
+        gym.make("JoSE-MuscleFinger-v0", dynamics=str(other), learn=False)
+    own = save_dynamics(
+        finger, tmp_path / "f.pt", metadata={"task": "JoSE-MuscleFinger-Muscles-v0"}
+    )
+    env = gym.make("JoSE-MuscleFinger-v0", dynamics=str(own), learn=False)
+    assert env.action_space.shape == (3,)
+    env.close()

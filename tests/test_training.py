@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -138,6 +139,7 @@ def test_a_resumed_run_matches_the_uninterrupted_one(tmp_path, monkeypatch, algo
 
     for name in ("episodes.csv", "evaluations.csv"):
         assert (uninterrupted / name).read_text() == (resumed / name).read_text(), name
+        assert (uninterrupted / name).read_bytes() == (resumed / name).read_bytes(), name
     cls = JoSEPi if algo == "josepi" else SAC
     a = cls.load(uninterrupted / "checkpoint" / "agent.zip").policy.state_dict()
     b = cls.load(resumed / "checkpoint" / "agent.zip").policy.state_dict()
@@ -202,3 +204,119 @@ def test_a_non_finite_step_ends_the_episode_and_is_counted():
     obs, reward, terminated, _, info = env.step(env.action_space.sample())
     assert terminated and reward == 0.0 and np.isfinite(obs).all() and info["unstable"]
     assert info["episode"]["unstable"] == 1 and env.env.unstable_steps == 1
+
+
+# ------------------------------------------------------------- issue 12: run directories
+
+
+class Crash(Exception):
+    pass
+
+
+def test_a_run_killed_before_its_first_checkpoint_is_started_again(tmp_path, monkeypatch):
+    original = run_module._Session.on_rollout_end
+
+    def crash_early(self, timesteps):
+        original(self, timesteps)
+        if timesteps == 120:
+            raise Crash
+
+    spec = tiny_spec("sac", total_timesteps=200, checkpoint_freq=1000)
+    monkeypatch.setattr(run_module._Session, "on_rollout_end", crash_early)
+    with pytest.raises(Crash):
+        start_run(tmp_path / "run", spec, progress=False)
+    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    assert run_module.stopped_before_checkpoint(tmp_path / "run")
+    with pytest.raises(RunError, match=r"stopped before its first checkpoint.*Start it again"):
+        resume_run(tmp_path / "run", progress=False)
+    (tmp_path / "run" / "notes.txt").write_text("mine")
+    with pytest.raises(RunError, match=r"and other files \(notes\.txt\).*would replace"):
+        start_run(tmp_path / "run", spec, progress=False)
+    (tmp_path / "run" / "notes.txt").unlink()
+    run_dir = start_run(tmp_path / "run", spec, progress=False)
+    with open(run_dir / "episodes.csv") as file:
+        assert [int(row["timesteps"]) for row in csv.DictReader(file)] == [100, 200]
+    assert not run_module.stopped_before_checkpoint(run_dir)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished tiny SAC run with two checkpoints (copy it before changing it)."""
+    spec = tiny_spec("sac", total_timesteps=200, checkpoint_freq=100, eval_freq=0)
+    return start_run(tmp_path_factory.mktemp("done") / "run", spec, progress=False)
+
+
+def test_stale_staging_folders_go_on_resume_and_on_the_next_save(tmp_path, finished_run):
+    run_dir = shutil.copytree(finished_run, tmp_path / "run")
+    for name in (".checkpoint-killed.tmp", ".checkpoint-other.tmp"):  # what kills leave
+        (run_dir / name).mkdir()
+        (run_dir / name / "agent.zip").write_bytes(b"half")
+    resume_run(run_dir, progress=False)
+    assert not list(run_dir.glob(".checkpoint-*"))
+    (run_dir / ".checkpoint-killed.tmp").mkdir()
+    agent, _, _ = load_trained(run_dir)
+    ckpt.save_checkpoint(run_dir, agent, {"timesteps": agent.num_timesteps})
+    assert sorted(p.name for p in run_dir.iterdir() if "checkpoint" in p.name) == ["checkpoint"]
+
+
+@pytest.mark.parametrize("layout", ["checkpoint", "checkpoint.old", "both"])
+def test_a_checkpoint_is_never_removed_before_its_successor_is_in_place(
+    tmp_path, monkeypatch, finished_run, layout
+):
+    """``checkpoint.old`` alone is what a kill between the swap's renames leaves (a resume
+    then reads it); "both", a kill before the old one was removed."""
+    run_dir = shutil.copytree(finished_run, tmp_path / "run")
+    if layout == "checkpoint.old":
+        (run_dir / "checkpoint").rename(run_dir / "checkpoint.old")
+    elif layout == "both":
+        shutil.copytree(run_dir / "checkpoint", run_dir / "checkpoint.old")
+    agent, _, _ = load_trained(run_dir)
+    state = ckpt.read_state(ckpt.checkpoint_path(run_dir))
+    rmtree, replace = shutil.rmtree, ckpt.os.replace
+
+    def complete() -> bool:
+        try:
+            folder = ckpt.checkpoint_path(run_dir, ckpt.RESUME_FILES)
+            ckpt.verify_checkpoint(folder, ckpt.RESUME_FILES)
+        except ckpt.CheckpointError:
+            return False
+        return True
+
+    def watched_rmtree(path, *args, **kwargs):
+        if "checkpoint.old" in str(path):  # a checkpoint goes: its successor must be there
+            assert complete() and ckpt.checkpoint_path(run_dir) == run_dir / "checkpoint"
+        return rmtree(path, *args, **kwargs)
+
+    def crash_on_the_last_rename(source, target):
+        if str(target).endswith("/checkpoint"):
+            raise Crash
+        return replace(source, target)
+
+    monkeypatch.setattr(ckpt.shutil, "rmtree", watched_rmtree)
+    monkeypatch.setattr(ckpt.os, "replace", crash_on_the_last_rename)
+    with pytest.raises(Crash):  # killed just before the new checkpoint is renamed in
+        ckpt.save_checkpoint(run_dir, agent, state)
+    assert complete()  # the previous checkpoint is still there
+    monkeypatch.setattr(ckpt.os, "replace", replace)
+    ckpt.save_checkpoint(run_dir, agent, state)
+    assert complete() and not (run_dir / "checkpoint.old").exists()
+    assert not list(run_dir.glob(".checkpoint-*"))
+
+
+def test_csv_rows_end_in_newline_also_after_a_resume_truncates_them(tmp_path):
+    columns = ("timesteps", "value")
+    rows = [{"timesteps": t, "value": t / 4} for t in (100, 200, 300)]
+    straight, resumed = tmp_path / "straight.csv", tmp_path / "resumed.csv"
+    for row in rows:
+        run_module._append_row(straight, columns, row)
+    for row in rows[:2]:
+        run_module._append_row(resumed, columns, row)
+    with open(resumed, "a") as file:
+        file.write("250,62")  # a row cut short by the kill: dropped, whatever its number
+    run_module._truncate_rows(resumed, 200)
+    run_module._append_row(resumed, columns, rows[2])
+    assert resumed.read_bytes() == straight.read_bytes()
+    assert straight.read_bytes() == b"timesteps,value\n100,25.0\n200,50.0\n300,75.0\n"
+    (tmp_path / "bad.csv").write_text("timesteps,value\n100,1\nabc,2\n300,3\n")
+    with pytest.raises(RunError, match=r"bad\.csv, line 3: the timesteps column holds 'abc'"):
+        run_module._truncate_rows(tmp_path / "bad.csv", 200)

@@ -45,7 +45,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
         0 on success, 2 for a bad command line (unknown task, algorithm or run directory, bad
-        option value), 130 when interrupted.
+        option value) or a file it names that cannot be used (a run directory's or a
+        checkpoint's file missing, damaged or another run's: one line on stderr names it),
+        130 when interrupted.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()

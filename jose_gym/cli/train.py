@@ -3,7 +3,15 @@
 Example:
     From a shell: ``jose train JoSE-PenTwirl-v0 --algo josepi --steps 20000 --seed 0 --out
     runs/pen-josepi-0``; after an interruption, ``jose train --resume --out
-    runs/pen-josepi-0`` continues exactly where the last checkpoint left it.
+    runs/pen-josepi-0`` continues exactly where the last checkpoint left it. A run killed
+    before its first checkpoint has nothing to resume: the same command as the first starts
+    it again, replacing it.
+
+A ``--dynamics`` checkpoint is read before anything runs: a damaged file, non-finite or
+absurd weights, or metadata naming a task of another body
+(:func:`~jose_gym.envs.registration.same_body_ids`) stop the command. At the end, a JoSEPi run
+that acted on the precoder's fallback basis in more than a tenth of its policy steps gets a
+warning (:func:`~jose_gym.training.run.fallback_warning`).
 """
 
 from __future__ import annotations
@@ -23,18 +31,21 @@ from jose_gym.cli._common import (
     positive_int,
     rank_or_task,
 )
-from jose_gym.dynamics import TABLE_II
+from jose_gym.dynamics import TABLE_II, DynamicsCheckpointError, load_dynamics
+from jose_gym.envs.registration import same_body_ids
 from jose_gym.training.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.training.checkpoint import CheckpointError
-from jose_gym.training.factory import UnknownTaskError, default_rank, latent_task
+from jose_gym.training.factory import UnknownTaskError, default_rank, latent_task, resolve_task
 from jose_gym.training.run import (
     EVALUATIONS_FILE,
     PLOT_FILE,
     RunError,
     RunSpec,
+    fallback_warning,
     read_spec,
     resume_run,
     start_run,
+    stopped_before_checkpoint,
 )
 
 __all__ = ["add_parser", "run"]
@@ -84,7 +95,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out", type=Path, default=None, help="run directory (default runs/TASK-ALGO-sSEED)"
     )
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (a run killed before its "
+        "first has none: run the first command again, which replaces it)",
+    )
     parser.add_argument("--label", default=None, help="legend label (default: the algorithm)")
     parser.add_argument("--eval-freq", type=int, default=5_000, help="env steps between evals")
     parser.add_argument(
@@ -181,13 +197,18 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             overlap_dynamics=args.overlap_dynamics,
         )
         if args.dynamics is not None:
-            kwargs["dynamics"] = _checkpoint(args.dynamics)
+            kwargs["dynamics"] = _checkpoint(args.dynamics, args.task)
     return kwargs
 
 
-def _checkpoint(path: Path) -> str:
+def _checkpoint(path: Path, task: str) -> str:
+    """``--dynamics``, read and checked (integrity, finite weights, the task's body) first."""
     if not path.is_file():
         raise UsageError(f"--dynamics {path}: no such file (jose pretrain writes one)")
+    try:
+        load_dynamics(path, task=same_body_ids(resolve_task(task)))
+    except DynamicsCheckpointError as error:
+        raise UsageError(f"--dynamics: {error}") from error
     return str(path)
 
 
@@ -204,7 +225,7 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError("give --pretrained or --dynamics PATH, not both")
     if args.dynamics is None:
         return {"pretrained": True}
-    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics)}  # RunSpec freezes it
+    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics, args.task)}  # frozen
     if args.no_thompson:
         manifold["thompson"] = "off"
     return manifold
@@ -247,12 +268,29 @@ def _report(run_dir: Path) -> None:
             f"({int(evaluations.episodes[-1])} episodes, deterministic policy)"
         )
     print(f"run directory: {run_dir}  (evaluations: {EVALUATIONS_FILE}, plot: {PLOT_FILE})")
+    warning = fallback_warning(run_dir)
+    if warning is not None:
+        print(f"\n{warning}\n", file=sys.stderr)
+
+
+def _interrupted(out: Path | None) -> None:
+    if out is not None and stopped_before_checkpoint(out):
+        message = (
+            "interrupted before the first checkpoint: there is nothing to resume; run the same "
+            "command again to start over (it replaces the run)"
+        )
+    else:
+        message = (
+            f"interrupted; the last checkpoint is kept: jose train --resume --out {out or 'RUN'}"
+        )
+    print(f"\n{message}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose train``; returns the exit code."""
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
+    out = args.out
     try:
         if args.resume:
             if args.out is None:
@@ -268,15 +306,13 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 f"training {spec.algo} on {spec.env_id} for {spec.total_timesteps} steps "
                 f"(seed {spec.seed}) into {out}"
             )
+            if stopped_before_checkpoint(out):
+                print(f"{out} holds a run that stopped before its first checkpoint: replacing it")
             run_dir = start_run(out, spec, progress=progress, command=["jose", *argv])
     except (RunError, UnknownTaskError, CheckpointError) as error:
         raise UsageError(str(error)) from error
     except KeyboardInterrupt:
-        out = args.out or "RUN"
-        print(
-            f"\ninterrupted; the last checkpoint is kept: jose train --resume --out {out}",
-            file=sys.stderr,
-        )
+        _interrupted(out)
         return 130
     _report(run_dir)
     return 0

@@ -5,7 +5,8 @@ the input matrix (full or low rank ``G = L R``) and a diagonal noise; its row sp
 JoSE action manifold via :meth:`ControlAffineDynamics.precoder`. Training
 (:class:`DynamicsTrainer`) is maximum likelihood (:func:`gaussian_nll`) on transitions from a
 :class:`TransitionBuffer`; :func:`save_dynamics` / :func:`load_dynamics` write and read one-file
-checkpoints.
+checkpoints, checksummed and checked for non-finite or absurd weights
+(:mod:`jose_gym.dynamics.checkpoint`).
 
 Example:
     >>> import torch
@@ -25,8 +26,11 @@ from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.checkpoint import (
     FORMAT_TAG,
     FORMAT_VERSION,
+    MAX_ABS_STATISTIC,
+    MAX_ABS_WEIGHT,
     DynamicsCheckpointError,
     load_dynamics,
+    payload_checksum,
     save_dynamics,
 )
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
@@ -51,6 +55,8 @@ from jose_gym.dynamics.trainer import (
 __all__ = [
     "FORMAT_TAG",
     "FORMAT_VERSION",
+    "MAX_ABS_STATISTIC",
+    "MAX_ABS_WEIGHT",
     "TABLE_II",
     "ControlAffineDynamics",
     "DynamicsCheckpointError",
@@ -69,6 +75,7 @@ __all__ = [
     "nll_forward",
     "nll_step",
     "nll_update",
+    "payload_checksum",
     "precoder_of",
     "save_dynamics",
     "transition_nll",

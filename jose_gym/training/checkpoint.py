@@ -1,4 +1,4 @@
-"""Checkpoints of a training run that resume it exactly, written atomically.
+"""Checkpoints of a training run that resume it exactly, written atomically and checksummed.
 
 A checkpoint is a folder ``checkpoint/`` in the run directory:
 
@@ -8,23 +8,35 @@ A checkpoint is a folder ``checkpoint/`` in the run directory:
 | ``vecnormalize.pkl`` | the observation normaliser's running statistics |
 | ``replay.npz`` | the filled part of the replay buffer (PPO: its rollout buffer) |
 | ``state.pkl`` | random states, episode snapshots, run bookkeeping (below) |
+| ``manifest.json`` | the run's id and the SHA-256 of every file above (and of the run's |
+| | ``synergies.pkl``, for SAR / SD-SAR) and of itself, written last |
 
 ``state.pkl`` holds the RNG states (torch, numpy, python, the agent's action space), each
 env's episode snapshot (:class:`~jose_gym.training.episodes.ReplayableEpisodes`) and the
 run's counters.
 
-It is written into a temporary folder beside it, then swapped in by two renames, so a crash
-leaves either the previous checkpoint or the new one (``checkpoint.old/`` is picked up if the
-crash fell between the renames).
+It is written into a temporary folder ``.checkpoint-*.tmp`` beside it, then swapped in by
+renames, so a crash leaves either the previous checkpoint or the new one: the previous one
+is moved to ``checkpoint.old/`` (picked up if the crash fell between the renames), the new
+one renamed into place, and only then is ``checkpoint.old/`` removed. Temporary folders that
+a killed process left behind are removed by the next save (and by a resume).
+
+Before a checkpoint is read, :func:`verify_checkpoint` compares each file it needs with the
+manifest, so a truncated, bit-flipped or swapped file is named before anything unpickles it
+(checkpoints written before the manifest existed are read without this check).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import pickle
 import random
 import shutil
 import tempfile
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +50,19 @@ from stable_baselines3.common.vec_env import VecNormalize
 __all__ = [
     "CHECKPOINT_DIR",
     "CheckpointError",
+    "NoCheckpointError",
     "agent_buffer",
     "capture_rng",
     "checkpoint_path",
+    "has_checkpoint",
     "load_replay",
     "read_state",
+    "reading",
+    "remove_staging",
     "restore_rng",
     "save_checkpoint",
     "save_replay",
+    "verify_checkpoint",
 ]
 
 CHECKPOINT_DIR = "checkpoint"
@@ -54,10 +71,52 @@ AGENT_FILE = "agent.zip"
 NORMALIZER_FILE = "vecnormalize.pkl"
 REPLAY_FILE = "replay.npz"
 STATE_FILE = "state.pkl"
+MANIFEST_FILE = "manifest.json"
+LOAD_FILES = (AGENT_FILE, NORMALIZER_FILE, STATE_FILE)
+"""The files an evaluation reads; a resume reads :data:`RESUME_FILES`."""
+RESUME_FILES = (*LOAD_FILES, REPLAY_FILE)
+STAGING_GLOB = ".checkpoint-*.tmp"
+_MANIFEST_FORMAT = "jose_gym.run-checkpoint"
+_START_AGAIN = "to start the run over, delete {folder} and run the same jose train command again"
 
 
 class CheckpointError(RuntimeError):
-    """A missing or unreadable checkpoint."""
+    """A missing, incomplete, damaged or unreadable checkpoint; the message names the file."""
+
+
+class NoCheckpointError(CheckpointError):
+    """A run directory without any checkpoint folder: the run stopped before its first."""
+
+
+def _one_line(error: BaseException, limit: int = 300) -> str:
+    """``Type: message`` of an exception on one line, at most ``limit`` characters."""
+    text = " ".join(f"{type(error).__name__}: {error}".split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
+@contextmanager
+def reading(path: Path, what: str) -> Iterator[None]:
+    """Turn any error raised while reading ``path`` into a :class:`CheckpointError` naming it.
+
+    Loading a checkpoint file runs Stable-Baselines3's, numpy's or pickle's readers, which
+    raise many types on a damaged file (``AssertionError``, ``UnpicklingError``,
+    ``BadZipFile``, ``EOFError``, ``KeyError`` ...); the message gives the file, the problem
+    and the way out.
+
+    Args:
+        path: The file being read.
+        what: What it holds, for the message (``"the agent"``).
+    """
+    try:
+        yield
+    except CheckpointError:
+        raise
+    except Exception as error:
+        folder = path.parent
+        raise CheckpointError(
+            f"cannot read {what} from {path}: {_one_line(error)}; the file is damaged or "
+            f"belongs to another run (restore it, or {_START_AGAIN.format(folder=folder)})"
+        ) from error
 
 
 def agent_buffer(agent: BaseAlgorithm) -> BaseBuffer:
@@ -107,8 +166,17 @@ def save_replay(buffer: BaseBuffer, path: Path) -> None:
 
 
 def load_replay(buffer: BaseBuffer, path: Path) -> None:
-    """Fill a fresh buffer of the same layout from :func:`save_replay`'s file."""
-    with np.load(path) as data:
+    """Fill a fresh buffer of the same layout from :func:`save_replay`'s file.
+
+    Raises:
+        CheckpointError: If the file is missing, unreadable or of another layout.
+    """
+    if not path.is_file():
+        raise CheckpointError(
+            f"{path} is missing: the checkpoint has no replay buffer to resume from (restore "
+            f"the file, or {_START_AGAIN.format(folder=path.parent)})"
+        )
+    with reading(path, "the replay buffer"), np.load(path) as data:
         own = _buffer_arrays(buffer)
         for name, target in own.items():
             if name not in data:
@@ -130,19 +198,88 @@ def _fsync_tree(folder: Path) -> None:
             os.fsync(file.fileno())
 
 
-def save_checkpoint(run_dir: Path, agent: BaseAlgorithm, state: dict[str, Any]) -> Path:
-    """Write the agent, its normaliser, its replay buffer and ``state`` atomically.
+def _fsync_dir(folder: Path) -> None:
+    """Make the renames inside ``folder`` durable (where the platform allows it)."""
+    try:
+        handle = os.open(folder, os.O_RDONLY)
+    except OSError:  # e.g. Windows: directories cannot be opened
+        return
+    try:
+        os.fsync(handle)
+    except OSError:
+        pass
+    finally:
+        os.close(handle)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def remove_staging(run_dir: Path) -> list[Path]:
+    """Remove the temporary ``.checkpoint-*.tmp`` folders a killed save left in ``run_dir``.
+
+    Only one process may write a run at a time, so any such folder is stale.
+
+    Returns:
+        The folders removed.
+    """
+    stale = sorted(Path(run_dir).glob(STAGING_GLOB))
+    for path in stale:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    return stale
+
+
+def _swap_in(run_dir: Path, staging: Path) -> Path:
+    """Rename ``staging`` to ``checkpoint/``, never deleting a checkpoint before its successor
+    is in place (module docs)."""
+    final, old = run_dir / CHECKPOINT_DIR, run_dir / _OLD
+    leftovers = []
+    if final.exists():
+        if old.exists():  # an interrupted swap's leftover: checkpoint/ is the newer one
+            aside = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp"))
+            os.replace(old, aside / _OLD)
+            leftovers.append(aside)
+        os.replace(final, old)
+    os.replace(staging, final)
+    _fsync_dir(run_dir)
+    if old.exists():
+        leftovers.append(old)
+    for folder in leftovers:
+        shutil.rmtree(folder)
+    return final
+
+
+def save_checkpoint(
+    run_dir: Path,
+    agent: BaseAlgorithm,
+    state: dict[str, Any],
+    *,
+    run_id: str | None = None,
+    run_files: Iterable[str] = (),
+) -> Path:
+    """Write the agent, its normaliser, its replay buffer, ``state`` and a manifest atomically.
 
     Args:
         run_dir: The run directory.
         agent: The agent (its env must be a ``VecNormalize``).
         state: Picklable bookkeeping (RNG states, episode snapshots, counters).
+        run_id: The run's id (``run.json``), recorded in the manifest.
+        run_files: Files of ``run_dir`` the checkpoint depends on (``synergies.pkl``), whose
+            SHA-256 the manifest records as well.
 
     Returns:
         The checkpoint folder.
     """
     run_dir = Path(run_dir)
-    final, old = run_dir / CHECKPOINT_DIR, run_dir / _OLD
+    remove_staging(run_dir)
     staging = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp"))
     try:
         agent.save(staging / AGENT_FILE, exclude=["replay_buffer", "rollout_buffer"])
@@ -153,42 +290,155 @@ def save_checkpoint(run_dir: Path, agent: BaseAlgorithm, state: dict[str, Any]) 
         save_replay(agent_buffer(agent), staging / REPLAY_FILE)
         with open(staging / STATE_FILE, "wb") as file:
             pickle.dump(state, file)
+        manifest = {
+            "format": _MANIFEST_FORMAT,
+            "version": 1,
+            "run_id": run_id,
+            "timesteps": int(agent.num_timesteps),
+            "files": {name: _sha256(staging / name) for name in RESUME_FILES},
+            "run_files": {name: _sha256(run_dir / name) for name in run_files},
+        }
+        manifest["sha256"] = _manifest_digest(manifest)
+        (staging / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2))
         _fsync_tree(staging)
         os.chmod(staging, 0o755)
-        if old.exists():
-            shutil.rmtree(old)
-        if final.exists():
-            os.replace(final, old)
-        os.replace(staging, final)
-        if old.exists():
-            shutil.rmtree(old)
+        return _swap_in(run_dir, staging)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
-    return final
 
 
-def checkpoint_path(run_dir: Path) -> Path:
+def has_checkpoint(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a checkpoint folder (complete or not)."""
+    return any((Path(run_dir) / name).exists() for name in (CHECKPOINT_DIR, _OLD))
+
+
+def checkpoint_path(run_dir: Path, files: Iterable[str] = LOAD_FILES) -> Path:
     """The run's checkpoint folder (or the previous one, if a swap was interrupted).
 
+    Args:
+        run_dir: The run directory.
+        files: The files the caller needs (default :data:`LOAD_FILES`).
+
     Raises:
-        CheckpointError: If the run has no complete checkpoint.
+        NoCheckpointError: If the run has no checkpoint folder at all.
+        CheckpointError: If no folder holds every file of ``files``; names the missing one.
     """
-    for name in (CHECKPOINT_DIR, _OLD):
-        folder = Path(run_dir) / name
-        if all((folder / f).is_file() for f in (AGENT_FILE, NORMALIZER_FILE, STATE_FILE)):
+    files = tuple(files)
+    folders = [Path(run_dir) / name for name in (CHECKPOINT_DIR, _OLD)]
+    for folder in folders:
+        if all((folder / f).is_file() for f in files):
             return folder
-    raise CheckpointError(
-        f"{run_dir} has no complete checkpoint (expected {CHECKPOINT_DIR}/ with {AGENT_FILE}, "
-        f"{NORMALIZER_FILE}, {STATE_FILE}); the run stopped before its first checkpoint: start "
-        "it again"
+    for folder in folders:
+        if folder.is_dir():
+            missing = next(f for f in files if not (folder / f).is_file())
+            raise CheckpointError(
+                f"{folder / missing} is missing: the checkpoint in {folder} is incomplete "
+                f"(deleted or moved); restore the file, or {_START_AGAIN.format(folder=folder)}"
+            )
+    raise NoCheckpointError(
+        f"{run_dir} has no checkpoint (expected {CHECKPOINT_DIR}/ with {', '.join(files)}): "
+        "the run stopped before its first checkpoint, so there is nothing to resume"
     )
 
 
-def read_state(folder: Path) -> dict[str, Any]:
-    """The ``state.pkl`` of a checkpoint folder."""
-    try:
-        with open(folder / STATE_FILE, "rb") as file:
-            return pickle.load(file)
-    except (OSError, pickle.UnpicklingError, EOFError) as error:
-        raise CheckpointError(f"cannot read {folder / STATE_FILE}: {error}") from error
+def _manifest_digest(manifest: Mapping[str, Any]) -> str:
+    """SHA-256 of a manifest's entries (all but its own ``sha256``), as canonical JSON."""
+    body = {key: value for key, value in manifest.items() if key != "sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _read_manifest(folder: Path) -> dict[str, Any] | None:
+    path = folder / MANIFEST_FILE
+    if not path.exists():
+        return None  # a checkpoint written before manifests existed
+    with reading(path, "the checkpoint manifest"):
+        manifest = json.loads(path.read_text())
+        if not isinstance(manifest, dict) or manifest.get("format") != _MANIFEST_FORMAT:
+            raise ValueError("not a jose_gym checkpoint manifest")
+        if manifest.get("sha256") != _manifest_digest(manifest):
+            raise ValueError("its own SHA-256 does not match its entries (the file was changed)")
+        if not isinstance(manifest.get("files"), dict):
+            raise ValueError("it lists no files")
+    return manifest
+
+
+def verify_checkpoint(
+    folder: Path, files: Iterable[str], *, run_id: str | None = None, run_files: Iterable[str] = ()
+) -> None:
+    """Compare ``files`` of a checkpoint folder (and ``run_files`` of its run directory) with
+    the SHA-256 its manifest recorded, and the manifest's run id with ``run_id``.
+
+    A checkpoint without a manifest passes unchecked when ``run_id`` is ``None`` (a run
+    written by an older jose_gym, whose ``run.json`` has no id); otherwise the manifest must
+    be there.
+
+    Raises:
+        CheckpointError: Naming the first file that differs, or the manifest if it is damaged
+            or belongs to another run.
+    """
+    folder = Path(folder)
+    manifest = _read_manifest(folder)
+    if manifest is None:
+        if run_id is None:
+            return
+        raise CheckpointError(
+            f"{folder / MANIFEST_FILE} is missing: the checkpoint's files cannot be checked "
+            f"(deleted or moved); restore it, or {_START_AGAIN.format(folder=folder)}"
+        )
+    recorded_id = manifest.get("run_id")
+    if run_id is not None and recorded_id is not None and recorded_id != run_id:
+        raise CheckpointError(
+            f"{folder / MANIFEST_FILE} belongs to run {recorded_id}, but run.json to run "
+            f"{run_id}: run.json or the checkpoint was replaced by another run's; put back "
+            "this run's own files"
+        )
+    checks = [(folder / name, manifest["files"].get(name)) for name in files]
+    run_digests = manifest.get("run_files") or {}
+    checks += [(folder.parent / name, run_digests.get(name)) for name in run_files]
+    for path, digest in checks:
+        if digest is None:
+            continue  # not recorded
+        if not path.is_file():
+            raise CheckpointError(
+                f"{path} is missing (the checkpoint's manifest lists it); restore the file, or "
+                f"{_START_AGAIN.format(folder=folder)}"
+            )
+        if _sha256(path) != digest:
+            raise CheckpointError(
+                f"{path} is damaged: its SHA-256 differs from the one recorded when the "
+                "checkpoint was written (truncated, overwritten, or replaced by another run's "
+                f"file); restore it, or {_START_AGAIN.format(folder=folder)}"
+            )
+
+
+_STATE_KEYS: Mapping[str, type | tuple[type, ...]] = {
+    "timesteps": int,
+    "pending_train": bool,
+    "rng": dict,
+    "episodes": list,
+}
+
+
+def read_state(folder: Path, required: Mapping[str, Any] = _STATE_KEYS) -> dict[str, Any]:
+    """The ``state.pkl`` of a checkpoint folder, with its ``required`` keys' types checked.
+
+    Raises:
+        CheckpointError: If the file is unreadable or lacks a key; names the file.
+    """
+    path = folder / STATE_FILE
+    with reading(path, "the run state"), open(path, "rb") as file:
+        state = pickle.load(file)
+    if not isinstance(state, dict):
+        raise CheckpointError(
+            f"{path} holds a {type(state).__name__}, not a run state; the file is damaged "
+            f"(restore it, or {_START_AGAIN.format(folder=folder)})"
+        )
+    for key, kind in required.items():
+        value = state.get(key)
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise CheckpointError(
+                f"{path} lacks a valid {key!r} entry (found {type(value).__name__}); the file "
+                f"is damaged (restore it, or {_START_AGAIN.format(folder=folder)})"
+            )
+    return state

@@ -8,7 +8,7 @@ A run directory holds:
 | ``episodes.csv`` | per finished training episode: timesteps, return, solved, length, unstable |
 | ``evaluations.csv`` | one row per periodic deterministic evaluation (mean and s.e.m.) |
 | ``logs/`` | Stable-Baselines3's training metrics as CSV and TensorBoard event files |
-| ``checkpoint/`` | the latest checkpoint (:mod:`jose_gym.training.checkpoint`) |
+| ``checkpoint/`` | the latest checkpoint (:mod:`jose_gym.training.checkpoint`), checksummed |
 | ``synergies.pkl`` | SAR / SD-SAR synergies fitted on the run's play phase |
 | ``learning_curves.png`` | fraction solved and return against env steps, written at the end |
 
@@ -16,8 +16,16 @@ Checkpoints are taken at the end of a rollout (the first at or past every
 ``checkpoint_freq`` env steps, and at the end); :func:`resume_run` rebuilds the envs from
 their episode snapshots, reloads the agent, its replay (or, for PPO, rollout) buffer,
 normaliser and random states, runs the training round that was due, and continues: the
-resumed run is the uninterrupted one, step for step. Evaluations likewise come at the first
-rollout end at or past each multiple of ``eval_freq``.
+resumed run is the uninterrupted one, step for step (the CSVs too, byte for byte: every line
+ends in ``\n``). Evaluations likewise come at the first rollout end at or past each multiple
+of ``eval_freq``.
+
+``run.json`` records a random run id that each checkpoint's manifest repeats, and each
+checkpoint records the run's settings, so a run file swapped with another run's, edited, or
+damaged is named before anything is loaded (:class:`RunError`). A run killed before its first
+checkpoint cannot be resumed (there is nothing to resume from); :func:`start_run` into the
+same directory starts it again, replacing its files (only while it holds no checkpoint
+folder).
 
 Example:
     >>> import tempfile
@@ -35,11 +43,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
+import numbers
 import os
 import shlex
+import shutil
 import sys
 import time
+import uuid
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -58,6 +70,7 @@ from jose_gym.atomic import atomic_write
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import load_synergies, save_synergies
+from jose_gym.dynamics import DynamicsCheckpointError
 from jose_gym.results import EPISODE_COLUMNS as REQUIRED_EPISODE_COLUMNS
 from jose_gym.results import EVALUATION_COLUMNS
 from jose_gym.training import checkpoint as ckpt
@@ -72,11 +85,15 @@ from jose_gym.training.factory import (
 )
 
 __all__ = [
+    "FALLBACK_WARNING_SHARE",
     "RunError",
     "RunSpec",
+    "fallback_warning",
     "load_trained",
+    "read_spec",
     "resume_run",
     "start_run",
+    "stopped_before_checkpoint",
 ]
 
 RUN_FILE = "run.json"
@@ -87,6 +104,14 @@ SYNERGIES_FILE = "synergies.pkl"
 EPISODE_COLUMNS = (*REQUIRED_EPISODE_COLUMNS, "unstable")
 EVALUATION_SEED_OFFSET = 1_000_003
 """Evaluation episodes are seeded ``seed + offset``: disjoint from the training episodes."""
+FALLBACK_WARNING_SHARE = 0.1
+"""Share of JoSEPi's policy steps on the precoder's fallback basis above which
+:func:`fallback_warning` speaks. A healthy manifold falls back (almost) never; past one step in
+ten the policy acts on a fixed random basis for a large part of the run, so the run does not
+measure JoSE (a non-finite, collapsed or diverged dynamics model)."""
+_RUN_ENTRIES = frozenset({RUN_FILE, EPISODES_FILE, EVALUATIONS_FILE, PLOT_FILE, SYNERGIES_FILE})
+_RUN_FOLDERS = frozenset({"logs"})
+_CSV_LINE_END = "\n"
 
 
 class RunError(ValueError):
@@ -135,6 +160,7 @@ class RunSpec:
     manifold: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self._check_types()
         try:
             algorithm(self.algo)
         except ValueError as error:
@@ -146,6 +172,26 @@ class RunSpec:
         if self.eval_freq < 0:
             raise RunError(f"eval_freq must be >= 0, got {self.eval_freq}")
         self.label = self.label or self.algo
+
+    def _check_types(self) -> None:
+        """Refuse a field of the wrong type (e.g. an edited ``run.json``); ints may be numpy's."""
+        if isinstance(self.play_file, os.PathLike):
+            self.play_file = os.fspath(self.play_file)
+        for item in dataclasses.fields(self):
+            value = getattr(self, item.name)
+            kind = _FIELD_TYPES[item.name]
+            if kind is int:
+                valid = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+                if valid:
+                    setattr(self, item.name, int(value))
+            else:
+                valid = isinstance(value, kind)
+            if not valid:
+                names = " or ".join(
+                    "None" if k is type(None) else k.__name__
+                    for k in (kind if isinstance(kind, tuple) else (kind,))
+                )
+                raise RunError(f"{item.name} must be {names}, got {value!r}")
 
     def _frozen_manifold(self, manifold: dict[str, Any]) -> dict[str, Any]:
         if latent_task(self.task, self.algo) is None:
@@ -180,15 +226,31 @@ class RunSpec:
         return cls(**{key: value for key, value in data.items() if key in names})
 
 
+_FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
+    "task": str,
+    "algo": str,
+    "seed": int,
+    "total_timesteps": int,
+    "eval_freq": int,
+    "eval_episodes": int,
+    "checkpoint_freq": int,
+    "label": (str, type(None)),
+    "agent_kwargs": dict,
+    "play_steps": int,
+    "play_file": (str, type(None)),
+    "n_synergies": int,
+    "sdsar_steps": int,
+    "device": str,
+    "manifold": dict,
+}
+"""The type of each :class:`RunSpec` field (checked on construction)."""
+
+
 # --------------------------------------------------------------------------- files
 
 
-def read_spec(run_dir: Path) -> RunSpec:
-    """The :class:`RunSpec` of a run directory.
-
-    Raises:
-        RunError: If ``run_dir`` is not a run directory; lists the runs beside it.
-    """
+def _read_run(run_dir: Path) -> tuple[RunSpec, dict[str, Any]]:
+    """The :class:`RunSpec` and the whole ``run.json`` of a run directory."""
     path = Path(run_dir) / RUN_FILE
     if not path.is_file():
         parent = Path(run_dir).parent
@@ -198,9 +260,35 @@ def read_spec(run_dir: Path) -> RunSpec:
         listing = f"runs in {parent}: {', '.join(runs)}" if runs else f"no runs in {parent}"
         raise RunError(f"{run_dir} is not a run directory (no {RUN_FILE}); {listing}")
     try:
-        return RunSpec.from_json(json.loads(path.read_text())["spec"])
-    except (ValueError, KeyError, TypeError) as error:
-        raise RunError(f"{path} is not a valid run file: {error}") from error
+        meta = json.loads(path.read_text())
+        if not isinstance(meta, dict) or not isinstance(meta.get("spec"), dict):
+            raise ValueError("expected a JSON object with a 'spec' object")
+        if not isinstance(meta.get("run_id"), str | None):
+            raise ValueError(f"'run_id' must be a string, got {meta['run_id']!r}")
+        return RunSpec.from_json(meta["spec"]), meta
+    except (ValueError, KeyError, TypeError, AttributeError, OSError) as error:
+        cause = " ".join(str(error).split())
+        raise RunError(
+            f"{path} is not a valid run file: {cause}; it was damaged or edited: put back the "
+            "run's own run.json"
+        ) from error
+
+
+def read_spec(run_dir: str | os.PathLike[str]) -> RunSpec:
+    """The :class:`RunSpec` of a run directory.
+
+    Raises:
+        RunError: If ``run_dir`` is not a run directory (lists the runs beside it), or its
+            ``run.json`` is damaged or holds settings of the wrong type.
+    """
+    return _read_run(Path(run_dir))[0]
+
+
+def stopped_before_checkpoint(run_dir: str | os.PathLike[str]) -> bool:
+    """Whether ``run_dir`` holds a run that has no checkpoint folder yet (killed before its
+    first, or still running): :func:`start_run` there starts it again, replacing it."""
+    run_dir = Path(run_dir)
+    return (run_dir / RUN_FILE).is_file() and not ckpt.has_checkpoint(run_dir)
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
@@ -210,7 +298,7 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
 def _append_row(path: Path, columns: Sequence[str], row: dict[str, Any]) -> None:
     new = not path.exists()
     with open(path, "a", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=columns)
+        writer = csv.DictWriter(file, fieldnames=columns, lineterminator=_CSV_LINE_END)
         if new:
             writer.writeheader()
         writer.writerow({key: row[key] for key in columns})
@@ -218,16 +306,42 @@ def _append_row(path: Path, columns: Sequence[str], row: dict[str, Any]) -> None
 
 
 def _truncate_rows(path: Path, timesteps: int) -> None:
-    """Drop rows logged after the checkpoint a run resumes from."""
+    """Drop rows logged after the checkpoint a run resumes from, and a last line cut short
+    by the kill; the file is rewritten with the line ends of :func:`_append_row`.
+
+    Raises:
+        RunError: If a row is damaged (names the file and line).
+    """
     if not path.exists():
         return
-    with open(path, newline="") as file:
-        rows = list(csv.reader(file))
+    try:
+        with open(path, newline="") as file:
+            rows = list(csv.reader(file))
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise RunError(f"cannot read {path}: {error}; the file is damaged") from error
     if not rows:
         return
-    kept = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= timesteps]
-    text = "".join(",".join(r) + "\n" for r in kept)
-    atomic_write(path, lambda f: f.write(text.encode()))
+    header, kept = rows[0], [rows[0]]
+    for number, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            if number == len(rows) or not any(row):
+                continue  # the line being written when the run was killed, or a blank one
+            raise RunError(
+                f"{path}, line {number}: {len(row)} fields where the header has "
+                f"{len(header)}; the file is damaged: repair or delete the line"
+            )
+        try:
+            step = int(float(row[0]))
+        except ValueError:
+            raise RunError(
+                f"{path}, line {number}: the timesteps column holds {row[0]!r}, not a number; "
+                "the file is damaged: repair or delete the line"
+            ) from None
+        if step <= timesteps:
+            kept.append(row)
+    text = io.StringIO()
+    csv.writer(text, lineterminator=_CSV_LINE_END).writerows(kept)
+    atomic_write(path, lambda f: f.write(text.getvalue().encode()))
 
 
 def _make_logger(run_dir: Path, timesteps: int) -> Logger:
@@ -296,20 +410,43 @@ class _RunCallback(BaseCallback):
                 self.session.on_episode(self.num_timesteps, episode)
         return True
 
+    def _on_rollout_start(self) -> None:
+        self.session.on_rollout_start()
+
     def _on_rollout_end(self) -> None:
         self.session.on_rollout_end(self.num_timesteps)
 
 
+def _run_files(spec: RunSpec) -> list[str]:
+    """Files of the run directory that its checkpoints depend on (and checksum)."""
+    return [SYNERGIES_FILE] if spec.algo in ("sar", "sdsar") else []
+
+
 class _Session:
-    """One process's share of a run: logging, evaluation, checkpoints, progress."""
+    """One process's share of a run: logging, evaluation, checkpoints, progress.
+
+    It also counts JoSEPi's acting steps on the precoder's fallback basis (the policy's
+    ``precoder_fallbacks`` counter between a rollout's start and end: acting only, not the
+    training batches), kept in the checkpoint state for :func:`fallback_warning`.
+    """
 
     def __init__(
-        self, run_dir: Path, spec: RunSpec, agent: BaseAlgorithm, synergies, progress: bool
+        self,
+        run_dir: Path,
+        spec: RunSpec,
+        agent: BaseAlgorithm,
+        synergies,
+        progress: bool,
+        *,
+        run_id: str | None = None,
+        acting_fallbacks: int = 0,
     ) -> None:
-        self.run_dir, self.spec, self.agent = run_dir, spec, agent
+        self.run_dir, self.spec, self.agent, self.run_id = run_dir, spec, agent, run_id
         self.eval_env = _vec_env(spec, synergies)  # the same stack, its own episodes
         self.recent: deque[tuple[float, float]] = deque(maxlen=20)
         self.last_eval: EvaluationResult | None = None
+        self.acting_fallbacks = acting_fallbacks
+        self._fallbacks_at_start: int | None = None
         start = agent.num_timesteps
         self.bar = tqdm(
             total=spec.total_timesteps,
@@ -330,6 +467,11 @@ class _Session:
         """The first multiple of ``every`` after ``timesteps`` (never, for 0)."""
         return (timesteps // every + 1) * every if every > 0 else float("inf")
 
+    def _fallback_count(self) -> int | None:
+        """JoSEPi's count of precoders replaced by the fallback basis (``None``: no such)."""
+        counter = getattr(self.agent.policy, "precoder_fallbacks", None)
+        return None if counter is None else int(counter)
+
     def on_episode(self, timesteps: int, episode: dict[str, Any]) -> None:
         row = {
             "timesteps": timesteps,
@@ -342,7 +484,14 @@ class _Session:
         self.recent.append((float(episode["r"]), float(episode["solved"])))
         self.unstable += int(episode.get("unstable", 0))
 
+    def on_rollout_start(self) -> None:
+        self._fallbacks_at_start = self._fallback_count()
+
     def on_rollout_end(self, timesteps: int) -> None:
+        count = self._fallback_count()
+        if count is not None and self._fallbacks_at_start is not None:
+            self.acting_fallbacks += count - self._fallbacks_at_start
+        self._fallbacks_at_start = None
         if timesteps >= self.next_eval or timesteps >= self.total:
             self.evaluate(timesteps)
             self.next_eval = self._next(timesteps, self.spec.eval_freq)
@@ -370,6 +519,12 @@ class _Session:
         self.last_eval = result
         return result
 
+    def _fallback_state(self) -> dict[str, int] | None:
+        if self._fallback_count() is None:
+            return None
+        policy_steps = self.agent.num_timesteps - int(getattr(self.agent, "learning_starts", 0))
+        return {"acting": self.acting_fallbacks, "policy_steps": max(0, policy_steps)}
+
     def checkpoint(self, *, pending_train: bool) -> None:
         venv = self.agent.get_env().venv
         state = {
@@ -377,8 +532,16 @@ class _Session:
             "pending_train": pending_train,
             "rng": ckpt.capture_rng(self.agent),
             "episodes": [env.snapshot() for env in venv.envs],
+            "spec": self.spec.to_json(),
+            "precoder_fallbacks": self._fallback_state(),
         }
-        ckpt.save_checkpoint(self.run_dir, self.agent, state)
+        ckpt.save_checkpoint(
+            self.run_dir,
+            self.agent,
+            state,
+            run_id=self.run_id,
+            run_files=_run_files(self.spec),
+        )
 
     def show(self, timesteps: int) -> None:
         self.bar.update(timesteps - self.shown)
@@ -419,13 +582,46 @@ def _plot(run_dir: Path) -> None:
         pass
 
 
-def _check_new_run_dir(run_dir: Path) -> None:
-    if (run_dir / RUN_FILE).exists():
+def _is_run_entry(path: Path) -> bool:
+    """Whether ``path`` is a file a run writes (or a temporary file of one)."""
+    name = path.name
+    if path.is_dir() and not path.is_symlink():
+        return name in _RUN_FOLDERS or path.match(ckpt.STAGING_GLOB)
+    return name in _RUN_ENTRIES or (name.startswith(".") and name.endswith(".tmp"))
+
+
+def _check_new_run_dir(run_dir: Path) -> list[Path]:
+    """Check that a run may start in ``run_dir``; returns the files to clear first: those of
+    a run that stopped before its first checkpoint (module docs), else nothing."""
+    if not run_dir.exists():
+        return []
+    if not run_dir.is_dir():
+        raise RunError(f"{run_dir} is a file, not a folder; choose another --out")
+    entries = sorted(run_dir.iterdir())
+    if not (run_dir / RUN_FILE).exists():
+        if entries:
+            raise RunError(f"{run_dir} exists and is not empty; choose another --out")
+        return []
+    if ckpt.has_checkpoint(run_dir):
         raise RunError(
             f"{run_dir} already holds a run; continue it with --resume, or choose another --out"
         )
-    if run_dir.exists() and any(run_dir.iterdir()):
-        raise RunError(f"{run_dir} exists and is not empty; choose another --out")
+    foreign = [path.name for path in entries if not _is_run_entry(path)]
+    if foreign:
+        raise RunError(
+            f"{run_dir} holds a run that stopped before its first checkpoint, and other files "
+            f"({', '.join(foreign[:5])}); starting again would replace the run: move those "
+            "files away, or choose another --out"
+        )
+    return entries
+
+
+def _clear(paths: Sequence[Path]) -> None:
+    for path in paths:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
 
 
 def start_run(
@@ -437,12 +633,17 @@ def start_run(
 ) -> Path:
     """Train a new run into ``run_dir`` (module docs) and return the directory.
 
+    A run directory holding a run that stopped before its first checkpoint (no
+    ``checkpoint/`` folder) is started again: its files are replaced, once the agent is built.
+    Do not point a second process at a run that is still running.
+
     Raises:
-        RunError: If ``run_dir`` already holds a run or other files, or the agent cannot be
-            built on the task (e.g. a manifold rank above the body's); nothing is written then.
+        RunError: If ``run_dir`` already holds a run with a checkpoint, or other files, or
+            the agent cannot be built on the task (e.g. a manifold rank above the body's);
+            nothing is written (or removed) then.
     """
     run_dir = Path(run_dir)
-    _check_new_run_dir(run_dir)
+    stale = _check_new_run_dir(run_dir)
     synergies = None
     try:
         if spec.algo in ("sar", "sdsar"):
@@ -453,9 +654,13 @@ def start_run(
             size = kwargs.get("buffer_size", algorithm(spec.algo).defaults["buffer_size"])
             kwargs["buffer_size"] = min(int(size), spec.total_timesteps)
         agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+    except RunError:
+        raise
     except (ValueError, TypeError) as error:  # bad settings for this body: nothing written
         raise RunError(f"cannot build {spec.algo} on {spec.env_id}: {error}") from error
+    _clear(stale)
     run_dir.mkdir(parents=True, exist_ok=True)
+    run_id = uuid.uuid4().hex
     meta = {
         "task": spec.task,
         "env_id": spec.env_id,
@@ -463,6 +668,7 @@ def start_run(
         "seed": spec.seed,
         "total_timesteps": spec.total_timesteps,
         "label": spec.label,
+        "run_id": run_id,
         "spec": spec.to_json(),
         "command": shlex.join(command) if command else None,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -471,34 +677,97 @@ def start_run(
     if synergies is not None:
         save_synergies(synergies, run_dir / SYNERGIES_FILE)
     agent.set_logger(_make_logger(run_dir, 0))
-    _Session(run_dir, spec, agent, synergies, progress).learn()
+    _Session(run_dir, spec, agent, synergies, progress, run_id=run_id).learn()
     return run_dir
 
 
 def _vec_env(spec: RunSpec, synergies) -> VecNormalize:
-    return make_vec_env(
-        spec.task, spec.algo, spec.seed, synergies=synergies, manifold=spec.manifold
-    )
+    try:
+        return make_vec_env(
+            spec.task, spec.algo, spec.seed, synergies=synergies, manifold=spec.manifold
+        )
+    except DynamicsCheckpointError as error:  # the manifold's checkpoint: it names the file
+        raise RunError(str(error)) from error
+    except (ValueError, TypeError) as error:
+        raise RunError(f"cannot build the envs of {spec.env_id}: {error}") from error
+
+
+def _checkpoint_folder(run_dir: Path, meta: dict[str, Any], files: Sequence[str], why: str):
+    """The checkpoint folder holding ``files``; a run without one gets a message saying how
+    to start it again (its recorded command)."""
+    try:
+        return ckpt.checkpoint_path(run_dir, files)
+    except ckpt.NoCheckpointError as error:
+        command = meta.get("command")
+        again = f": {command}" if isinstance(command, str) and command else ""
+        raise RunError(
+            f"{error}; {why}. Start it again with the same command, which replaces it{again}"
+        ) from error
+
+
+def _check_recorded_spec(folder: Path, spec: RunSpec, state: dict[str, Any]) -> None:
+    """Compare ``run.json``'s settings with those the checkpoint was written with."""
+    recorded = state.get("spec")
+    if not isinstance(recorded, dict):
+        return  # a checkpoint from before the settings were recorded
+    own = json.loads(json.dumps(spec.to_json()))
+    theirs = json.loads(json.dumps(recorded))
+    differ = [k for k in own if k in theirs and k != "label" and own[k] != theirs[k]]
+    if differ:
+        details = "; ".join(
+            f"{k}: {own[k]!r} in {RUN_FILE}, {theirs[k]!r} in the checkpoint" for k in differ[:3]
+        )
+        raise RunError(
+            f"{folder.parent / RUN_FILE} does not match the settings recorded in "
+            f"{folder / ckpt.STATE_FILE} ({details}): one of them was edited or replaced by "
+            "another run's file; put back the run's own files"
+        )
 
 
 def _restore(
-    run_dir: Path, spec: RunSpec, synergies, *, device: str, exact: bool
+    folder: Path, spec: RunSpec, synergies, *, device: str, exact: bool
 ) -> tuple[BaseAlgorithm, dict[str, Any]]:
-    folder = ckpt.checkpoint_path(run_dir)
+    """Rebuild the envs and load the agent of a (verified) checkpoint folder."""
     state = ckpt.read_state(folder)
+    _check_recorded_spec(folder, spec, state)
+    if not state["episodes"]:
+        raise ckpt.CheckpointError(f"{folder / ckpt.STATE_FILE} records no env; it is damaged")
 
     def factory() -> Any:
         return make_env(spec.task, spec.algo, synergies=synergies, manifold=spec.manifold)
 
-    venv = DummyVecEnv([factory] * len(state["episodes"]))
-    env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
-    agent = algorithm(spec.algo).agent_class.load(
-        folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
-    )
+    try:
+        venv = DummyVecEnv([factory] * len(state["episodes"]))
+    except DynamicsCheckpointError as error:
+        raise RunError(str(error)) from error
+    except (ValueError, TypeError) as error:
+        raise RunError(f"cannot build the envs of {spec.env_id}: {error}") from error
+    with ckpt.reading(folder / ckpt.NORMALIZER_FILE, "the observation normaliser"):
+        env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
+    with ckpt.reading(folder / ckpt.AGENT_FILE, f"the {spec.algo} agent"):
+        agent = algorithm(spec.algo).agent_class.load(
+            folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
+        )
+    if agent.num_timesteps != state["timesteps"]:
+        raise ckpt.CheckpointError(
+            f"{folder / ckpt.AGENT_FILE} is at {agent.num_timesteps} steps but "
+            f"{folder / ckpt.STATE_FILE} at {state['timesteps']}: the checkpoint mixes files "
+            "of different saves or runs; restore its own files"
+        )
     if exact:
-        for sub_env, snapshot in zip(venv.envs, state["episodes"], strict=True):
-            sub_env.restore(snapshot)
+        with ckpt.reading(folder / ckpt.STATE_FILE, "the episode snapshots"):
+            for sub_env, snapshot in zip(venv.envs, state["episodes"], strict=True):
+                sub_env.restore(snapshot)
     return agent, state
+
+
+def _open_checkpoint(
+    run_dir: Path, spec: RunSpec, meta: dict[str, Any], files: Sequence[str], why: str
+) -> tuple[Path, SARSynergies | SDSARSynergies | None]:
+    """The verified checkpoint folder holding ``files`` and the run's synergies."""
+    folder = _checkpoint_folder(run_dir, meta, files, why)
+    ckpt.verify_checkpoint(folder, files, run_id=meta.get("run_id"), run_files=_run_files(spec))
+    return folder, _saved_synergies(run_dir, spec)
 
 
 def resume_run(
@@ -506,22 +775,40 @@ def resume_run(
 ) -> Path:
     """Continue a run from its checkpoint, exactly where the uninterrupted run would be.
 
+    Every file it reads is checked first (:func:`~jose_gym.training.checkpoint.verify_checkpoint`
+    and the settings recorded in the checkpoint); temporary folders of a killed save are
+    removed.
+
     Raises:
-        RunError: If ``run_dir`` is not a run directory or has no checkpoint yet.
+        RunError: If ``run_dir`` is not a run directory, has no checkpoint yet (the message
+            gives the command that starts it again), or a file of it is missing, damaged or
+            another run's (the message names the file).
     """
     run_dir = Path(run_dir)
-    spec = read_spec(run_dir)
+    spec, meta = _read_run(run_dir)
     try:
-        synergies = _saved_synergies(run_dir, spec)
-        agent, state = _restore(run_dir, spec, synergies, device=device or spec.device, exact=True)
+        folder, synergies = _open_checkpoint(
+            run_dir, spec, meta, ckpt.RESUME_FILES, "there is nothing to resume"
+        )
+        agent, state = _restore(folder, spec, synergies, device=device or spec.device, exact=True)
+        ckpt.load_replay(ckpt.agent_buffer(agent), folder / ckpt.REPLAY_FILE)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    ckpt.load_replay(ckpt.agent_buffer(agent), ckpt.checkpoint_path(run_dir) / ckpt.REPLAY_FILE)
     timesteps = int(state["timesteps"])
     for name in (EPISODES_FILE, EVALUATIONS_FILE):
         _truncate_rows(run_dir / name, timesteps)
+    ckpt.remove_staging(run_dir)
     agent.set_logger(_make_logger(run_dir, timesteps))
-    session = _Session(run_dir, spec, agent, synergies, progress)
+    fallbacks = state.get("precoder_fallbacks") or {}
+    session = _Session(
+        run_dir,
+        spec,
+        agent,
+        synergies,
+        progress,
+        run_id=meta.get("run_id"),
+        acting_fallbacks=int(fallbacks.get("acting", 0)),
+    )
     ckpt.restore_rng(agent, state["rng"])
     if state["pending_train"]:
         _train_due(agent)
@@ -543,16 +830,52 @@ def load_trained(
 ) -> tuple[BaseAlgorithm, RunSpec, VecNormalize]:
     """The agent of a run's latest checkpoint, its spec and an evaluation env.
 
+    Only the files an evaluation needs are read (and checked first): not the replay buffer.
+
     Raises:
-        RunError: If ``run_dir`` is not a run directory or has no checkpoint.
+        RunError: If ``run_dir`` is not a run directory, has no checkpoint, or a file it needs
+            is missing, damaged or another run's (the message names the file).
     """
     run_dir = Path(run_dir)
-    spec = read_spec(run_dir)
-    synergies = _saved_synergies(run_dir, spec)
+    spec, meta = _read_run(run_dir)
     try:
-        agent, _ = _restore(run_dir, spec, synergies, device=device, exact=False)
+        folder, synergies = _open_checkpoint(
+            run_dir, spec, meta, ckpt.LOAD_FILES, "there is no agent to evaluate yet"
+        )
+        agent, _ = _restore(folder, spec, synergies, device=device, exact=False)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
     eval_env = _vec_env(spec, synergies)
     sync_envs_normalization(agent.get_env(), eval_env)
     return agent, spec, eval_env
+
+
+def fallback_warning(run_dir: str | os.PathLike[str]) -> str | None:
+    """A warning if JoSEPi acted on its fallback basis in more than
+    :data:`FALLBACK_WARNING_SHARE` of its policy steps, read from the run's last checkpoint.
+
+    The share counts the steps the policy acted (after ``learning_starts``) on a precoder that
+    the guard replaced by the fixed random basis, since a non-finite or rank-collapsed
+    manifold gives no JoSE action; the training batches' replacements (logged as
+    ``train/precoder_fallbacks``) are left out.
+
+    Returns:
+        The warning, or ``None`` (a healthy run, another algorithm, or no checkpoint).
+    """
+    try:
+        state = ckpt.read_state(ckpt.checkpoint_path(Path(run_dir)))
+    except ckpt.CheckpointError:
+        return None
+    counts = state.get("precoder_fallbacks")
+    if not isinstance(counts, dict):
+        return None
+    acting, steps = int(counts.get("acting", 0)), int(counts.get("policy_steps", 0))
+    if steps <= 0 or acting <= FALLBACK_WARNING_SHARE * steps:
+        return None
+    return (
+        f"WARNING: JoSEPi acted on its fixed random fallback basis, not on a learned manifold, "
+        f"in {acting} of its {steps} policy steps ({acting / steps:.0%}): its dynamics model "
+        "gave non-finite or rank-collapsed precoders (see train/precoder_fallbacks in "
+        f"{Path(run_dir) / 'logs'}), so this run does not measure JoSE. Check the --dynamics "
+        "checkpoint, or train again with a lower --dynamics-lr"
+    )
