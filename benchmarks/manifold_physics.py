@@ -104,7 +104,12 @@ from jose_gym.grassmann import (
 )
 from jose_gym.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.play import PINK_STD, PlayData, collect_play_data, colored_noise
-from jose_gym.precoding import normalized_row_basis, optimal_precoder, whiten
+from jose_gym.precoding import (
+    aligned_top_subspace,
+    normalized_row_basis,
+    optimal_precoder,
+    whiten,
+)
 from jose_gym.pretrained import pretrained_path
 
 BODIES = ("PenTwirl", "Baoding", "DieReorient", "KeyTurn", "Reorient8")
@@ -114,11 +119,18 @@ CACHE = Path(
 )
 """Play data and fitted models (large: not committed); set ``JOSE_PHYSICS_CACHE`` to move it."""
 BASES = ("rows", "sym", "qr", "svd")
+"""Bases of a low-rank model's manifold ``row R(s)``; a full-rank model's are FULL_BASES."""
+FULL_BASES = ("sym", "white", "svd")
 BASIS_LABEL = {
-    "rows": "unit-norm rows of R (today)",
+    "rows": "unit-norm rows of R (the paper's)",
     "sym": "symmetric orthonormal",
     "qr": "QR (Gram-Schmidt)",
     "svd": "V_r of Q^-1/2 L R (SVD)",
+}
+FULL_BASIS_LABEL = {
+    "sym": "top-k row space of G, aligned (the wrapper's, for a full-rank model)",
+    "white": "top-k row space of Q^-1/2 G, aligned (noise-weighted)",
+    "svd": "V_k of G (SVD, unaligned)",
 }
 SPACE_LABEL = {"A": "env action a", "E": "excitation u_e = 2 ctrl - 1"}
 HELD_OUT = 0.05  # share of the play held out for the NLL
@@ -211,36 +223,49 @@ class FitConfig:
     lr: float
     seed: int
     rank: int
+    branches: int = 1
+    full: bool = False  # a full-rank G; the manifold is its top-`rank` row space
 
     def key(self, body: str) -> str:
         return (
             f"{body}_{self.space}_p{self.play}_u{self.updates}_d{self.dropout:g}"
             f"_lr{self.lr:g}_k{self.rank}_s{self.seed}"
+            + (f"_b{self.branches}" if self.branches > 1 else "")
+            + ("_full" if self.full else "")
         )
 
     def label(self) -> str:
-        return f"{self.play / 1000:g}k play, {self.updates} upd, dropout {self.dropout:g}"
+        return (
+            f"{self.play / 1000:g}k play ({self.branches} per state), {self.updates} upd, "
+            f"dropout {self.dropout:g}, {'full-rank G' if self.full else 'G = L R'}"
+        )
 
 
 def configs_for(body: str, args) -> dict[str, FitConfig]:
-    """``{name: config}``: ``main`` per space, and the ablations where asked."""
+    """``{name: config}``: ``main`` per space, and the ablations where asked: at the smaller
+    ``--ablation-play``/``--ablation-updates`` budget, each of the two changes of the main
+    model (branched play, full-rank ``G``) alone, both, and neither (the earlier recipe)."""
     out = {}
     for space in args.spaces:
-        base = dict(space=space, lr=args.lr, seed=args.seed, rank=args.rank)
+        base = dict(space=space, lr=args.lr, seed=args.seed, rank=args.rank, dropout=args.dropout)
         out[f"main-{space}"] = FitConfig(
-            play=args.play_steps, updates=args.updates, dropout=args.dropout, **base
+            play=args.play_steps,
+            updates=args.updates,
+            branches=args.branches,
+            full=args.input_matrix == "full",
+            **base,
         )
         if body in args.ablation_bodies:
-            short_updates = max(1, round(0.4 * args.updates))
-            out[f"short-{space}"] = FitConfig(
-                play=args.play_steps // 4, updates=short_updates, dropout=args.dropout, **base
-            )
-            out[f"fewupd-{space}"] = FitConfig(
-                play=args.play_steps, updates=short_updates, dropout=args.dropout, **base
-            )
-            out[f"drop05-{space}"] = FitConfig(
-                play=args.play_steps, updates=args.updates, dropout=0.5, **base
-            )
+            small = dict(play=args.ablation_play, updates=args.ablation_updates, **base)
+            variants = {
+                "pink-lowrank": FitConfig(branches=1, full=False, **small),
+                "branch-lowrank": FitConfig(branches=args.branches, full=False, **small),
+                "pink-full": FitConfig(branches=1, full=True, **small),
+                "branch-full": FitConfig(branches=args.branches, full=True, **small),
+            }
+            for name, cfg in variants.items():
+                if cfg not in out.values():
+                    out[f"{name}-{space}"] = cfg
     return out
 
 
@@ -299,25 +324,27 @@ def energy_kept(g: np.ndarray, basis: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- play and models
 
 
-def play_data(body: str, n: int, seed: int) -> PlayData:
-    """Pink-noise play of ``n`` transitions, cached; a longer cached play gives its prefix."""
+def play_data(body: str, n: int, seed: int, branches: int = 1) -> PlayData:
+    """Pink-noise play of ``n`` transitions (``branches`` per visited state), cached; a longer
+    cached play gives its prefix."""
     folder = CACHE / "play"
     folder.mkdir(parents=True, exist_ok=True)
-    own = folder / f"{body}_pink_s{seed}_{n}.npz"
+    stem = f"{body}_pink_s{seed}" if branches == 1 else f"{body}_pink_b{branches}_s{seed}"
+    own = folder / f"{stem}_{n}.npz"
     longer = sorted(
-        (p for p in folder.glob(f"{body}_pink_s{seed}_*.npz") if int(p.stem.split("_")[-1]) >= n),
+        (p for p in folder.glob(f"{stem}_*.npz") if int(p.stem.split("_")[-1]) >= n),
         key=lambda p: int(p.stem.split("_")[-1]),
     )
     if longer:
         data = PlayData.load(longer[0])
         if len(data) == n:
             return data
-        # Same seed, same command stream: the first n rows are exactly a play of n steps.
+        # Same seed, same command streams: the first n rows are exactly a play of n rows.
         return PlayData(data.states[:n], data.actions[:n], data.targets[:n], data.dropped)
     env = gym.make(f"JoSE-{body}-Muscles-v0")
     start = time.perf_counter()
-    log(f"{body}: collecting {n} pink-noise play transitions (seed {seed})")
-    data = collect_play_data(env, n, seed=seed)
+    log(f"{body}: collecting {n} pink-noise play transitions ({branches} per state, seed {seed})")
+    data = collect_play_data(env, n, seed=seed, branches=branches)
     env.close()
     log(f"{body}: play done in {time.perf_counter() - start:.0f} s ({data.dropped} dropped)")
     data.save(own)
@@ -332,15 +359,15 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
     path = CACHE / "models" / f"{cfg.key(body)}.pt"
     if path.exists():
         return load_dynamics(path).eval()
-    data = play_data(body, cfg.play, args.seed)
-    train, held = data.split(HELD_OUT, seed=cfg.seed)
+    data = play_data(body, cfg.play, args.seed, cfg.branches)
+    train, held = data.split(HELD_OUT, seed=cfg.seed)  # whole states held out
     commands = model_commands(train.actions, cfg.space)
     torch.manual_seed(cfg.seed)
     model = ControlAffineDynamics(
         train.states.shape[1],
         train.targets.shape[1],
         train.actions.shape[1],
-        rank=cfg.rank,
+        rank=None if cfg.full else cfg.rank,
         hidden_sizes=(400, 300),
         dropout=(cfg.dropout, cfg.dropout),
     )
@@ -387,6 +414,7 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
         "state": "concat(qpos, qvel, act of the actuators)",
         "play_steps": cfg.play,
         "play_noise": "pink",
+        "play_branches": cfg.branches,
         "play_seed": args.seed,
         "held_out_fraction": HELD_OUT,
         "train_steps": cfg.updates,
@@ -394,7 +422,8 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
         "lr_schedule": "linear",
         "batch_size": 256,
         "dropout": cfg.dropout,
-        "rank": cfg.rank,
+        "rank": "full" if cfg.full else cfg.rank,
+        "manifold_rank": cfg.rank,
         "train_nll": train_nll,
         "held_out_nll": held_nll,
         "baseline_nll": baseline_nll(train.targets, held.targets),
@@ -408,9 +437,20 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
 
 
 @torch.no_grad()
-def model_bases(model: ControlAffineDynamics, states: np.ndarray) -> dict[str, np.ndarray]:
-    """The four bases of ``row R(s)`` at each state, float64 ``[n, m, k]``."""
+def model_bases(model: ControlAffineDynamics, states: np.ndarray, k: int) -> dict[str, np.ndarray]:
+    """The bases of the model's manifold at each state, float64 ``[n, m, k]``: those of
+    ``row R(s)`` (:data:`BASES`) for a low-rank model, of the top-``k`` row space of a full
+    ``G(s)`` (:data:`FULL_BASES`) for a full-rank one."""
     params = model(torch.as_tensor(states).to(model.dtype), stochastic=False)
+    if model.rank is None:
+        g = params.input_matrix.double()
+        reference = model.reference_subspace(k)
+        white = whiten(g, params.noise_std.double() ** 2)
+        return {
+            "sym": aligned_top_subspace(g, k, reference).numpy(),
+            "white": aligned_top_subspace(white, k, reference).numpy(),
+            "svd": torch.linalg.svd(g, full_matrices=False).Vh[..., :k, :].mT.numpy(),
+        }
     right, left = params.right.double(), params.left.double()
     rows = normalized_row_basis(right)
     evals, evecs = torch.linalg.eigh(rows.mT @ rows)
@@ -425,6 +465,10 @@ def model_bases(model: ControlAffineDynamics, states: np.ndarray) -> dict[str, n
         "qr": (q * signs[..., None, :]).numpy(),
         "svd": optimal_precoder(whitened, rank=right.shape[-2]).numpy(),
     }
+
+
+def basis_label(model: ControlAffineDynamics | None, basis: str) -> str:
+    return (FULL_BASIS_LABEL if model is not None and model.rank is None else BASIS_LABEL)[basis]
 
 
 # --------------------------------------------------------------------------- states
@@ -550,6 +594,9 @@ def run_body(body: str, args, command: str) -> dict:
             "play": cfg.play,
             "updates": cfg.updates,
             "dropout": cfg.dropout,
+            "branches": cfg.branches,
+            "input_matrix": "full" if cfg.full else "low-rank",
+            "bases": list(FULL_BASES if cfg.full else BASES),
             "train_nll": meta["train_nll"],
             "held_out_nll": meta["held_out_nll"],
             "baseline_nll": meta["baseline_nll"],
@@ -628,15 +675,15 @@ def run_body(body: str, args, command: str) -> dict:
     manifolds: list[Manifold] = []
     bases_of: dict[str, dict[str, np.ndarray]] = {}
     for name, model in models.items():
-        bases_of[name] = model_bases(model, states)
+        bases_of[name] = model_bases(model, states, k)
     other = (np.arange(n) + max(1, n // 2)) % n  # another visited state, mostly another episode
     for space in args.spaces:
         main = f"main-{space}"
-        for basis in BASES:
+        for basis in bases_of[main]:
             manifolds.append(
                 Manifold(
                     f"{fit_info[main]['key']}|{basis}|{space}",
-                    f"JoSE learned, {BASIS_LABEL[basis]}",
+                    f"JoSE learned, {basis_label(models[main], basis)}",
                     space,
                     space,
                     bases_of[main][basis],
@@ -677,7 +724,7 @@ def run_body(body: str, args, command: str) -> dict:
                 f"static-loo|{space}", "static: Fréchet mean (leave-one-out)", space, space, loo
             )
         )
-        play = play_data(body, args.play_steps, args.seed)
+        play = play_data(body, args.play_steps, args.seed, args.branches)
         commands = model_commands(play.actions, space).astype(np.float64)
         cov = np.cov(commands.T)
         pca = np.linalg.eigh(cov)[1][:, ::-1][:, :k]
@@ -741,21 +788,21 @@ def run_body(body: str, args, command: str) -> dict:
         )
         if body == "PenTwirl" and space == "A" and args.shipped:
             shipped = load_dynamics(pretrained_path("pentwirl_rank15")).eval()
-            shipped_bases = model_bases(shipped, states)
-            for basis in ("rows", "sym"):
+            shipped_bases = model_bases(shipped, states, k)
+            for basis in ("rows", "sym") if shipped.rank is not None else ("sym",):
                 manifolds.append(
                     Manifold(
                         f"shipped-pentwirl_rank15|{basis}|A",
-                        f"shipped pentwirl_rank15, {BASIS_LABEL[basis]}",
+                        f"shipped pentwirl_rank15, {basis_label(shipped, basis)}",
                         "A",
                         "A",
                         shipped_bases[basis],
                     )
                 )
-            bases_of["shipped"] = model_bases(shipped, seq_states.reshape(-1, states.shape[1]))
+            bases_of["shipped"] = model_bases(shipped, seq_states.reshape(-1, states.shape[1]), k)
         for name in models:
             if name.endswith(f"-{space}") and not name.startswith("main"):
-                for basis in ("rows", "sym"):
+                for basis in [b for b in ("rows", "sym", "white") if b in bases_of[name]]:
                     manifolds.append(
                         Manifold(
                             f"{fit_info[name]['key']}|{basis}|{space}",
@@ -820,13 +867,13 @@ def run_body(body: str, args, command: str) -> dict:
         if name == "shipped":
             seq_bases = bases_of["shipped"]
         else:
-            seq_bases = model_bases(models[name], flat)
+            seq_bases = model_bases(models[name], flat, k)
         entry = {}
-        for basis in BASES:
+        for basis in seq_bases:
             b = seq_bases[basis].reshape(*seq_states.shape[:2], m, k)
             step = np.linalg.norm(b[:, 1:] - b[:, :-1], axis=(2, 3)) / math.sqrt(k)
             entry[basis] = step.ravel().tolist()
-        b = seq_bases["rows"].reshape(*seq_states.shape[:2], m, k)
+        b = seq_bases["sym"].reshape(*seq_states.shape[:2], m, k)
         entry["span"] = distances(b[:, 1:].reshape(-1, m, k), b[:, :-1].reshape(-1, m, k)).tolist()
         continuity[name] = entry
     ref_steps = {}
@@ -915,7 +962,9 @@ def target_check(result: dict, space: str) -> dict | None:
     d_mean, d_sem = mean_sem(diff)
     e_mean, e_sem = mean_sem(np.asarray(learned["energy"]) - np.asarray(static["energy"]))
     summary = summarise(result)
-    reach = {b: summary[f"{main['key']}|{b}|{space}"]["reach_norm"][0] for b in BASES}
+    reach = {
+        b: summary[f"{main['key']}|{b}|{space}"]["reach_norm"][0] for b in main.get("bases", BASES)
+    }
     best = max(reach, key=reach.get)
     return {
         "space": space,
@@ -967,16 +1016,18 @@ def markdown(result: dict) -> str:
         "distance to the per-state LS top-k row space; energy = ||G P||^2/||G||^2. "
         "Mean ± s.e.m. over states.",
         "",
-        "Fitted models (rank 15, [400, 300], Adam lr 3e-3 linear decay, batch 256, "
-        f"{HELD_OUT:.0%} of the play held out):",
+        f"Fitted models ([400, 300], manifold rank {result['args']['rank']}, Adam lr "
+        f"{result['args']['lr']:g} linear decay, batch 256, {HELD_OUT:.0%} of the play's states "
+        "held out):",
         "",
-        "| model | space | play | updates | dropout | train NLL | held-out NLL | baseline | "
-        "train s |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| model | space | play | per state | G | updates | dropout | train NLL | held-out NLL "
+        "| baseline | train s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, fit in result["fits"].items():
         lines.append(
-            f"| {name} | {fit['space']} | {fit['play']} | {fit['updates']} | {fit['dropout']:g} | "
+            f"| {name} | {fit['space']} | {fit['play']} | {fit.get('branches', 1)} | "
+            f"{fit.get('input_matrix', 'low-rank')} | {fit['updates']} | {fit['dropout']:g} | "
             f"{fit['train_nll']:.2f} | {fit['held_out_nll']:.2f} | {fit['baseline_nll']:.2f} | "
             f"{fit['train_seconds']:.0f} |"
         )
@@ -1018,11 +1069,12 @@ def markdown(result: dict) -> str:
         "per basis, and the normalised chordal distance between consecutive subspaces "
         "(the same for every basis).",
         "",
-        "| model | rows | sym | qr | svd | subspace |",
-        "|---|---|---|---|---|---|",
+        "| model | step per basis | subspace |",
+        "|---|---|---|",
     ]
     for name, entry in result["continuity"].items():
-        lines.append(f"| {name} | " + " | ".join(fmt(entry[b]) for b in (*BASES, "span")) + " |")
+        steps = ", ".join(f"{b} {fmt(v)}" for b, v in entry.items() if b != "span")
+        lines.append(f"| {name} | {steps} | {fmt(entry['span'])} |")
     ablation = ablation_table(result)
     if ablation:
         lines += ["", "## Ablations", "", *ablation]
@@ -1043,13 +1095,18 @@ def ablation_table(result: dict) -> list[str]:
         for name, fit in result["fits"].items():
             if fit["space"] != space:
                 continue
-            bases = BASES if name.startswith("main") else ("rows", "sym")
+            bases = (
+                fit.get("bases", BASES)
+                if name.startswith("main")
+                else [b for b in ("rows", "sym", "white") if b in fit.get("bases", BASES)]
+            )
             for basis in bases:
                 entry = summary[f"{fit['key']}|{basis}|{space}"]
                 cont = result["continuity"][name]
                 lines.append(
-                    f"| {space} | {name} ({fit['play'] / 1000:g}k play, {fit['updates']} upd, "
-                    f"d {fit['dropout']:g}) | {basis} | {fit['train_nll']:.2f} | "
+                    f"| {space} | {name} ({fit['play'] / 1000:g}k play, {fit['branches']} per "
+                    f"state, {fit['input_matrix']}, {fit['updates']} upd, d {fit['dropout']:g}) "
+                    f"| {basis} | {fit['train_nll']:.2f} | "
                     f"{fit['held_out_nll']:.2f} | {entry['dist'][0]:.3f} ± "
                     f"{entry['dist'][1]:.3f} | {entry['energy'][0]:.3f} | "
                     f"{entry['reach'][0]:.2f} ± {entry['reach'][1]:.2f} | "
@@ -1069,8 +1126,8 @@ def write_summary(folder: Path) -> None:
         "normalised reach of the best basis above 0.5. Reach in nats (floor 1e-2).",
         "",
         "| body | space | states | held-out NLL | learned dist | static dist | learned − static "
-        "| dist target | energy learned / static | energy learned − static | reach norm rows / "
-        "sym / qr / svd | static reach norm | reach sym / static / oracle (nats) | reach target |",
+        "| dist target | energy learned / static | energy learned − static | reach norm by "
+        "basis | static reach norm | reach sym / static / oracle (nats) | reach target |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     paths = [folder / f"{body}.json" for body in BODIES]
@@ -1096,7 +1153,7 @@ def write_summary(folder: Path) -> None:
                 f"{learned['energy'][0]:.3f} / {static['energy'][0]:.3f} | "
                 f"{check['energy_learned_minus_static'][0]:+.3f} ± "
                 f"{check['energy_learned_minus_static'][1]:.3f} | "
-                + " / ".join(f"{r[b]:.2f}" for b in BASES)
+                + ", ".join(f"{b} {v:.2f}" for b, v in r.items())
                 + f" | {static['reach_norm'][0]:.2f} | {learned['reach'][0]:.2f} / "
                 f"{static['reach'][0]:.2f} / {oracle['reach'][0]:.2f} | "
                 f"{'met' if check['reach_target_met'] else 'not met'} |"
@@ -1113,9 +1170,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--bodies", nargs="+", default=list(BODIES), choices=BODIES)
     parser.add_argument("--spaces", nargs="+", default=["A", "E"], choices=["A", "E"])
     parser.add_argument("--states", type=int, default=20, help="held-out states per body")
-    parser.add_argument("--play-steps", type=int, default=120_000)
-    parser.add_argument("--updates", type=int, default=10_000)
+    parser.add_argument("--play-steps", type=int, default=480_000)
+    parser.add_argument("--updates", type=int, default=20_000)
     parser.add_argument("--dropout", type=float, default=0.1)
+    parser.add_argument(
+        "--branches", type=int, default=8, help="play transitions per visited state"
+    )
+    parser.add_argument(
+        "--input-matrix",
+        choices=("full", "low-rank"),
+        default="full",
+        help="the main model's G: full (manifold = its top-k row space) or L R of rank k",
+    )
     parser.add_argument("--lr", type=float, default=3e-3)
     parser.add_argument("--rank", type=int, default=15)
     parser.add_argument("--ls-samples", type=int, default=1500, help="commands per LS fit")
@@ -1139,7 +1205,9 @@ def main(argv: list[str] | None = None) -> None:
         default=10,
         help="consecutive states with LS references (first rollout)",
     )
-    parser.add_argument("--ablation-bodies", nargs="*", default=["PenTwirl"])
+    parser.add_argument("--ablation-bodies", nargs="*", default=["KeyTurn"])
+    parser.add_argument("--ablation-play", type=int, default=120_000)
+    parser.add_argument("--ablation-updates", type=int, default=10_000)
     parser.add_argument("--no-shipped", dest="shipped", action="store_false")
     parser.add_argument("--seed", type=int, default=0, help="play and training seed")
     parser.add_argument("--quick", action="store_true", help="tiny smoke run (< 2 min)")
@@ -1147,6 +1215,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.quick:
         args.bodies = args.bodies if "--bodies" in argv else ["PenTwirl"]
         args.states, args.play_steps, args.updates = 4, 3000, 200
+        args.ablation_play, args.ablation_updates = 2000, 100
         args.ls_samples, args.reach_samples = 120, 64
         args.sequences, args.sequence_length, args.sequence_refs = 2, 8, 3
     torch.set_num_threads(1)
@@ -1162,7 +1231,7 @@ def main(argv: list[str] | None = None) -> None:
         ablation = ablation_table(result)
         if ablation:
             write_text(
-                folder / "ablation.md",
+                folder / f"ablation_{name}.md",
                 f"# Ablations: {body}\n\n- Command: `{command}`\n- Machine: "
                 f"{result['machine']}\n- Date: {result['date']}\n\n" + "\n".join(ablation) + "\n",
             )

@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 __all__ = [
+    "aligned_top_subspace",
     "channel_capacity",
     "default_rank_rtol",
     "jose_value",
@@ -203,6 +204,55 @@ def symmetric_orthonormal_basis(basis: Tensor) -> Tensor:
     eigenvalues, vectors = torch.linalg.eigh(theta.mT @ theta)
     inv_sqrt = (vectors * eigenvalues.rsqrt().unsqueeze(-2)) @ vectors.mT
     return (theta @ inv_sqrt).to(basis.dtype)
+
+
+def aligned_top_subspace(input_matrix: Tensor, rank: int, reference: Tensor) -> Tensor:
+    """Orthonormal basis of the top-``rank`` row space of ``G``, turned nearest ``reference``.
+
+    The span is that of the top ``rank`` right singular vectors ``V_k`` of ``G``: the
+    empowerment-optimal manifold of rank ``k`` when the channel noise is isotropic
+    (:func:`optimal_precoder` of ``G / sigma``). Why not whiten by a learned ``Q(s)``: a
+    simulator step is deterministic, so a model's ``Q`` is its own prediction error, and
+    ranking directions by it chose 15-subspaces 0.04-0.12 further (normalised chordal) from
+    the simulator's per-state input matrix on the MyoHand bodies (``benchmarks/RESULTS.md``).
+    The singular vectors themselves swap and flip sign from state to state; the basis here is
+    ``V_k Omega`` with the rotation ``Omega`` of the orthogonal Procrustes problem
+    ``min ||V_k Omega - reference||_F`` (``Omega = U W^T`` for ``V_k^T reference = U S W^T``),
+    i.e. the polar factor of the projection of ``reference`` onto the span: it depends on the
+    span alone and moves continuously with it, so a latent direction means nearly the same
+    muscles at neighbouring states.
+
+    Args:
+        input_matrix: ``G`` with shape ``(..., n, m)``.
+        rank: ``k``, with ``1 <= k <= min(n, m)``.
+        reference: A fixed ``(m, k)`` (or batched ``(..., m, k)``) orthonormal basis, e.g. the
+            model's manifold at one state; the span must not be orthogonal to any of its
+            directions (where ``V_k^T reference`` is singular the rotation is not unique).
+
+    Returns:
+        ``(..., m, k)`` with orthonormal columns spanning the top-``k`` row space of ``G``.
+
+    Raises:
+        ValueError: On a rank out of range or a reference of another shape.
+
+    Example:
+        >>> g = torch.tensor([[0.0, 3.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+        >>> reference = torch.tensor([[1.0], [1.0], [0.0]], dtype=torch.float64) / 2**0.5
+        >>> aligned_top_subspace(g, 1, reference).squeeze(-1).tolist()  # +e2, not -e2
+        [0.0, 1.0, 0.0]
+    """
+    _check_matrix("input_matrix", input_matrix)
+    n, m = input_matrix.shape[-2:]
+    if isinstance(rank, bool) or not isinstance(rank, int) or not 1 <= rank <= min(n, m):
+        raise ValueError(f"rank must be an int in [1, {min(n, m)}], got {rank!r}")
+    if reference.ndim < 2 or tuple(reference.shape[-2:]) != (m, rank):
+        raise ValueError(
+            f"reference must be an (m, k) = ({m}, {rank}) basis, got shape {tuple(reference.shape)}"
+        )
+    vh = torch.linalg.svd(input_matrix, full_matrices=False).Vh
+    top = vh[..., :rank, :].mT
+    u, _, wh = torch.linalg.svd(top.mT @ reference.to(top.dtype))
+    return top @ (u @ wh)
 
 
 def waterfilling(singular_values: Tensor, power: float | Tensor) -> Tensor:

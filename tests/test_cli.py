@@ -7,6 +7,7 @@ import io
 import math
 import re
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -162,3 +163,19 @@ def test_motor_driven_body_full_rank(tmp_path, capsys):
     model = load_dynamics(out, state_dim=4, target_dim=1, action_dim=1)
     assert model.rank is None and model.hidden_sizes == (32,)
     assert math.isfinite(model.checkpoint_metadata["held_out_nll"])
+
+
+def test_branched_full_rank_pretrain_serves_a_top_k_latent_env(tmp_path, capsys):
+    out = tmp_path / "pen_full.pt"
+    args = ["pretrain", PEN_TASK, *TINY, "--rank", "full", "--branches", "4", "--out", str(out)]
+    assert main(args) == 0
+    assert "300 transitions (pink noise, 4 per state" in capsys.readouterr().out
+    model = load_dynamics(out, state_dim=97, target_dim=23, action_dim=39)
+    meta = model.checkpoint_metadata
+    assert model.rank is None and meta["play_branches"] == 4
+    assert meta["held_out_transitions"] % 4 == 0  # whole states held out
+    env = gym.make("JoSE-PenTwirl-v0", dynamics=str(out), learn=False, thompson="off")
+    assert env.action_space.shape == (15,)  # the id's rank: the top-15 row space of G(s)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert np.isfinite(info["jose"]["muscle_action"]).all() and info["jose"]["fallbacks"] == 0

@@ -28,6 +28,7 @@ from jose_gym.manifold import (
     precoder_is_healthy,
 )
 from jose_gym.mujoco_access import STATE_KEY, VELOCITY_KEY
+from jose_gym.precoding import aligned_top_subspace
 from jose_gym.vector import make_jose_vector_env
 
 
@@ -50,6 +51,53 @@ def test_snapshot_and_model_read_the_same_head_rows(rank):
     np.testing.assert_allclose(
         PrecoderSnapshot.from_model(model)(states.numpy()), expected, atol=1e-5
     )
+
+
+def test_full_rank_top_k_manifold_is_one_definition_in_torch_and_numpy():
+    torch.manual_seed(1)
+    model = ControlAffineDynamics(5, 4, 6, rank=None, hidden_sizes=(16,), dropout=(0.2,))
+    model.update_normalizer(torch.randn(50, 5))
+    states = torch.randn(7, 5)
+    expected = model.precoder(states, rank=2).detach().double()
+    # the torch view: the aligned top-2 row space of the deterministic G at each state
+    g = model(states, stochastic=False).input_matrix.detach().double()
+    reference = model.reference_subspace(2)
+    np.testing.assert_allclose(
+        expected.numpy(), aligned_top_subspace(g, 2, reference).numpy(), atol=1e-5
+    )
+    snapshot = PrecoderSnapshot.from_model(model, rank=2)
+    assert snapshot.latent_dim == 2
+    np.testing.assert_allclose(snapshot(states.numpy()), expected.numpy(), atol=1e-4)
+    # MC-dropout samples: the same masks give the same manifold in both views
+    masks = model.draw_masks(7)
+    sampled = model.precoder(states, stochastic=True)  # draws its own masks: just finite
+    assert torch.isfinite(sampled).all()
+    params = model(states, masks=masks)
+    theta = aligned_top_subspace(params.input_matrix.detach().double(), 2, reference).numpy()
+    numpy_masks = [None if mk is None else mk.numpy() for mk in masks]
+    np.testing.assert_allclose(snapshot(states.numpy(), numpy_masks), theta, atol=1e-4)
+    with pytest.raises(ValueError, match="full-rank model"):
+        PrecoderSnapshot.from_model(ControlAffineDynamics(5, 4, 6, rank=2), rank=2)
+
+
+def test_wrapper_on_a_full_rank_checkpoint_acts_on_its_top_k_manifold(tmp_path):
+    from test_wrapper import SMALL, EchoFinger
+
+    from jose_gym import JoSEActionWrapper
+    from jose_gym.dynamics import save_dynamics
+
+    raw = EchoFinger()
+    torch.manual_seed(0)
+    model = ControlAffineDynamics(13, 3, 7, rank=None, **SMALL)
+    path = tmp_path / "full.pt"
+    save_dynamics(model, path)
+    env = JoSEActionWrapper(raw, rank=2, dynamics=path, learn=False, thompson="off")
+    assert env.action_space.shape == (2,)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.4, -0.7], np.float32))
+    assert raw.action_space.contains(info["jose"]["muscle_action"])
+    with pytest.raises(ValueError, match="rank=4 must be at most 3"):
+        JoSEActionWrapper(EchoFinger(), rank=4, dynamics=path, learn=False)
 
 
 def _unit_columns(theta: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ from scipy.optimize import minimize
 
 from jose_gym.grassmann import normalized_chordal_distance
 from jose_gym.precoding import (
+    aligned_top_subspace,
     channel_capacity,
     jose_value,
     normalized_row_basis,
@@ -211,3 +212,72 @@ def test_bad_inputs_name_the_problem():
         waterfilling(torch.ones(2), 0.0)
     with pytest.raises(TypeError, match="floating-point"):
         normalized_row_basis(torch.ones(2, 3, dtype=torch.int64))
+
+
+# ------------------------------------------------------------ aligned top-k subspace
+
+
+def _random_orthonormal(rng: np.random.Generator, m: int, k: int) -> np.ndarray:
+    return np.linalg.qr(rng.standard_normal((m, k)))[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 6), st.integers(3, 9), st.data())
+def test_aligned_top_subspace_spans_the_best_rank_k_row_space(seed, n, m, data):
+    k = data.draw(st.integers(1, min(n, m)))
+    rng = np.random.default_rng(seed)
+    g = rng.standard_normal((n, m))
+    reference = _random_orthonormal(rng, m, k)
+    basis = aligned_top_subspace(torch.as_tensor(g), k, torch.as_tensor(reference)).numpy()
+    np.testing.assert_allclose(basis.T @ basis, np.eye(k), atol=1e-10)
+    # the span keeps the most of ||G||_F^2 of any k-subspace: the top-k eigenvalues of G^T G
+    # (an independent route: numpy's eigh, not torch's SVD), and beats random subspaces
+    best = np.linalg.eigh(g.T @ g)[0][::-1][:k].sum()
+    kept = np.linalg.norm(g @ basis) ** 2
+    assert kept == pytest.approx(best, rel=1e-9)
+    for _ in range(20):
+        assert np.linalg.norm(g @ _random_orthonormal(rng, m, k)) ** 2 <= kept + 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_aligned_top_subspace_is_the_procrustes_rotation_nearest_the_reference(seed):
+    rng = np.random.default_rng(seed)
+    n, m, k = 5, 8, 3
+    g = rng.standard_normal((n, m))
+    reference = _random_orthonormal(rng, m, k)
+    basis = aligned_top_subspace(torch.as_tensor(g), k, torch.as_tensor(reference)).numpy()
+    gap = np.linalg.norm(basis - reference)
+    # no other orthonormal basis of the same span is nearer the reference (brute force)
+    for _ in range(200):
+        rotation = np.linalg.qr(rng.standard_normal((k, k)))[0]
+        assert np.linalg.norm(basis @ rotation - reference) >= gap - 1e-9
+    # it depends on the span alone: another G with the same row space and singular values
+    left = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    other = aligned_top_subspace(torch.as_tensor(left @ g), k, torch.as_tensor(reference))
+    np.testing.assert_allclose(other.numpy(), basis, atol=1e-8)
+
+
+def test_aligned_top_subspace_moves_continuously_where_svd_vectors_jump():
+    rng = np.random.default_rng(1)
+    n, m, k = 6, 10, 3
+    reference = _random_orthonormal(rng, m, k)
+    g0, direction = rng.standard_normal((n, m)), rng.standard_normal((n, m))
+    path = [torch.as_tensor(g0 + t * direction) for t in np.linspace(0.0, 0.05, 11)]
+    bases = np.stack([aligned_top_subspace(g, k, torch.as_tensor(reference)) for g in path])
+    steps = np.linalg.norm(np.diff(bases, axis=0), axis=(1, 2))
+    assert steps.max() < 0.05
+    # the raw singular vectors of a sign-flipped G (same row space) differ by a flip; the
+    # aligned basis does not
+    flipped = torch.as_tensor(-g0)
+    np.testing.assert_allclose(
+        aligned_top_subspace(flipped, k, torch.as_tensor(reference)).numpy(), bases[0], atol=1e-9
+    )
+
+
+def test_aligned_top_subspace_rejects_bad_rank_and_reference():
+    g = torch.randn(4, 6, dtype=torch.float64)
+    with pytest.raises(ValueError, match="rank must be an int in"):
+        aligned_top_subspace(g, 5, torch.eye(6, 5, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"reference must be an \(m, k\) = \(6, 2\)"):
+        aligned_top_subspace(g, 2, torch.eye(6, 3, dtype=torch.float64))

@@ -149,10 +149,22 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--noise", choices=("pink", "uniform"), default="pink", help="play command noise"
     )
     pretrain.add_argument(
+        "--branches",
+        type=positive_int,
+        default=1,
+        help=(
+            "transitions per visited play state: the rest are further commands simulated "
+            "from that state, which separate G(s) from f(s) (collect_play_data)"
+        ),
+    )
+    pretrain.add_argument(
         "--play",
         type=Path,
         default=None,
-        help="fit on a jose play file instead of collecting play (--play-steps, --noise unused)",
+        help=(
+            "fit on a jose play file instead of collecting play (--play-steps, --noise, "
+            "--branches unused)"
+        ),
     )
     pretrain.add_argument(
         "--actuators",
@@ -298,14 +310,16 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 layout=layout,
                 noise=args.noise,
                 seed=args.seed,
+                branches=args.branches,
                 progress=progress,
             )
         play_seconds = time.perf_counter() - start
     finally:
         env.close()
+    branched = f", {args.branches} per state" if args.play is None and args.branches > 1 else ""
     print(
         f"play: {len(play)} transitions "
-        f"({args.play or args.noise + ' noise'}, {play.dropped} unstable dropped) "
+        f"({args.play or args.noise + ' noise'}{branched}, {play.dropped} unstable dropped) "
         f"in {play_seconds:.1f} s"
     )
     train, held_out = play.split(args.held_out, seed=args.seed)
@@ -379,6 +393,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "state": "concat(qpos, qvel, act of the actuators)",
         "play_steps": len(play),
         "play_noise": args.noise if args.play is None else None,
+        "play_branches": args.branches if args.play is None else None,
         "play_file": None if args.play is None else str(args.play),
         "play_dropped": play.dropped,
         "train_steps": args.train_steps,

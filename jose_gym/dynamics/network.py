@@ -116,14 +116,25 @@ def _tail(start: int, n: int) -> tuple[slice, int]:
     return slice(start, start + n), start + n
 
 
-def precoder_of(params: DynamicsParams) -> Tensor:
-    """The manifold basis of channel parameters: unit-norm rows of ``R``, else of ``Q^-1/2 G``.
+def precoder_of(
+    params: DynamicsParams, rank: int | None = None, reference: Tensor | None = None
+) -> Tensor:
+    """The manifold basis of channel parameters.
+
+    Low rank: unit-norm rows of ``R``. Full rank: with ``rank=None`` unit-norm rows of
+    ``Q^-1/2 G`` (one direction per target); with an int ``rank`` the top-``rank`` row space
+    of ``G`` in the basis nearest ``reference``
+    (:func:`jose_gym.precoding.aligned_top_subspace`).
 
     Returns:
         ``[..., m, k]``.
     """
     if params.right is not None:
         return precoding.normalized_row_basis(params.right)
+    if rank is not None:
+        if reference is None:
+            raise ValueError("a full-rank model's top-rank manifold needs its reference basis")
+        return precoding.aligned_top_subspace(params.input_matrix, rank, reference)
     whitened = precoding.whiten(params.input_matrix, params.noise_var)
     return precoding.normalized_row_basis(whitened)
 
@@ -361,9 +372,14 @@ class ControlAffineDynamics(nn.Module):
         return self._reshape(self._params(tiled, masks), (n_samples, *lead))
 
     def precoder(
-        self, states: Tensor, *, n_samples: int | None = None, stochastic: bool = False
+        self,
+        states: Tensor,
+        *,
+        n_samples: int | None = None,
+        stochastic: bool = False,
+        rank: int | None = None,
     ) -> Tensor:
-        """Manifold basis ``theta(s)``: unit-norm rows of ``R`` (low rank) or of ``Q^-1/2 G``.
+        """Manifold basis ``theta(s)`` (:func:`precoder_of`).
 
         Args:
             states: States ``[..., state_dim]``.
@@ -371,11 +387,21 @@ class ControlAffineDynamics(nn.Module):
                 samples per state (Thompson sampling of the manifold), in a leading dimension.
             stochastic: With ``n_samples=None``: draw one MC dropout sample per state
                 (``True``) or use the deterministic network (``False``).
+            rank: Full-rank models only: the manifold's dimension ``k`` (the top-``k`` row
+                space of ``G``, aligned to :meth:`reference_subspace`); ``None``: one
+                direction per target (rows of ``Q^-1/2 G``).
 
         Returns:
-            ``[..., m, k]`` (``k = n`` for a full-rank model), with a leading
+            ``[..., m, k]`` (``k = n`` for a full-rank model without ``rank``), with a leading
             ``n_samples`` dimension when sampling.
+
+        Raises:
+            ValueError: If ``rank`` is given for a low-rank model.
         """
+        if rank is not None and self.rank is not None:
+            raise ValueError(
+                f"rank= picks the manifold of a full-rank model; this model has rank {self.rank}"
+            )
         if self.rank is not None and n_samples is None:  # R alone: the cheap path for agents
             self._check_states(states)
             flat = states.reshape(-1, self.state_dim)
@@ -389,7 +415,24 @@ class ControlAffineDynamics(nn.Module):
             params = self(states, stochastic=stochastic)
         else:
             params = self.sample_params(states, n_samples)
-        return precoder_of(params)
+        reference = None if rank is None else self.reference_subspace(rank).to(self.dtype)
+        return precoder_of(params, rank, reference)
+
+    @torch.no_grad()
+    def reference_subspace(self, rank: int) -> Tensor:
+        """The basis a full-rank model's top-``rank`` manifold is aligned to, float64 ``(m, k)``.
+
+        The top-``rank`` right singular vectors of the deterministic ``G`` at the input
+        normaliser's mean state: a fixed frame of this model's own manifold, so that latent
+        directions keep their meaning across states (it moves only when the model is trained).
+        """
+        if self.rank is not None:
+            raise ValueError(f"only a full-rank model has a reference subspace (rank {self.rank})")
+        centre = self.normalizer.mean.to(self.dtype)[None]
+        g = self(centre, stochastic=False).input_matrix[0].double()
+        if not torch.isfinite(g).all():
+            raise ValueError("the model's input matrix at its mean state is not finite")
+        return torch.linalg.svd(g, full_matrices=False).Vh[:rank].mT.contiguous()
 
     def predict(
         self, states: Tensor, actions: Tensor, *, n_samples: int | None = 50

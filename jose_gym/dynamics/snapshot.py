@@ -58,7 +58,8 @@ class PrecoderSnapshot:
     Attributes:
         state_dim: Size of the state.
         action_dim: Rows of the precoder (``m``).
-        latent_dim: Columns of the precoder (``k``, or ``n`` for a full-rank model).
+        latent_dim: Columns of the precoder: ``k`` (the model's rank, or the ``rank`` asked of a
+            full-rank model), else ``n`` for a full-rank model.
     """
 
     def __init__(
@@ -75,6 +76,7 @@ class PrecoderSnapshot:
         min_std: float,
         latent_dim: int,
         action_dim: int,
+        reference: np.ndarray | None = None,
     ) -> None:
         self._mean, self._inv_std, self._clip = mean, (1.0 / std).astype(np.float32), clip
         self._row_summer = np.ones((action_dim, 1), np.float32)
@@ -82,13 +84,24 @@ class PrecoderSnapshot:
         self._rows_weight, self._rows_bias = rows_weight, rows_bias
         self._noise_weight, self._noise_bias = noise_weight, noise_bias
         self._min_std = min_std
+        self._reference = reference
         self.state_dim = mean.shape[0]
         self.latent_dim = latent_dim
         self.action_dim = action_dim
 
     @classmethod
-    def from_model(cls, model: ControlAffineDynamics) -> PrecoderSnapshot:
-        """Copy the weights the precoder needs out of ``model``."""
+    def from_model(cls, model: ControlAffineDynamics, rank: int | None = None) -> PrecoderSnapshot:
+        """Copy the weights the precoder needs out of ``model``.
+
+        Args:
+            model: The model.
+            rank: As for :meth:`ControlAffineDynamics.precoder`: for a full-rank model, the
+                manifold of its top-``rank`` row space (``None``: one direction per target).
+        """
+        if rank is not None and model.rank is not None:
+            raise ValueError(
+                f"rank= picks the manifold of a full-rank model; this model has rank {model.rank}"
+            )
         norm = model.normalizer
         layers = [
             _Layer(
@@ -105,7 +118,12 @@ class PrecoderSnapshot:
         head = model.head_layout
         weight, bias = _numpy(model.head.weight).T, _numpy(model.head.bias)
         rows = head.precoder_rows
-        if model.rank is None:  # precoder rows: G, whitened by the noise rows
+        reference = None
+        if model.rank is None and rank is not None:  # rows: G, then its top-rank subspace
+            noise_weight = noise_bias = None
+            reference = model.reference_subspace(rank).to(torch.float32).numpy().copy()
+            latent = rank
+        elif model.rank is None:  # precoder rows: G, whitened by the noise rows
             noise_weight, noise_bias = weight[:, head.noise].copy(), bias[head.noise].copy()
             latent = model.target_dim
         else:  # precoder rows: R
@@ -123,6 +141,7 @@ class PrecoderSnapshot:
             min_std=model.min_std,
             latent_dim=latent,
             action_dim=model.action_dim,
+            reference=reference,
         )
 
     def sample_masks(self, batch: int, rng: np.random.Generator) -> list[np.ndarray | None]:
@@ -181,6 +200,8 @@ class PrecoderSnapshot:
                 h *= masks[i]
         rows = h @ self._rows_weight
         rows += self._rows_bias
+        if self._reference is not None:
+            return self._aligned_top_subspace(rows.reshape(h.shape[0], -1, self.action_dim))
         rows = rows.reshape(h.shape[0], self.latent_dim, self.action_dim)
         if self._noise_weight is not None:
             q = h @ self._noise_weight + self._noise_bias
@@ -191,3 +212,9 @@ class PrecoderSnapshot:
         np.maximum(norms, np.float32(_ROW_NORM_FLOOR), out=norms)
         rows /= norms
         return rows.transpose(0, 2, 1)
+
+    def _aligned_top_subspace(self, gain: np.ndarray) -> np.ndarray:
+        """:func:`jose_gym.precoding.aligned_top_subspace` of ``G`` ``(batch, n, m)``."""
+        top = np.linalg.svd(gain, full_matrices=False)[2][:, : self.latent_dim].transpose(0, 2, 1)
+        u, _, wh = np.linalg.svd(top.transpose(0, 2, 1) @ self._reference)
+        return top @ (u @ wh)

@@ -58,8 +58,10 @@ class ManifoldConfig:
     """Settings of a JoSE latent action manifold and of the online learning of its model.
 
     Attributes:
-        rank: Manifold dimension ``k`` of the low-rank model ``G = L R``; ``None`` for the
-            full-rank model (one dimension per controlled DoF). Default 15: the paper's
+        rank: Manifold dimension ``k``. A new model is the low-rank ``G = L R`` of this rank
+            (``None``: a full-rank model, one dimension per controlled DoF). A full-rank
+            checkpoint serves any ``k``: its manifold is the top-``k`` row space of ``G(s)``
+            (:func:`jose_gym.precoding.aligned_top_subspace`). Default 15: the paper's
             (Table II), and the effective rank of the MyoHand input matrix measured by finite
             differences (normalised singular values under 0.02 beyond the 15th).
         learn: Train the model online from the env's own transitions. Default ``True``, so

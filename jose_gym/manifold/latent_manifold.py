@@ -59,7 +59,8 @@ def build_dynamics_model(
         dynamics: ``None`` (a new model of ``config``'s rank, hidden sizes and dropout,
             weights seeded by its ``seed``), a checkpoint path, or a model.
         layout: The body layout the model must fit (state, target and action sizes).
-        config: The settings; a checkpoint or model must have its rank.
+        config: The settings; a low-rank checkpoint or model must have its rank (a
+            full-rank one serves any rank up to its sizes: its top-``rank`` row space).
 
     Returns:
         The model, in float32.
@@ -99,7 +100,14 @@ def build_dynamics_model(
             "dynamics must be None, a checkpoint path or a ControlAffineDynamics, got "
             f"{type(dynamics).__name__}"
         )
-    if model.rank != rank:
+    if model.rank is None and rank is not None:  # its top-`rank` row space (see config)
+        if rank > min(model.target_dim, model.action_dim):
+            raise ValueError(
+                f"{where} is a full-rank model of {model.target_dim} targets and "
+                f"{model.action_dim} actions; rank={rank} must be at most "
+                f"{min(model.target_dim, model.action_dim)}"
+            )
+    elif model.rank != rank:
         raise ValueError(
             f"{where} has rank {model.rank} but rank={rank} was asked for; pass "
             f"rank={model.rank} to use it"
@@ -147,7 +155,7 @@ class LatentManifold:
         self.batch = batch
         self.config = config
         self.dynamics = build_dynamics_model(dynamics, layout, config)
-        self.latent_dim = self.dynamics.rank or self.dynamics.target_dim
+        self.latent_dim = self.dynamics.rank or config.rank or self.dynamics.target_dim
         self.online = OnlineDynamics(self.dynamics, config)
         self.action_map = LatentActionMap(
             inner_space.low,

@@ -83,7 +83,9 @@ class OnlineDynamics:
         self.dropped = 0
         self.last_loss = math.nan
         self._since_training = 0
-        self.snapshot = PrecoderSnapshot.from_model(model)
+        # A full-rank model's manifold is its top-`rank` row space (rank None: all targets).
+        self.manifold_rank = config.rank if model.rank is None else None
+        self.snapshot = PrecoderSnapshot.from_model(model, self.manifold_rank)
 
     def seed(self, seed: int | None) -> None:
         """Reseed the batch sampling (``None``: from fresh OS entropy).
@@ -145,7 +147,7 @@ class OnlineDynamics:
 
         Training rounds do this themselves; call it after changing the model by hand.
         """
-        self.snapshot = PrecoderSnapshot.from_model(self.model)
+        self.snapshot = PrecoderSnapshot.from_model(self.model, self.manifold_rank)
 
     def diagnostics(self) -> dict[str, float | int | None]:
         """Model loss (mean NLL of the last round in nats, ``None`` before any finite one),
