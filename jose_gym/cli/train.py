@@ -7,6 +7,13 @@ Example:
     before its first checkpoint has nothing to resume: the same command as the first starts
     it again, replacing it.
 
+``--n-envs N`` steps N envs, each in its own worker process (one env: in this process, as
+before): ``--steps`` and the other step counts are env steps over all of them (``--steps``
+must be a multiple of N), an off-policy ``--train-freq`` counts vector steps (one step of each
+env) and an unset ``--gradient-steps`` becomes N a round, Table I's one gradient step per env
+step (:mod:`jose_gym.training.algorithms`). ``--resume`` takes the run's own N and refuses
+another.
+
 A ``--dynamics`` checkpoint is read before anything runs: a damaged file, non-finite or
 absurd weights, or metadata naming a task of another body
 (:func:`~jose_gym.envs.registration.same_body_ids`) stop the command. At the end, a JoSEPi run
@@ -54,8 +61,16 @@ _AGENT_OPTIONS: dict[str, tuple[str, Any, str]] = {
     "--learning-starts": ("learning_starts", int, "random steps (off-policy)"),
     "--batch-size": ("batch_size", positive_int, "batch size (PPO: its minibatch)"),
     "--buffer-size": ("buffer_size", positive_int, "replay buffer (off-policy)"),
-    "--gradient-steps": ("gradient_steps", positive_int, "gradient steps a round (off-policy)"),
-    "--train-freq": ("train_freq", positive_int, "env steps between rounds (off-policy)"),
+    "--gradient-steps": (
+        "gradient_steps",
+        positive_int,
+        "gradient steps a round (off-policy; unset: N with --n-envs N)",
+    ),
+    "--train-freq": (
+        "train_freq",
+        positive_int,
+        "vector steps between rounds (off-policy; each is one env step with one env)",
+    ),
     "--lr": ("learning_rate", positive_float, "learning rate"),
 }
 """Agent settings every algorithm may take: option -> (agent kwarg, type, help)."""
@@ -90,8 +105,20 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default="josepi",
         help="; ".join(f"{a.name}: {a.summary}" for a in ALGORITHMS.values()),
     )
-    parser.add_argument("--steps", type=positive_int, default=20_000, help="env steps")
+    parser.add_argument(
+        "--steps", type=positive_int, default=20_000, help="env steps, over all --n-envs envs"
+    )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--n-envs",
+        type=positive_int,
+        default=argparse.SUPPRESS,
+        metavar="N",
+        help="envs stepped in parallel, one worker process each (default 1: in this process); "
+        "--steps counts env steps over all of them and must be a multiple of N; an "
+        "off-policy round is --train-freq vector steps (one step of each env) with N gradient "
+        "steps unless --gradient-steps is given; --resume takes the run's own N",
+    )
     parser.add_argument(
         "--out", type=Path, default=None, help="run directory (default runs/TASK-ALGO-sSEED)"
     )
@@ -252,6 +279,7 @@ def _spec(args: argparse.Namespace) -> RunSpec:
         sdsar_steps=args.sdsar_steps,
         device=args.device,
         manifold=_manifold(args),
+        n_envs=getattr(args, "n_envs", 1),
     )
 
 
@@ -271,6 +299,10 @@ def _report(run_dir: Path) -> None:
     warning = fallback_warning(run_dir)
     if warning is not None:
         print(f"\n{warning}\n", file=sys.stderr)
+
+
+def _envs(spec: RunSpec) -> str:
+    return f", {spec.n_envs} envs in worker processes" if spec.n_envs > 1 else ""
 
 
 def _interrupted(out: Path | None) -> None:
@@ -296,15 +328,20 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             if args.out is None:
                 raise UsageError("--resume needs --out RUN, the run directory to continue")
             spec = read_spec(args.out)
-            print(f"resuming {spec.label} on {spec.env_id} (seed {spec.seed}) in {args.out}")
-            run_dir = resume_run(args.out, progress=progress)
+            n_envs = getattr(args, "n_envs", None)
+            if n_envs in (None, spec.n_envs):  # else resume_run refuses, saying why
+                print(
+                    f"resuming {spec.label} on {spec.env_id} (seed {spec.seed}{_envs(spec)}) "
+                    f"in {args.out}"
+                )
+            run_dir = resume_run(args.out, progress=progress, n_envs=n_envs)
         else:
             spec = _spec(args)
             default = Path("runs") / f"{spec.task.replace('/', '_')}-{spec.algo}-s{spec.seed}"
             out = args.out or default
             print(
                 f"training {spec.algo} on {spec.env_id} for {spec.total_timesteps} steps "
-                f"(seed {spec.seed}) into {out}"
+                f"(seed {spec.seed}{_envs(spec)}) into {out}"
             )
             if stopped_before_checkpoint(out):
                 print(f"{out} holds a run that stopped before its first checkpoint: replacing it")

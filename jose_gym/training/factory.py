@@ -12,8 +12,16 @@ comparison differs only in the action representation:
 
 then :class:`~jose_gym.training.episodes.FiniteSteps` (a non-finite step ends the episode
 and is counted), :class:`~jose_gym.training.episodes.EpisodeStatistics`,
-:class:`~jose_gym.training.episodes.ReplayableEpisodes`, a ``DummyVecEnv`` and ``VecNormalize``
-(running mean and std of the observation, clipped at 10, no reward normalisation: Table I).
+:class:`~jose_gym.training.episodes.ReplayableEpisodes`; ``n_envs`` of these stacks side by
+side (:mod:`jose_gym.training.parallel`: in this process for one, one worker process each for
+more) and ``VecNormalize`` over them (running mean and std of the observation over every
+sub-env's steps, clipped at 10, no reward normalisation: Table I).
+
+With ``n_envs`` envs an off-policy agent counts ``train_freq`` in vector steps, as
+Stable-Baselines3 does (a round is ``train_freq x n_envs`` env steps), and
+:func:`build_agent` scales the default ``gradient_steps`` by ``n_envs``, so that every ``n_envs``
+keeps the update-to-data ratio of one env (Table I: one gradient step per env step); a
+``gradient_steps`` given is taken as it is, per round (:mod:`jose_gym.training.algorithms`).
 
 Example:
     >>> env = make_vec_env("MuscleFinger", "sac", seed=0)
@@ -25,12 +33,13 @@ Example:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
 from jose_gym.agents import OBSERVATION_KEY, PhysicsStateObservation
 from jose_gym.baselines.sar import SARSynergies
@@ -39,6 +48,7 @@ from jose_gym.baselines.synergy_wrappers import SARActionWrapper, SDSARActionWra
 from jose_gym.envs.registration import UnknownTaskError, resolve_task, split_latent_id
 from jose_gym.training.algorithms import ALGORITHMS, NET_ARCH, algorithm
 from jose_gym.training.episodes import EpisodeStatistics, FiniteSteps, ReplayableEpisodes
+from jose_gym.training.parallel import make_sub_envs
 
 __all__ = [
     "ALGORITHMS",
@@ -144,17 +154,36 @@ def make_vec_env(
     synergies: SARSynergies | SDSARSynergies | None = None,
     manifold: Mapping[str, Any] | None = None,
     n_envs: int = 1,
+    processes: bool | None = None,
 ) -> VecNormalize:
     """``n_envs`` envs of :func:`make_env`, seeded from ``seed``, with observation normalisation.
 
+    Sub-env ``i`` numbers its episodes from
+    :func:`~jose_gym.training.parallel.sub_env_seed` ``(seed, i)`` (``seed`` for the first).
+
+    Args:
+        task: As for :func:`make_env`.
+        algo: As for :func:`make_env`.
+        seed: The run's seed.
+        synergies: As for :func:`make_env`.
+        manifold: As for :func:`make_env`.
+        n_envs: Number of sub-envs.
+        processes: Step them in worker processes; default: when ``n_envs > 1``. With
+            processes, one env is first built here, so that bad settings raise here, with
+            their own type and message.
+
     Returns:
-        A ``VecNormalize`` (observations only, clip 10) over a ``DummyVecEnv``.
+        A ``VecNormalize`` (observations only, clip 10) over the sub-envs
+        (:func:`~jose_gym.training.parallel.make_sub_envs`).
     """
-
-    def one_env() -> gym.Env:
-        return make_env(task, algo, synergies=synergies, manifold=manifold)
-
-    venv = DummyVecEnv([one_env] * n_envs)
+    if n_envs < 1:
+        raise ValueError(f"n_envs must be >= 1, got {n_envs}")
+    one_env = functools.partial(make_env, task, algo, synergies=synergies, manifold=manifold)
+    if processes is None:
+        processes = n_envs > 1
+    if processes:
+        one_env().close()
+    venv = make_sub_envs([one_env] * n_envs, processes=processes)
     venv.seed(seed)
     keys = [OBSERVATION_KEY] if algorithm(algo).actions == "josepi" else None
     return VecNormalize(
@@ -177,6 +206,9 @@ def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) ->
         **overrides: Agent kwargs (``learning_starts``, ``policy_kwargs``, JoSEPi's ``rank``,
             ``dynamics_learning_rate``, ``dynamics`` ...).
 
+    An off-policy agent on ``n`` sub-envs takes ``n`` times its default ``gradient_steps``
+    (module docs) unless ``overrides`` give them.
+
     Returns:
         The agent, of the registry's class for ``algo``.
 
@@ -189,5 +221,8 @@ def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) ->
         owners = [a.name for a in ALGORITHMS.values() if set(foreign) <= a.settings()]
         where = f" ({', '.join(owners)} only)" if owners else ""
         raise ValueError(f"options {foreign} do not apply to {algo!r}{where}")
-    kwargs = {**entry.defaults, "policy_kwargs": {"net_arch": list(NET_ARCH)}, **overrides}
+    defaults = dict(entry.defaults)
+    if entry.off_policy:
+        defaults["gradient_steps"] = int(defaults["gradient_steps"]) * env.num_envs
+    kwargs = {**defaults, "policy_kwargs": {"net_arch": list(NET_ARCH)}, **overrides}
     return entry.agent_class(policy=entry.policy, env=env, seed=seed, **kwargs)

@@ -20,6 +20,19 @@ resumed run is the uninterrupted one, step for step (the CSVs too, byte for byte
 ends in ``\n``). Evaluations likewise come at the first rollout end at or past each multiple
 of ``eval_freq``.
 
+A run of ``n_envs`` sub-envs (``jose train --n-envs N``) steps them in worker processes
+(:mod:`jose_gym.training.parallel`); every count is one of env steps over all of them
+(``total_timesteps``, which ``n_envs`` must divide, the frequencies and the ``timesteps``
+columns: an episode row holds the env steps of the run when it ended, and sub-envs that end an
+episode on the same vector step log one row each, in sub-env order). Its checkpoints hold one
+episode snapshot per sub-env (each has its own episode stream, seeded from the run's seed and
+its index), the replay buffer of all of them, and the normaliser of their shared
+observation statistics; a resume rebuilds every sub-env in its worker, in parallel, and goes
+on as the uninterrupted run would. ``run.json`` records ``n_envs`` and a resume takes the
+run's own: another count is refused (:func:`resume_run`), as the buffer, the normaliser and
+the episode streams are laid out for it. Evaluations run on one env in the main process, as
+with one env, so that they see the same episodes for any ``n_envs``.
+
 ``run.json`` records a random run id that each checkpoint's manifest repeats, and each
 checkpoint records the run's settings, so a run file swapped with another run's, edited, or
 damaged is named before anything is loaded (:class:`RunError`). A run killed before its first
@@ -43,6 +56,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import io
 import json
 import numbers
@@ -63,7 +77,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize, sync_envs_normalization
+from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalization
 from tqdm import tqdm
 
 from jose_gym.atomic import atomic_write
@@ -83,6 +97,7 @@ from jose_gym.training.factory import (
     make_vec_env,
     run_env_id,
 )
+from jose_gym.training.parallel import SubEnvError, make_sub_envs
 
 __all__ = [
     "FALLBACK_WARNING_SHARE",
@@ -141,6 +156,10 @@ class RunSpec:
             id's action (``{"pretrained": True}``, ``{"dynamics": PATH}``): the manifold is
             frozen (``learn=False``), since an online manifold's history cannot be replayed
             for an exact resume. Empty: the task's shipped manifold.
+        n_envs: Sub-envs stepped in parallel, one worker process each when more than one
+            (module docs); it must divide ``total_timesteps``. An off-policy agent counts
+            ``train_freq`` in vector steps and takes ``n_envs`` gradient steps a round by
+            default (:mod:`jose_gym.training.algorithms`).
     """
 
     task: str
@@ -158,6 +177,7 @@ class RunSpec:
     sdsar_steps: int = 5_000
     device: str = "auto"
     manifold: dict[str, Any] = field(default_factory=dict)
+    n_envs: int = 1
 
     def __post_init__(self) -> None:
         self._check_types()
@@ -166,9 +186,16 @@ class RunSpec:
         except ValueError as error:
             raise RunError(str(error)) from error
         self.manifold = self._frozen_manifold(dict(self.manifold))
-        for name in ("total_timesteps", "eval_episodes", "checkpoint_freq"):
+        for name in ("total_timesteps", "eval_episodes", "checkpoint_freq", "n_envs"):
             if int(getattr(self, name)) < 1:
                 raise RunError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.total_timesteps % self.n_envs:
+            below = self.total_timesteps // self.n_envs * self.n_envs
+            raise RunError(
+                f"total_timesteps {self.total_timesteps} is not a multiple of n_envs "
+                f"{self.n_envs}: each vector step takes one step in every one of the "
+                f"{self.n_envs} envs; use {below or self.n_envs} or {below + self.n_envs}"
+            )
         if self.eval_freq < 0:
             raise RunError(f"eval_freq must be >= 0, got {self.eval_freq}")
         self.label = self.label or self.algo
@@ -242,6 +269,7 @@ _FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
     "sdsar_steps": int,
     "device": str,
     "manifold": dict,
+    "n_envs": int,
 }
 """The type of each :class:`RunSpec` field (checked on construction)."""
 
@@ -442,11 +470,13 @@ class _Session:
         acting_fallbacks: int = 0,
     ) -> None:
         self.run_dir, self.spec, self.agent, self.run_id = run_dir, spec, agent, run_id
-        self.eval_env = _vec_env(spec, synergies)  # the same stack, its own episodes
+        self.eval_env = _vec_env(spec, synergies)  # the same stack, one env, its own episodes
         self.recent: deque[tuple[float, float]] = deque(maxlen=20)
         self.last_eval: EvaluationResult | None = None
         self.acting_fallbacks = acting_fallbacks
         self._fallbacks_at_start: int | None = None
+        self._round_start = agent.num_timesteps
+        self.round_steps: int | None = None  # env steps of the last rollout (a round)
         start = agent.num_timesteps
         self.bar = tqdm(
             total=spec.total_timesteps,
@@ -486,8 +516,10 @@ class _Session:
 
     def on_rollout_start(self) -> None:
         self._fallbacks_at_start = self._fallback_count()
+        self._round_start = self.agent.num_timesteps
 
     def on_rollout_end(self, timesteps: int) -> None:
+        self.round_steps = timesteps - self._round_start
         count = self._fallback_count()
         if count is not None and self._fallbacks_at_start is not None:
             self.acting_fallbacks += count - self._fallbacks_at_start
@@ -531,9 +563,10 @@ class _Session:
             "timesteps": self.agent.num_timesteps,
             "pending_train": pending_train,
             "rng": ckpt.capture_rng(self.agent),
-            "episodes": [env.snapshot() for env in venv.envs],
+            "episodes": venv.call_each("snapshot"),
             "spec": self.spec.to_json(),
             "precoder_fallbacks": self._fallback_state(),
+            "round_steps": self.round_steps,
         }
         ckpt.save_checkpoint(
             self.run_dir,
@@ -544,9 +577,10 @@ class _Session:
         )
 
     def show(self, timesteps: int) -> None:
+        crossed = timesteps // 50 > self.shown // 50  # every 50 env steps, for any n_envs
         self.bar.update(timesteps - self.shown)
         self.shown = timesteps
-        if self.recent and timesteps % 50 == 0:
+        if self.recent and crossed:
             returns, solved = zip(*self.recent, strict=True)
             postfix = {"return": f"{np.mean(returns):.2f}", "solved": f"{np.mean(solved):.3f}"}
             if self.last_eval is not None:
@@ -566,10 +600,23 @@ class _Session:
                     log_interval=10,
                 )
             self.checkpoint(pending_train=False)
+        except SubEnvError as error:
+            kept = (
+                f"the last checkpoint is kept: continue with jose train --resume --out "
+                f"{self.run_dir}"
+                if ckpt.has_checkpoint(self.run_dir)
+                else "the run has no checkpoint yet: start it again"
+            )
+            raise RunError(f"{error}; {kept}") from error
         finally:
-            self.bar.close()
-            self.eval_env.close()
+            self.close()
         _plot(self.run_dir)
+
+    def close(self) -> None:
+        """Close the progress bar and the envs (the worker processes of ``n_envs > 1``)."""
+        self.bar.close()
+        self.eval_env.close()
+        self.agent.get_env().close()
 
 
 def _plot(run_dir: Path) -> None:
@@ -648,12 +695,16 @@ def start_run(
     try:
         if spec.algo in ("sar", "sdsar"):
             synergies = _fit_synergies(spec, progress)
-        env = _vec_env(spec, synergies)
+        env = _vec_env(spec, synergies, n_envs=spec.n_envs)
         kwargs = dict(spec.agent_kwargs)
         if algorithm(spec.algo).off_policy:  # no bigger than the run needs
             size = kwargs.get("buffer_size", algorithm(spec.algo).defaults["buffer_size"])
             kwargs["buffer_size"] = min(int(size), spec.total_timesteps)
-        agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+        try:
+            agent = build_agent(spec.algo, env, seed=spec.seed, device=spec.device, **kwargs)
+        except BaseException:
+            env.close()
+            raise
     except RunError:
         raise
     except (ValueError, TypeError) as error:  # bad settings for this body: nothing written
@@ -667,6 +718,7 @@ def start_run(
         "algo": spec.algo,
         "seed": spec.seed,
         "total_timesteps": spec.total_timesteps,
+        "n_envs": spec.n_envs,
         "label": spec.label,
         "run_id": run_id,
         "spec": spec.to_json(),
@@ -681,14 +733,20 @@ def start_run(
     return run_dir
 
 
-def _vec_env(spec: RunSpec, synergies) -> VecNormalize:
+def _vec_env(spec: RunSpec, synergies, *, n_envs: int = 1) -> VecNormalize:
+    """The run's envs: ``n_envs`` sub-envs (the training env), or the one evaluation env."""
     try:
         return make_vec_env(
-            spec.task, spec.algo, spec.seed, synergies=synergies, manifold=spec.manifold
+            spec.task,
+            spec.algo,
+            spec.seed,
+            synergies=synergies,
+            manifold=spec.manifold,
+            n_envs=n_envs,
         )
     except DynamicsCheckpointError as error:  # the manifold's checkpoint: it names the file
         raise RunError(str(error)) from error
-    except (ValueError, TypeError) as error:
+    except (ValueError, TypeError, SubEnvError) as error:
         raise RunError(f"cannot build the envs of {spec.env_id}: {error}") from error
 
 
@@ -727,37 +785,52 @@ def _check_recorded_spec(folder: Path, spec: RunSpec, state: dict[str, Any]) -> 
 def _restore(
     folder: Path, spec: RunSpec, synergies, *, device: str, exact: bool
 ) -> tuple[BaseAlgorithm, dict[str, Any]]:
-    """Rebuild the envs and load the agent of a (verified) checkpoint folder."""
+    """Rebuild the envs and load the agent of a (verified) checkpoint folder.
+
+    ``exact`` (a resume): the run's ``n_envs`` sub-envs, each rebuilt from its snapshot;
+    otherwise (an evaluation) one env in this process.
+    """
     state = ckpt.read_state(folder)
     _check_recorded_spec(folder, spec, state)
     if not state["episodes"]:
         raise ckpt.CheckpointError(f"{folder / ckpt.STATE_FILE} records no env; it is damaged")
+    if exact and len(state["episodes"]) != spec.n_envs:
+        raise ckpt.CheckpointError(
+            f"{folder / ckpt.STATE_FILE} holds {len(state['episodes'])} episode snapshots but "
+            f"the run has n_envs {spec.n_envs}: the file is damaged or another run's; restore "
+            "the run's own files"
+        )
 
-    def factory() -> Any:
-        return make_env(spec.task, spec.algo, synergies=synergies, manifold=spec.manifold)
-
+    factory = functools.partial(
+        make_env, spec.task, spec.algo, synergies=synergies, manifold=spec.manifold
+    )
     try:
-        venv = DummyVecEnv([factory] * len(state["episodes"]))
+        if exact and spec.n_envs > 1:
+            factory().close()  # bad settings raise here, with their own message
+        venv = make_sub_envs([factory] * (spec.n_envs if exact else 1))
     except DynamicsCheckpointError as error:
         raise RunError(str(error)) from error
-    except (ValueError, TypeError) as error:
+    except (ValueError, TypeError, SubEnvError) as error:
         raise RunError(f"cannot build the envs of {spec.env_id}: {error}") from error
-    with ckpt.reading(folder / ckpt.NORMALIZER_FILE, "the observation normaliser"):
-        env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
-    with ckpt.reading(folder / ckpt.AGENT_FILE, f"the {spec.algo} agent"):
-        agent = algorithm(spec.algo).agent_class.load(
-            folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
-        )
-    if agent.num_timesteps != state["timesteps"]:
-        raise ckpt.CheckpointError(
-            f"{folder / ckpt.AGENT_FILE} is at {agent.num_timesteps} steps but "
-            f"{folder / ckpt.STATE_FILE} at {state['timesteps']}: the checkpoint mixes files "
-            "of different saves or runs; restore its own files"
-        )
-    if exact:
-        with ckpt.reading(folder / ckpt.STATE_FILE, "the episode snapshots"):
-            for sub_env, snapshot in zip(venv.envs, state["episodes"], strict=True):
-                sub_env.restore(snapshot)
+    try:
+        with ckpt.reading(folder / ckpt.NORMALIZER_FILE, "the observation normaliser"):
+            env = VecNormalize.load(str(folder / ckpt.NORMALIZER_FILE), venv)
+        with ckpt.reading(folder / ckpt.AGENT_FILE, f"the {spec.algo} agent"):
+            agent = algorithm(spec.algo).agent_class.load(
+                folder / ckpt.AGENT_FILE, env=env, device=device, force_reset=not exact
+            )
+        if agent.num_timesteps != state["timesteps"]:
+            raise ckpt.CheckpointError(
+                f"{folder / ckpt.AGENT_FILE} is at {agent.num_timesteps} steps but "
+                f"{folder / ckpt.STATE_FILE} at {state['timesteps']}: the checkpoint mixes "
+                "files of different saves or runs; restore its own files"
+            )
+        if exact:
+            with ckpt.reading(folder / ckpt.STATE_FILE, "the episode snapshots"):
+                venv.call_each("restore", [(snapshot,) for snapshot in state["episodes"]])
+    except BaseException:
+        venv.close()
+        raise
     return agent, state
 
 
@@ -771,7 +844,11 @@ def _open_checkpoint(
 
 
 def resume_run(
-    run_dir: str | os.PathLike[str], *, progress: bool = True, device: str | None = None
+    run_dir: str | os.PathLike[str],
+    *,
+    progress: bool = True,
+    device: str | None = None,
+    n_envs: int | None = None,
 ) -> Path:
     """Continue a run from its checkpoint, exactly where the uninterrupted run would be.
 
@@ -779,13 +856,28 @@ def resume_run(
     and the settings recorded in the checkpoint); temporary folders of a killed save are
     removed.
 
+    Args:
+        run_dir: The run directory.
+        progress: Show a progress bar.
+        device: Torch device (default: the run's).
+        n_envs: The number of sub-envs the caller expects; ``None``: the run's own (the only
+            one a run resumes with).
+
     Raises:
         RunError: If ``run_dir`` is not a run directory, has no checkpoint yet (the message
             gives the command that starts it again), or a file of it is missing, damaged or
-            another run's (the message names the file).
+            another run's (the message names the file), or ``n_envs`` is not the run's.
     """
     run_dir = Path(run_dir)
     spec, meta = _read_run(run_dir)
+    if n_envs is not None and n_envs != spec.n_envs:
+        raise RunError(
+            f"{run_dir} was trained with {spec.n_envs} env(s) (--n-envs {spec.n_envs}) and "
+            f"resumes only with them, not with {n_envs}: its replay buffer, observation "
+            "normaliser and episode snapshots are laid out for its own count, and another "
+            "would not continue the same run; drop --n-envs, or start a new run with "
+            f"--n-envs {n_envs}"
+        )
     try:
         folder, synergies = _open_checkpoint(
             run_dir, spec, meta, ckpt.RESUME_FILES, "there is nothing to resume"
@@ -810,19 +902,32 @@ def resume_run(
         acting_fallbacks=int(fallbacks.get("acting", 0)),
     )
     ckpt.restore_rng(agent, state["rng"])
-    if state["pending_train"]:
-        _train_due(agent)
+    try:
+        if state["pending_train"]:
+            _train_due(agent, state.get("round_steps"))
+    except BaseException:
+        session.close()
+        raise
     session.learn()
     return run_dir
 
 
-def _train_due(agent: BaseAlgorithm) -> None:
-    """The training round that followed the checkpoint's rollout in the uninterrupted run."""
+def _train_due(agent: BaseAlgorithm, round_steps: int | None) -> None:
+    """The training round that followed the checkpoint's rollout in the uninterrupted run.
+
+    ``round_steps``: the env steps of that rollout, which ``gradient_steps=-1`` (as many
+    gradient steps as env steps collected) trains on; a checkpoint without them (older)
+    takes ``train_freq`` vector steps.
+    """
     if isinstance(agent, OnPolicyAlgorithm):  # PPO: progress, then the rollout's update
         agent._update_current_progress_remaining(agent.num_timesteps, agent._total_timesteps)
         agent.train()
     elif agent.num_timesteps > agent.learning_starts:
-        agent.train(batch_size=agent.batch_size, gradient_steps=agent.gradient_steps)
+        steps = agent.gradient_steps
+        if steps < 0:
+            steps = round_steps or agent.train_freq.frequency * agent.n_envs
+        if steps > 0:
+            agent.train(batch_size=agent.batch_size, gradient_steps=steps)
 
 
 def load_trained(
