@@ -537,7 +537,8 @@ def fit_static_basis(kind: str, play: Path, dynamics: Path | None, k: int, out: 
         states = PlayData.load(play).states
         rows = np.random.default_rng(0).choice(len(states), min(5000, len(states)), False)
         with torch.no_grad():
-            spans = model.precoder(torch.as_tensor(states[np.sort(rows)])).numpy()
+            rank = k if model.rank is None else None  # a full-rank model: its top-k manifold
+            spans = model.precoder(torch.as_tensor(states[np.sort(rows)]), rank=rank).numpy()
         basis = mean_subspace_basis(apply_basis(spans, "symmetric"))
         info["frechet_states"] = int(rows.size)
     else:
@@ -885,8 +886,10 @@ def diagnose(
         rows = np.sort(np.random.default_rng(0).choice(len(play), min(300, len(play)), False))
         states = torch.as_tensor(play.states[rows])
         with torch.no_grad():
-            det = torch.as_tensor(apply_basis(model.precoder(states).numpy(), "symmetric"))
-            samples = model.precoder(states, n_samples=10).numpy()
+            rank = base["rank"] if model.rank is None else None  # full rank: its top-k
+            det = model.precoder(states, rank=rank).numpy()
+            det = torch.as_tensor(apply_basis(det, "symmetric"))
+            samples = model.precoder(states, n_samples=10, rank=rank).numpy()
         samples = torch.as_tensor(
             apply_basis(samples.reshape(-1, *samples.shape[-2:]), "symmetric")
         ).reshape(10, *det.shape)

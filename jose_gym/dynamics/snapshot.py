@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.linalg import lapack
 
 from jose_gym.dynamics.network import ControlAffineDynamics
 
@@ -213,8 +214,29 @@ class PrecoderSnapshot:
         rows /= norms
         return rows.transpose(0, 2, 1)
 
+    @property
+    def orthonormal(self) -> bool:
+        """Whether the precoders are orthonormal already (a full-rank model's top-``k``)."""
+        return self._reference is not None
+
     def _aligned_top_subspace(self, gain: np.ndarray) -> np.ndarray:
-        """:func:`jose_gym.precoding.aligned_top_subspace` of ``G`` ``(batch, n, m)``."""
-        top = np.linalg.svd(gain, full_matrices=False)[2][:, : self.latent_dim].transpose(0, 2, 1)
-        u, _, wh = np.linalg.svd(top.transpose(0, 2, 1) @ self._reference)
-        return top @ (u @ wh)
+        """:func:`jose_gym.precoding.aligned_top_subspace` of ``G`` ``(batch, n, m)``.
+
+        Per state, in float64 through LAPACK's symmetric eigensolver (as
+        :func:`jose_gym.manifold.basis.apply_basis`): ``V_k = G^T U_k / sqrt(lambda_k)`` from
+        the top eigenpairs of ``G G^T`` (``n x n``, smaller than the SVD of ``G``), then the
+        polar factor ``C (C^T C)^-1/2`` of ``C = V_k^T reference``. A rank-deficient ``G`` or
+        a span orthogonal to the reference gives non-finite entries, which the manifold's
+        guard replaces.
+        """
+        k = self.latent_dim
+        reference = self._reference.astype(np.float64)
+        out = np.empty((gain.shape[0], self.action_dim, k), np.float32)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for i, g in enumerate(gain.astype(np.float64)):
+                values, vectors, _ = lapack.dsyevd(g @ g.T, compute_v=1, lower=1)  # ascending
+                top = (g.T @ vectors[:, : -k - 1 : -1]) / np.sqrt(values[: -k - 1 : -1])
+                c = top.T @ reference
+                gram, rotation, _ = lapack.dsyevd(c.T @ c, compute_v=1, lower=1)
+                out[i] = top @ (c @ ((rotation / np.sqrt(gram)) @ rotation.T))
+        return out

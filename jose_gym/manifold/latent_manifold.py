@@ -220,7 +220,10 @@ class LatentManifold:
         """The latent bases ``(batch, m, k)`` at ``states``: guarded, then in the configured
         basis (:mod:`~jose_gym.manifold.basis`); ``sample=False``: no dropout."""
         masks = self._draw_masks() if sample else None
-        return apply_basis(self.guard(self.online.snapshot(states, masks)), self.config.basis)
+        snapshot = self.online.snapshot
+        theta = self.guard(snapshot(states, masks))
+        # a full-rank model's top-k manifold is orthonormal already: no basis to choose
+        return theta if snapshot.orthonormal else apply_basis(theta, self.config.basis)
 
     def act(self, latents: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Inner and unit actions ``(batch, ...)`` for float32 latents ``(batch, k)``."""
