@@ -87,7 +87,6 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the JoSE ids)
 from jose_gym.atomic import atomic_write
-from jose_gym.cli.pretrain import baseline_nll
 from jose_gym.dynamics import (
     ControlAffineDynamics,
     DynamicsTrainer,
@@ -96,6 +95,7 @@ from jose_gym.dynamics import (
     load_dynamics,
     save_dynamics,
 )
+from jose_gym.dynamics.fit_report import baseline_nll
 from jose_gym.finite_difference import least_squares_input_matrix, next_qvel
 from jose_gym.grassmann import (
     frechet_mean,

@@ -25,8 +25,8 @@ import gymnasium as gym
 import torch
 
 import jose_gym
-from jose_gym.cli.pretrain import whitened_spectrum
 from jose_gym.dynamics import evaluate_nll, load_dynamics, save_dynamics
+from jose_gym.dynamics.fit_report import whitened_spectrum
 from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

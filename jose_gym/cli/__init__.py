@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 from jose_gym.cli import evaluate, play, plot, pretrain, train
 from jose_gym.cli._common import UsageError
-from jose_gym.cli.pretrain import baseline_nll, whitened_spectrum
+from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
 
 __all__ = ["baseline_nll", "build_parser", "main", "whitened_spectrum"]
 

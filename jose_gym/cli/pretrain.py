@@ -20,7 +20,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import textwrap
 import time
@@ -48,12 +47,12 @@ from jose_gym.dynamics import (
     evaluate_nll,
     save_dynamics,
 )
+from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
 from jose_gym.envs.registration import UnknownTaskError, resolve_task, task_names
 from jose_gym.mujoco_access import BodyLayout, dof_names, find_mujoco, muscle_actuators
 from jose_gym.play import PlayData, collect_play_data
-from jose_gym.precoding import whiten
 
-__all__ = ["add_parser", "baseline_nll", "run", "whitened_spectrum"]
+__all__ = ["add_parser", "run"]
 
 # Defaults of `jose pretrain`, measured on myoHandPenTwirlRandom-v0 (2-core CPU, 1 thread):
 # 20k pink-noise play steps take ~25 s and 5000 updates at lr 3e-3 ~100 s, reaching a held-out
@@ -62,63 +61,6 @@ DEFAULT_PLAY_STEPS = 20_000
 DEFAULT_TRAIN_STEPS = 5_000
 DEFAULT_LR = 3e-3
 MC_SAMPLES = 20
-
-
-def baseline_nll(train_targets: np.ndarray, held_out_targets: np.ndarray) -> float:
-    """Held-out NLL (nats per transition) of a per-dimension Gaussian fitted to train targets.
-
-    The baseline ignores state and action: it predicts the training mean with the training
-    standard deviation, so a dynamics model must beat it to have learned anything.
-
-    Args:
-        train_targets: ``[N, n]`` training targets.
-        held_out_targets: ``[M, n]`` held-out targets.
-
-    Returns:
-        Mean over held-out rows of ``sum_j log N(y_j; mean_j, std_j^2)``, negated.
-
-    Example:
-        >>> y = np.array([[0.0], [2.0]])
-        >>> round(baseline_nll(y, y), 4)  # std 1: 0.5 + log(2 pi) / 2
-        1.4189
-    """
-    train = np.asarray(train_targets, dtype=np.float64)
-    held = np.asarray(held_out_targets, dtype=np.float64)
-    mean, std = train.mean(axis=0), np.maximum(train.std(axis=0), 1e-12)
-    z = (held - mean) / std
-    return float(np.mean(np.sum(0.5 * z**2 + np.log(std) + 0.5 * math.log(2 * math.pi), axis=1)))
-
-
-@torch.no_grad()
-def whitened_spectrum(
-    model: ControlAffineDynamics, states: torch.Tensor, *, batch_size: int = 1024
-) -> np.ndarray:
-    """Mean normalised singular values ``s_i / s_1`` of ``G~ = Q^-1/2 G`` over states.
-
-    Uses the deterministic model (dropout off); the whitening divides each row of ``G`` by
-    its noise standard deviation.
-
-    Args:
-        model: A :class:`~jose_gym.dynamics.ControlAffineDynamics`.
-        states: ``[N, state_dim]`` states.
-        batch_size: States per forward pass.
-
-    Returns:
-        Float64 array of ``min(target_dim, action_dim)`` values, the first equal to 1.
-
-    Example:
-        >>> model = ControlAffineDynamics(3, 2, 4, rank=1, hidden_sizes=(8,), dropout=(0.0,))
-        >>> whitened_spectrum(model, torch.randn(5, 3)).round(3).tolist()
-        [1.0, 0.0]
-    """
-    total = None
-    for start in range(0, states.shape[0], batch_size):
-        batch = states[start : start + batch_size].to(model.dtype)
-        params = model(batch, stochastic=False)
-        values = torch.linalg.svdvals(whiten(params.input_matrix, params.noise_var))
-        ratio = (values / values[..., :1]).sum(dim=0).double()
-        total = ratio if total is None else total + ratio
-    return (total / states.shape[0]).numpy()
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
