@@ -225,6 +225,7 @@ class FitConfig:
     rank: int
     branches: int = 1
     full: bool = False  # a full-rank G; the manifold is its top-`rank` row space
+    max_speed: float | None = None  # play drops silent blow-ups above it (rad/s)
 
     def key(self, body: str) -> str:
         return (
@@ -232,6 +233,7 @@ class FitConfig:
             f"_lr{self.lr:g}_k{self.rank}_s{self.seed}"
             + (f"_b{self.branches}" if self.branches > 1 else "")
             + ("_full" if self.full else "")
+            + (f"_v{self.max_speed:g}" if self.max_speed is not None else "")
         )
 
     def label(self) -> str:
@@ -247,7 +249,14 @@ def configs_for(body: str, args) -> dict[str, FitConfig]:
     model (branched play, full-rank ``G``) alone, both, and neither (the earlier recipe)."""
     out = {}
     for space in args.spaces:
-        base = dict(space=space, lr=args.lr, seed=args.seed, rank=args.rank, dropout=args.dropout)
+        base = dict(
+            space=space,
+            lr=args.lr,
+            seed=args.seed,
+            rank=args.rank,
+            dropout=args.dropout,
+            max_speed=args.max_speed,
+        )
         out[f"main-{space}"] = FitConfig(
             play=args.play_steps,
             updates=args.updates,
@@ -324,12 +333,15 @@ def energy_kept(g: np.ndarray, basis: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- play and models
 
 
-def play_data(body: str, n: int, seed: int, branches: int = 1) -> PlayData:
-    """Pink-noise play of ``n`` transitions (``branches`` per visited state), cached; a longer
-    cached play gives its prefix."""
+def play_data(
+    body: str, n: int, seed: int, branches: int = 1, max_speed: float | None = None
+) -> PlayData:
+    """Pink-noise play of ``n`` transitions (``branches`` per visited state, blow-ups above
+    ``max_speed`` dropped), cached; a longer cached play gives its prefix."""
     folder = CACHE / "play"
     folder.mkdir(parents=True, exist_ok=True)
-    stem = f"{body}_pink_s{seed}" if branches == 1 else f"{body}_pink_b{branches}_s{seed}"
+    stem = f"{body}_pink" + (f"_b{branches}" if branches > 1 else "")
+    stem += (f"_v{max_speed:g}" if max_speed is not None else "") + f"_s{seed}"
     own = folder / f"{stem}_{n}.npz"
     longer = sorted(
         (p for p in folder.glob(f"{stem}_*.npz") if int(p.stem.split("_")[-1]) >= n),
@@ -344,7 +356,7 @@ def play_data(body: str, n: int, seed: int, branches: int = 1) -> PlayData:
     env = gym.make(f"JoSE-{body}-Muscles-v0")
     start = time.perf_counter()
     log(f"{body}: collecting {n} pink-noise play transitions ({branches} per state, seed {seed})")
-    data = collect_play_data(env, n, seed=seed, branches=branches)
+    data = collect_play_data(env, n, seed=seed, branches=branches, max_speed=max_speed)
     env.close()
     log(f"{body}: play done in {time.perf_counter() - start:.0f} s ({data.dropped} dropped)")
     data.save(own)
@@ -359,7 +371,7 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
     path = CACHE / "models" / f"{cfg.key(body)}.pt"
     if path.exists():
         return load_dynamics(path).eval()
-    data = play_data(body, cfg.play, args.seed, cfg.branches)
+    data = play_data(body, cfg.play, args.seed, cfg.branches, cfg.max_speed)
     train, held = data.split(HELD_OUT, seed=cfg.seed)  # whole states held out
     commands = model_commands(train.actions, cfg.space)
     torch.manual_seed(cfg.seed)
@@ -415,6 +427,7 @@ def fit_model(body: str, cfg: FitConfig, args) -> ControlAffineDynamics:
         "play_steps": cfg.play,
         "play_noise": "pink",
         "play_branches": cfg.branches,
+        "play_max_speed": cfg.max_speed,
         "play_seed": args.seed,
         "held_out_fraction": HELD_OUT,
         "train_steps": cfg.updates,
@@ -595,6 +608,7 @@ def run_body(body: str, args, command: str) -> dict:
             "updates": cfg.updates,
             "dropout": cfg.dropout,
             "branches": cfg.branches,
+            "max_speed": cfg.max_speed,
             "input_matrix": "full" if cfg.full else "low-rank",
             "bases": list(FULL_BASES if cfg.full else BASES),
             "train_nll": meta["train_nll"],
@@ -724,7 +738,7 @@ def run_body(body: str, args, command: str) -> dict:
                 f"static-loo|{space}", "static: Fréchet mean (leave-one-out)", space, space, loo
             )
         )
-        play = play_data(body, args.play_steps, args.seed, args.branches)
+        play = play_data(body, args.play_steps, args.seed, args.branches, args.max_speed)
         commands = model_commands(play.actions, space).astype(np.float64)
         cov = np.cov(commands.T)
         pca = np.linalg.eigh(cov)[1][:, ::-1][:, :k]
@@ -1175,6 +1189,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--dropout", type=float, default=0.1)
     parser.add_argument(
         "--branches", type=int, default=8, help="play transitions per visited state"
+    )
+    parser.add_argument(
+        "--max-speed",
+        type=float,
+        default=None,
+        help="play drops transitions whose next hand speed exceeds this (rad/s; Reorient: 50)",
     )
     parser.add_argument(
         "--input-matrix",

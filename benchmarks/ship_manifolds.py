@@ -58,9 +58,10 @@ def ship(body: str, result: dict) -> Path:
         rank=args["rank"],
         branches=fit["branches"],
         full=fit["input_matrix"] == "full",
+        max_speed=fit.get("max_speed"),
     )
     assert fit["key"] == cfg.key(body), (fit["key"], cfg.key(body))
-    data = physics.play_data(body, cfg.play, cfg.seed, cfg.branches)
+    data = physics.play_data(body, cfg.play, cfg.seed, cfg.branches, cfg.max_speed)
     _, held = data.split(physics.HELD_OUT, seed=cfg.seed)
     tensors = [torch.as_tensor(x) for x in (held.states, held.actions, held.targets)]
     task = f"JoSE-{body}-Muscles-v0"
@@ -74,6 +75,8 @@ def ship(body: str, result: dict) -> Path:
         "--lr", f"{cfg.lr:g}", "--lr-schedule", "linear", "--dropout", f"{cfg.dropout:g}",
         "--held-out", f"{physics.HELD_OUT:g}", "--seed", str(cfg.seed),
     ]  # fmt: skip
+    if cfg.max_speed is not None:
+        command += ["--max-speed", f"{cfg.max_speed:g}"]
     summary = physics.summarise(result)
     figures = {
         label: summary[key]

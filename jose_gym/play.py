@@ -246,6 +246,7 @@ def collect_play_data(
     noise: Literal["pink", "uniform"] = "pink",
     seed: int = 0,
     branches: int = 1,
+    max_speed: float | None = None,
     progress: bool = False,
 ) -> PlayData:
     """Drive the body with random commands and record ``n_steps`` transitions.
@@ -267,6 +268,12 @@ def collect_play_data(
         noise: ``"pink"`` or ``"uniform"``.
         seed: Seeds the env's first reset and the command noise.
         branches: Transitions recorded per visited state (>= 1); ``n_steps`` counts them all.
+        max_speed: Drop (and count in :attr:`PlayData.dropped`) a transition whose next
+            velocity of a layout DoF exceeds this many units per second, and reset as after
+            an unstable step. Why: MuJoCo does not flag every blow-up. Reorient play holds
+            rare steps from an ordinary state (hand speeds under 8 rad/s) to 67-23,680 rad/s,
+            about 6 in 120k, and they doubled the model's held-out NLL; ordinary play on the
+            MyoHand bodies stays under 46 rad/s. ``None``: keep every finite transition.
         progress: Show a tqdm progress bar.
 
     Returns:
@@ -290,6 +297,9 @@ def collect_play_data(
         raise ValueError(f'noise must be "pink" or "uniform", got {noise!r}.')
     if isinstance(branches, bool) or not isinstance(branches, int | np.integer) or branches < 1:
         raise ValueError(f"branches must be a positive int (1: no branching), got {branches!r}.")
+    if max_speed is not None and not (isinstance(max_speed, int | float) and max_speed > 0):
+        raise ValueError(f"max_speed must be a positive number or None, got {max_speed!r}.")
+    limit = np.inf if max_speed is None else float(max_speed)
     layout = BodyLayout.from_env(env) if layout is None else layout
     space = env.action_space
     low, high = np.asarray(space.low, dtype=np.float64), np.asarray(space.high, dtype=np.float64)
@@ -341,7 +351,11 @@ def collect_play_data(
             unstable_before = _instability_count(data)
             _, _, terminated, truncated, _ = env.step(action.copy())
             next_state = physics_state(model, data, actuators)
-            if not np.isfinite(next_state).all() or _instability_count(data) > unstable_before:
+            if (
+                not np.isfinite(next_state).all()
+                or _instability_count(data) > unstable_before
+                or np.abs(data.qvel[dofs]).max() > limit
+            ):
                 dropped += 1
                 consecutive += 1
                 if consecutive >= MAX_CONSECUTIVE_DROPS:
@@ -359,6 +373,9 @@ def collect_play_data(
             bar.update(1)
             if branches > 1:
                 finite = np.isfinite(branch_targets).all(axis=1)
+                finite &= (
+                    np.abs(np.where(finite[:, None], branch_targets, 0.0)).max(axis=1) <= limit
+                )
                 dropped += int((~finite).sum())
                 keep = min(int(finite.sum()), n_steps - row)
                 rows = slice(row, row + keep)

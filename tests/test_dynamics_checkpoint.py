@@ -252,7 +252,8 @@ def test_the_shipped_checkpoints_load_unchanged(name):
     path = pretrained_path(name)
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     model = load_dynamics(path, task=same_body_ids(model_task(path)))
-    assert model.rank == 15 and hashlib.sha256(path.read_bytes()).hexdigest() == before
+    manifold_rank = model.rank or model.checkpoint_metadata["manifold_rank"]  # full rank: top-k
+    assert manifold_rank == 15 and hashlib.sha256(path.read_bytes()).hexdigest() == before
 
 
 def model_task(path) -> str:

@@ -55,6 +55,8 @@ class Unstable(gym.Wrapper):
             _, data = find_mujoco(self.env)
             if self.how == "nan":
                 data.qvel[0] = np.nan
+            elif self.how == "fast":  # a silent blow-up: finite, no MuJoCo warning
+                data.qvel[0] = 1e4
             else:  # what mj_step does on a bad qacc: warn, then reset the data itself
                 data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)].number += 1
                 mujoco.mj_resetData(*find_mujoco(self.env))
@@ -184,6 +186,17 @@ def test_branches_keep_the_trajectory_and_simulate_each_branch_from_its_state(pe
     # branch commands are fresh draws, not the trajectory's command again
     assert not np.allclose(branched.actions[1::3], branched.actions[::3][:12])
     assert branched.actions[1::3].std() == pytest.approx(PINK_STD, rel=0.25)
+
+
+def test_silent_blow_ups_are_dropped_above_max_speed():
+    kept = collect_play_data(Unstable(XmlEnv(), steps=[4, 9], how="fast"), 20, seed=0)
+    assert np.abs(kept.targets).max() == pytest.approx(1e4)  # kept (the next step may fail)
+    echo = Echo(Unstable(XmlEnv(), steps=[4, 9], how="fast"))
+    play = collect_play_data(echo, 20, seed=0, max_speed=100.0)
+    assert len(play) == 20 and play.dropped == 2 and np.abs(play.targets).max() < 100.0
+    assert echo.resets == 3  # a reset after each, as after an unstable step
+    with pytest.raises(ValueError, match="max_speed"):
+        collect_play_data(XmlEnv(), 5, max_speed=0.0)
 
 
 def test_collection_gives_up_when_always_unstable():

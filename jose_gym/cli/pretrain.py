@@ -100,6 +100,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         ),
     )
     pretrain.add_argument(
+        "--max-speed",
+        type=positive_float,
+        default=None,
+        help=(
+            "drop play transitions whose next DoF speed exceeds this (silent MuJoCo blow-ups; "
+            "the Reorient bodies need it, e.g. 50 rad/s)"
+        ),
+    )
+    pretrain.add_argument(
         "--play",
         type=Path,
         default=None,
@@ -253,6 +262,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 noise=args.noise,
                 seed=args.seed,
                 branches=args.branches,
+                max_speed=args.max_speed,
                 progress=progress,
             )
         play_seconds = time.perf_counter() - start
@@ -336,6 +346,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "play_steps": len(play),
         "play_noise": args.noise if args.play is None else None,
         "play_branches": args.branches if args.play is None else None,
+        "play_max_speed": args.max_speed if args.play is None else None,
         "play_file": None if args.play is None else str(args.play),
         "play_dropped": play.dropped,
         "train_steps": args.train_steps,
