@@ -161,7 +161,8 @@ def _table(visited: Visited, models: dict[str, ControlAffineDynamics], k: int, s
     rows: dict[str, dict[str, str]] = {}
     i, j = torch.triu_indices(n, n, offset=1)
     for index, (label, model) in enumerate(models.items()):
-        manifold = model.precoder(states.to(model.dtype)).double()
+        rank = k if model.rank is None else None  # a full-rank model: its top-k manifold
+        manifold = model.precoder(states.to(model.dtype), rank=rank).double()
         rows[f"checkpoint {label}"] = {
             name: _stats(normalized_chordal_distance(manifold, ref)) for name, ref in refs.items()
         }

@@ -213,7 +213,7 @@ def aligned_top_subspace(input_matrix: Tensor, rank: int, reference: Tensor) -> 
     empowerment-optimal manifold of rank ``k`` when the channel noise is isotropic
     (:func:`optimal_precoder` of ``G / sigma``). Why not whiten by a learned ``Q(s)``: a
     simulator step is deterministic, so a model's ``Q`` is its own prediction error, and
-    ranking directions by it chose 15-subspaces 0.04-0.12 further (normalised chordal) from
+    ranking directions by it chose 15-subspaces 0.05-0.16 further (normalised chordal) from
     the simulator's per-state input matrix on the MyoHand bodies (``benchmarks/RESULTS.md``).
     The singular vectors themselves swap and flip sign from state to state; the basis here is
     ``V_k Omega`` with the rotation ``Omega`` of the orthogonal Procrustes problem

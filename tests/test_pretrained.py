@@ -29,12 +29,13 @@ from jose_gym.pretrained import available, pretrained_path
 
 PEN = "JoSE-PenTwirl-Muscles-v0"
 NAME = "pentwirl_rank15"
-# Mean normalised chordal distance of the manifold to the true top-15 row space, measured on
-# 40 held-out states (benchmarks/RESULTS.md): 0.42 to the least-squares (LS) reference and
-# 0.66 to the finite-difference (FD) one, against 0.78 for a random subspace. On the five
-# states here the shipped checkpoint scores 0.46 (LS) and 0.66 (FD); a checkpoint trained on 2k
-# play steps scores 0.60 and 0.72 and fails both bars.
-LS_BAR = 0.52
+# Mean normalised chordal distance of the manifold (the top-15 row space of the full-rank G)
+# to the true top-15 row space, measured on 20 held-out states (benchmarks/RESULTS.md): 0.316
+# to the least-squares (LS) reference, against 0.456 for the best static subspace and 0.78 for
+# a random one. On the five states here the shipped checkpoint scores 0.38 (LS) and 0.67 to the
+# finite-difference (FD) reference at the command issued; the earlier rank-15 checkpoint scored
+# 0.46 and 0.66, and one trained on 2k play steps 0.60 and 0.72: both fail the LS bar.
+LS_BAR = 0.44
 FD_BAR = 0.70
 
 
@@ -85,11 +86,13 @@ def test_checkpoint_fits_the_task_layout_and_records_its_provenance(model, pen_l
         target_dim=pen_layout.target_dim,
         action_dim=pen_layout.action_dim,
     )
-    assert loaded.rank == 15 and loaded.hidden_sizes == (400, 300)
-    assert loaded.dropout == (0.5, 0.5)
+    # a full-rank G from branched play; the manifold is its top-15 row space
+    assert loaded.rank is None and loaded.hidden_sizes == (400, 300)
+    assert loaded.dropout == (0.1, 0.1)
     meta = model.checkpoint_metadata
-    assert meta["task"] == PEN
+    assert meta["task"] == PEN and meta["manifold_rank"] == 15 and meta["play_branches"] == 8
     assert meta["command"].startswith(f"jose pretrain {PEN} ")
+    assert "--branches 8 --rank full" in meta["command"]
     assert meta["dof_ids"] == list(pen_layout.dof_ids)
     assert meta["actuator_ids"] == list(pen_layout.actuator_ids)
     assert math.isfinite(meta["held_out_nll"]) and math.isfinite(meta["baseline_nll"])
@@ -126,7 +129,7 @@ def _visited(layout, n_states, seed):
 @torch.no_grad()
 def test_manifold_is_close_to_the_true_row_space(model, pen_layout):
     states, fd, ls = _visited(pen_layout, 5, seed=4242)
-    manifold = model.precoder(states.to(model.dtype)).double()
+    manifold = model.precoder(states.to(model.dtype), rank=15).double()
     generator = torch.Generator().manual_seed(0)
     random = orthonormal_basis(torch.randn(5, 39, 15, generator=generator, dtype=torch.float64))
     for reference, bar in ((ls, LS_BAR), (fd, FD_BAR)):

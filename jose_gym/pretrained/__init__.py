@@ -1,7 +1,8 @@
 """Dynamics checkpoints shipped with jose_gym, by name.
 
-Each file ``<name>.pt`` in this folder was written by ``jose pretrain`` (see ``README.md``
-here); its metadata (``load_dynamics(path).checkpoint_metadata``) records the task id, the
+Each file ``<name>.pt`` in this folder is a model ``jose pretrain`` makes (see ``README.md``
+here: the MyoHand bodies' are the physics benchmark's models, bitwise those of their recorded
+commands); its metadata (``load_dynamics(path).checkpoint_metadata``) records the task id, the
 exact command, the play and training settings and the held-out NLL. Pass the path to the
 latent envs to start from a learned manifold instead of a random one.
 
