@@ -372,16 +372,14 @@ def collect_play_data(
             row += 1
             bar.update(1)
             if branches > 1:
-                finite = np.isfinite(branch_targets).all(axis=1)
-                finite &= (
-                    np.abs(np.where(finite[:, None], branch_targets, 0.0)).max(axis=1) <= limit
-                )
-                dropped += int((~finite).sum())
-                keep = min(int(finite.sum()), n_steps - row)
+                good = np.isfinite(branch_targets).all(axis=1)
+                good &= np.abs(np.where(good[:, None], branch_targets, 0.0)).max(axis=1) <= limit
+                dropped += int((~good).sum())
+                keep = min(int(good.sum()), n_steps - row)
                 rows = slice(row, row + keep)
                 states[rows] = state
-                actions[rows] = ((branch_commands[finite] - centre) / half)[:keep]
-                targets[rows] = branch_targets[finite][:keep]
+                actions[rows] = ((branch_commands[good] - centre) / half)[:keep]
+                targets[rows] = branch_targets[good][:keep]
                 row += keep
                 bar.update(keep)
             if dropped:

@@ -6,6 +6,7 @@ import contextlib
 import io
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -96,6 +97,11 @@ def test_play_writes_transitions(tmp_path):
     )
     assert code == 0 and "50 transitions" in out
     assert len(PlayData.load(tmp_path / "p.npz")) == 50
+    branched = tmp_path / "b.npz"
+    args = ["--steps", "40", "--branches", "4", "--max-speed", "1e4", "--no-progress"]
+    code, _, _ = run_cli("play", "MuscleFinger", *args, "--out", str(branched))
+    states = PlayData.load(branched).states
+    assert code == 0 and np.array_equal(states[1:4], np.repeat(states[:1], 3, axis=0))
 
 
 def test_bad_command_lines_are_clear_usage_errors(tmp_path):

@@ -14,7 +14,7 @@ from pathlib import Path
 import gymnasium
 import torch
 
-from jose_gym.cli._common import UsageError, positive_int
+from jose_gym.cli._common import UsageError, positive_float, positive_int
 from jose_gym.play import collect_play_data
 from jose_gym.training.factory import UnknownTaskError, resolve_task
 
@@ -36,6 +36,18 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("task", metavar="TASK", help="task name or id, e.g. PenTwirl")
     parser.add_argument("--steps", type=positive_int, default=20_000, help="transitions")
     parser.add_argument("--noise", choices=("pink", "uniform"), default="pink")
+    parser.add_argument(
+        "--branches",
+        type=positive_int,
+        default=1,
+        help="transitions per visited state: the rest are commands simulated from that state",
+    )
+    parser.add_argument(
+        "--max-speed",
+        type=positive_float,
+        default=None,
+        help="drop transitions whose next DoF speed exceeds this (silent MuJoCo blow-ups)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output .npz file")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -53,7 +65,13 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     start = time.perf_counter()
     try:
         data = collect_play_data(
-            env, args.steps, noise=args.noise, seed=args.seed, progress=not args.no_progress
+            env,
+            args.steps,
+            noise=args.noise,
+            seed=args.seed,
+            branches=args.branches,
+            max_speed=args.max_speed,
+            progress=not args.no_progress,
         )
     except ValueError as error:
         raise UsageError(f"{env_id}: {error}") from error
