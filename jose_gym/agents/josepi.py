@@ -386,7 +386,11 @@ class JoSEPi(SAC):
         dynamics_lr_schedule: ``"linear"`` (to 0 at the end of ``learn``'s budget, the
             simultaneous setting) or ``"constant"``.
         dynamics: A checkpoint of :func:`jose_gym.dynamics.save_dynamics` to start from (the
-            decoupled setting); its rank and architecture replace the three above.
+            decoupled setting); its rank and architecture replace the three above. JoSEPi
+            keeps the paper's precoder: a full-rank checkpoint (such as the shipped MyoHand
+            manifolds, which the wrappers read as their top-15 row space) gives ``k = n``
+            here, one latent per DoF; for the paper's ``k = 15`` pass a rank-15 checkpoint
+            (``jose pretrain --rank 15``).
         learn_dynamics: Train the dynamics model (``False`` freezes the manifold).
         thompson: MC-dropout sampling of the precoder when not deterministic.
         jitter: Gram-matrix jitter of the log-density.
