@@ -5,11 +5,13 @@ ends: the raw muscle env; the latent env frozen (``learn=False``, the cost of a 
 manifold: state read, precoder evaluation with Thompson sampling, health check, symmetric
 orthonormalisation, squashing); the same with the paper's rows basis (no orthonormalisation);
 the same with ``thompson="off"`` (no dropout sample: evaluation, or a fixed pretrained
-manifold); the latent env learning online at its default cadence. Each is run in a single
-env and in a Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and frozen/online also
-through the batched vector path (:func:`jose_gym.vector.make_jose_vector_env`: one precoder
-pass for all sub-envs). Rounds alternate between variants so that machine noise hits all of
-them alike; the script prints the median time per env step and the ratio to raw.
+manifold); the shipped pretrained manifold (a full-rank ``G``, its top-k row space), without
+and with Thompson sampling; the latent env learning online at its default cadence. Each is
+run in a single env and in a Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and
+frozen/online also through the batched vector path
+(:func:`jose_gym.vector.make_jose_vector_env`: one precoder pass for all sub-envs). Rounds
+alternate between variants so that machine noise hits all of them alike; the script prints
+the median time per env step and the ratio to raw.
 
 Usage:
     python benchmarks/wrapper_overhead.py --task PenTwirl --steps 2000 --rounds 5
@@ -83,6 +85,9 @@ def main() -> None:
         "latent frozen": make_single(latent, learn=False, seed=0),
         "latent frozen, thompson off": make_single(latent, learn=False, thompson="off", seed=0),
         "latent frozen, rows basis": make_single(latent, learn=False, basis="rows", seed=0),
+        # the shipped manifold: a full-rank G, its top-k row space (two small eigensolves)
+        "pretrained (full-rank top-k)": make_single(latent, pretrained=True, seed=0),
+        "pretrained, thompson step": make_single(latent, pretrained=True, thompson="step", seed=0),
         "latent online": make_single(latent, seed=0),
         f"raw x{args.num_envs} (sync vector)": make_vector(raw, args.num_envs),
         f"latent frozen x{args.num_envs}": make_vector(latent, args.num_envs, learn=False, seed=0),
