@@ -112,7 +112,7 @@ from jose_gym.precoding import (
 )
 from jose_gym.pretrained import pretrained_path
 
-BODIES = ("PenTwirl", "Baoding", "DieReorient", "KeyTurn", "Reorient8")
+BODIES = ("PenTwirl", "Baoding", "DieReorient", "KeyTurn", "Reorient8", "HandReach")
 RESULTS = Path(__file__).resolve().parent / "results" / "manifold_physics"
 CACHE = Path(
     os.environ.get("JOSE_PHYSICS_CACHE", Path.home() / ".cache" / "jose_gym" / "manifold_physics")

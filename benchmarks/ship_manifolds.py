@@ -39,6 +39,7 @@ NAMES = {
     "DieReorient": "diereorient_rank15",
     "KeyTurn": "keyturn_rank15",
     "Reorient8": "reorient_rank15",
+    "HandReach": "handreach_rank15",
 }
 MC_SAMPLES = 20  # as jose pretrain
 
