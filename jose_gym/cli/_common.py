@@ -7,6 +7,7 @@ import math
 
 __all__ = [
     "UsageError",
+    "add_play_shaping",
     "fraction",
     "hidden_sizes",
     "positive_float",
@@ -75,3 +76,26 @@ def hidden_sizes(text: str) -> tuple[int, ...]:
 def rank_or_task(text: str) -> int | str | None:
     """A rank, ``"full"`` (``None``) or ``"task"`` (the task's own default)."""
     return "task" if text.lower() == "task" else rank(text)
+
+
+def add_play_shaping(parser: argparse.ArgumentParser) -> None:
+    """``--branches`` and ``--max-speed``: how play is collected (``collect_play_data``), the
+    same for ``jose play`` and ``jose pretrain``."""
+    parser.add_argument(
+        "--branches",
+        type=positive_int,
+        default=1,
+        help=(
+            "transitions per visited play state: the rest are further commands simulated "
+            "from that state, which separate G(s) from f(s) (collect_play_data)"
+        ),
+    )
+    parser.add_argument(
+        "--max-speed",
+        type=positive_float,
+        default=None,
+        help=(
+            "drop play transitions whose next DoF speed exceeds this (silent MuJoCo blow-ups; "
+            "the Reorient bodies need it, e.g. 50 rad/s)"
+        ),
+    )

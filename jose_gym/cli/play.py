@@ -14,7 +14,7 @@ from pathlib import Path
 import gymnasium
 import torch
 
-from jose_gym.cli._common import UsageError, positive_float, positive_int
+from jose_gym.cli._common import UsageError, add_play_shaping, positive_int
 from jose_gym.play import collect_play_data
 from jose_gym.training.factory import UnknownTaskError, resolve_task
 
@@ -36,18 +36,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("task", metavar="TASK", help="task name or id, e.g. PenTwirl")
     parser.add_argument("--steps", type=positive_int, default=20_000, help="transitions")
     parser.add_argument("--noise", choices=("pink", "uniform"), default="pink")
-    parser.add_argument(
-        "--branches",
-        type=positive_int,
-        default=1,
-        help="transitions per visited state: the rest are commands simulated from that state",
-    )
-    parser.add_argument(
-        "--max-speed",
-        type=positive_float,
-        default=None,
-        help="drop transitions whose next DoF speed exceeds this (silent MuJoCo blow-ups)",
-    )
+    add_play_shaping(parser)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, required=True, help="output .npz file")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")

@@ -33,6 +33,7 @@ import torch
 from jose_gym import __version__
 from jose_gym.cli._common import (
     UsageError,
+    add_play_shaping,
     fraction,
     hidden_sizes,
     positive_float,
@@ -90,31 +91,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     pretrain.add_argument(
         "--noise", choices=("pink", "uniform"), default="pink", help="play command noise"
     )
-    pretrain.add_argument(
-        "--branches",
-        type=positive_int,
-        default=1,
-        help=(
-            "transitions per visited play state: the rest are further commands simulated "
-            "from that state, which separate G(s) from f(s) (collect_play_data)"
-        ),
-    )
-    pretrain.add_argument(
-        "--max-speed",
-        type=positive_float,
-        default=None,
-        help=(
-            "drop play transitions whose next DoF speed exceeds this (silent MuJoCo blow-ups; "
-            "the Reorient bodies need it, e.g. 50 rad/s)"
-        ),
-    )
+    add_play_shaping(pretrain)
     pretrain.add_argument(
         "--play",
         type=Path,
         default=None,
         help=(
             "fit on a jose play file instead of collecting play (--play-steps, --noise, "
-            "--branches unused)"
+            "--branches, --max-speed unused)"
         ),
     )
     pretrain.add_argument(

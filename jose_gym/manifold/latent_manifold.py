@@ -155,8 +155,8 @@ class LatentManifold:
         self.batch = batch
         self.config = config
         self.dynamics = build_dynamics_model(dynamics, layout, config)
-        self.latent_dim = self.dynamics.rank or config.rank or self.dynamics.target_dim
         self.online = OnlineDynamics(self.dynamics, config)
+        self.latent_dim = self.online.snapshot.latent_dim
         self.action_map = LatentActionMap(
             inner_space.low,
             inner_space.high,
