@@ -69,6 +69,7 @@ from jose_gym.dynamics import (
     nll_forward,
     nll_step,
     precoder_of,
+    resolve_device,
 )
 from jose_gym.manifold import (
     ManifoldConfig,
@@ -97,7 +98,8 @@ agent learning alongside its model changes:
 
 Its online-learning cadence (``buffer_size``, ``learning_starts``, ``train_every``,
 ``gradient_steps``, ``batch_size``) is not JoSEPi's: the model trains on SAC's own replay buffer
-and rounds, so those stay at their defaults (:func:`josepi_manifold` refuses others)."""
+and rounds, so those stay at their defaults (:func:`josepi_manifold` refuses others). Nor is
+its ``device``: the model lives on the agent's (``JoSEPi(..., device=...)``)."""
 
 _ONLINE_CADENCE = ("buffer_size", "learning_starts", "train_every", "gradient_steps", "batch_size")
 
@@ -125,7 +127,8 @@ def josepi_manifold(base: ManifoldConfig | None = None, **changes: Any) -> Manif
         ValueError: For a setting JoSEPi cannot honour: ``rank="auto"``, ``thompson="episode"``,
             ``basis="symmetric"``, a seed (JoSEPi's ``seed`` seeds its model), or an
             online-learning cadence other than the default (it trains on SAC's buffer and
-            rounds: set ``buffer_size``, ``batch_size`` ... on JoSEPi itself).
+            rounds: set ``buffer_size``, ``batch_size`` ... on JoSEPi itself), or a device
+            (the model lives on the agent's: ``JoSEPi(..., device=...)``).
 
     Example:
         >>> josepi_manifold(rank=3, thompson=False).thompson
@@ -156,6 +159,12 @@ def josepi_manifold(base: ManifoldConfig | None = None, **changes: Any) -> Manif
     if config.seed is not None:
         raise ValueError("JoSEPi seeds its model from its own seed=; leave the manifold's None")
     default = ManifoldConfig()
+    if config.device != default.device:
+        raise ValueError(
+            f"JoSEPi's dynamics model lives on the agent's device, not the manifold's "
+            f"(device={config.device!r}): pass device={config.device!r} to JoSEPi itself "
+            f"(jose train --device), and leave the manifold's at {default.device!r}"
+        )
     changed = [name for name in _ONLINE_CADENCE if getattr(config, name) != getattr(default, name)]
     if changed:
         raise ValueError(
@@ -423,6 +432,18 @@ class JoSEPiPolicy(SACPolicy):
         self.register_buffer("precoder_fallbacks", torch.zeros((), dtype=torch.long))
         super()._build(lr_schedule)
 
+    def _apply(self, fn: Any, recurse: bool = True) -> JoSEPiPolicy:
+        # The actor holds the fallback basis and counter as plain references (they are the
+        # policy's buffers, not its own): a move to another device or dtype replaces those
+        # buffers, so point the actor at the new ones (else it would count fallbacks in a
+        # stale CPU tensor, and fail to add a CUDA count to it).
+        super()._apply(fn, recurse)
+        actor = self._modules.get("actor")
+        if isinstance(actor, ManifoldActor):
+            object.__setattr__(actor, "_fallback", self.fallback_basis)
+            object.__setattr__(actor, "_fallback_counter", self.precoder_fallbacks)
+        return self
+
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
         for unused in _SDE_KEYS:
@@ -502,7 +523,12 @@ class JoSEPi(SAC):
             while SAC updates (same values; faster with a spare core, see :meth:`train`).
         policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
         **kwargs: Further :class:`stable_baselines3.SAC` kwargs (``seed``, ``device``,
-            ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...).
+            ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...). ``device``
+            (default ``"auto"``: CUDA if present) holds the policy, the critics, the dynamics
+            model, its Adam state, the replay batches and the precoders; it is read by
+            :func:`jose_gym.dynamics.resolve_device`, so a device this machine lacks is an
+            error here (Stable-Baselines3 alone would fall back to the CPU without a word).
+            Saved agents hold no device: :meth:`load` puts them on its ``device``.
 
     Attributes:
         dynamics_updates: Applied dynamics updates.
@@ -555,6 +581,7 @@ class JoSEPi(SAC):
             raise ValueError(
                 f"dynamics_lr_schedule must be one of {_LR_SCHEDULES}, got {dynamics_lr_schedule!r}"
             )
+        kwargs["device"] = resolve_device(kwargs.get("device", "auto"))  # SAC's default
         if dynamics_learning_rate is not FROM_MANIFOLD and not dynamics_learning_rate > 0:
             raise ValueError(
                 f"dynamics_learning_rate must be positive, got {dynamics_learning_rate!r}"

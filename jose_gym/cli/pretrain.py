@@ -11,6 +11,9 @@ Example:
     of a MuJoCo env works, e.g. ``myoHandPenTwirlRandom-v0``; a latent JoSE id such as
     ``JoSE-PenTwirl-v0`` is mapped to its raw muscle id). From Python (an unknown id is a usage
     error, exit code 2, with close matches printed to stderr):
+    ``--device`` (default ``"auto"``: CUDA if present, as for ``jose train``) runs the fit on a
+    GPU; a device this machine lacks is a usage error before play starts, and the checkpoint
+    is written from CPU tensors, so it loads on any machine.
 
     >>> from jose_gym.cli import main
     >>> main(["pretrain", "myoHandPenTwirl-v0"])
@@ -42,7 +45,7 @@ from jose_gym.cli._common import (
     positive_int,
     rank,
 )
-from jose_gym.dynamics import TABLE_II, evaluate_nll, save_dynamics
+from jose_gym.dynamics import TABLE_II, evaluate_nll, resolve_device, save_dynamics
 from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
 from jose_gym.dynamics.pretraining import pretrain_dynamics
 from jose_gym.envs.registration import (
@@ -160,6 +163,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default=1,
         help="torch threads (more gain little at these sizes and slow down a lot on busy cores)",
     )
+    pretrain.add_argument(
+        "--device",
+        default="auto",
+        help=(
+            'torch device of the fit: "auto" (CUDA if present), "cpu", "cuda" or "cuda:N"; '
+            "play, evaluation and the saved checkpoint stay on the CPU, which loads anywhere"
+        ),
+    )
     pretrain.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     pretrain.set_defaults(run=run)
 
@@ -206,6 +217,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             f"--held-out {args.held_out} of {n_play} play transitions leaves no transition "
             "to train on or to evaluate; collect more play steps or change the fraction"
         )
+    try:
+        device = resolve_device(args.device)  # before play: a missing GPU is no late surprise
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"--device: {error}") from error
     torch.set_num_threads(args.threads)
     args.actuators = args.actuators or task_actuators(task)
     progress = not args.no_progress
@@ -273,13 +288,14 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         batch_size=args.batch_size,
         seed=args.seed,
         progress=progress,
+        device=device,
     )
-    model, losses, train_seconds = fit.model, fit.losses, fit.seconds
+    model, losses, train_seconds = fit.model, fit.losses, fit.seconds  # the model is on the CPU
     tail = losses[-min(100, len(losses)) :]
     print(
         f"train: {args.train_steps} steps (lr {args.lr:g} {args.lr_schedule}, "
         f"batch {args.batch_size}, rank {'full' if args.rank is None else args.rank}) "
-        f"in {train_seconds:.1f} s, "
+        f"on {device} in {train_seconds:.1f} s, "
         f"training NLL {np.mean(tail):.2f} (dropout on, mean of the last {len(tail)} steps)"
     )
     if fit.skipped_steps:

@@ -6,7 +6,9 @@ JoSE action manifold via :meth:`ControlAffineDynamics.precoder`. Training
 (:class:`DynamicsTrainer`) is maximum likelihood (:func:`gaussian_nll`) on transitions from a
 :class:`TransitionBuffer`; :func:`save_dynamics` / :func:`load_dynamics` write and read one-file
 checkpoints, checksummed and checked for non-finite or absurd weights
-(:mod:`jose_gym.dynamics.checkpoint`).
+(:mod:`jose_gym.dynamics.checkpoint`). :func:`resolve_device` reads the device name that
+JoSEPi, :func:`~jose_gym.dynamics.pretraining.pretrain_dynamics` and the wrappers' online
+learner train on (:mod:`jose_gym.dynamics.device`).
 
 Example:
     >>> import torch
@@ -33,6 +35,7 @@ from jose_gym.dynamics.checkpoint import (
     payload_checksum,
     save_dynamics,
 )
+from jose_gym.dynamics.device import DEVICE_NAMES, device_name, resolve_device
 from jose_gym.dynamics.loss import evaluate_nll, gaussian_nll, transition_nll
 from jose_gym.dynamics.network import (
     ControlAffineDynamics,
@@ -53,6 +56,7 @@ from jose_gym.dynamics.trainer import (
 )
 
 __all__ = [
+    "DEVICE_NAMES",
     "FORMAT_TAG",
     "FORMAT_VERSION",
     "MAX_ABS_STATISTIC",
@@ -69,6 +73,7 @@ __all__ = [
     "RunningNormalizer",
     "TransitionBuffer",
     "autograd_enabled",
+    "device_name",
     "evaluate_nll",
     "gaussian_nll",
     "load_dynamics",
@@ -77,6 +82,7 @@ __all__ = [
     "nll_update",
     "payload_checksum",
     "precoder_of",
+    "resolve_device",
     "save_dynamics",
     "transition_nll",
 ]

@@ -6,6 +6,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from jose_gym.dynamics.device import resolve_device
+
 
 def _positive_int(name: str, value: object) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -16,13 +18,21 @@ def _positive_int(name: str, value: object) -> int:
 class TransitionBuffer:
     """Fixed-capacity FIFO store of transitions, float32, sampled uniformly with replacement.
 
-    When full, new transitions overwrite the oldest ones.
+    When full, new transitions overwrite the oldest ones. The memory lives on ``device``, so
+    that a model training there draws its batches without a copy from the host; the batch
+    indices are drawn on the CPU (from a CPU generator), so a seed gives the same batches on
+    every device.
 
     Args:
         capacity: Maximum number of transitions kept.
         state_dim: Size of a state.
         action_dim: Size of an action.
         target_dim: Size of a target ``y'``.
+        device: Where the transitions are kept (:func:`~jose_gym.dynamics.resolve_device`);
+            default the CPU.
+
+    Attributes:
+        device: That device, resolved.
 
     Example:
         >>> buf = TransitionBuffer(100, state_dim=3, action_dim=2, target_dim=4)
@@ -34,26 +44,35 @@ class TransitionBuffer:
         (torch.Size([5, 3]), torch.Size([5, 2]), torch.Size([5, 4]), torch.float32)
     """
 
-    def __init__(self, capacity: int, state_dim: int, action_dim: int, target_dim: int) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        state_dim: int,
+        action_dim: int,
+        target_dim: int,
+        *,
+        device: str | torch.device = "cpu",
+    ) -> None:
         self.capacity = _positive_int("capacity", capacity)
         self.state_dim = _positive_int("state_dim", state_dim)
         self.action_dim = _positive_int("action_dim", action_dim)
         self.target_dim = _positive_int("target_dim", target_dim)
-        self._states = torch.zeros(capacity, state_dim, dtype=torch.float32)
-        self._actions = torch.zeros(capacity, action_dim, dtype=torch.float32)
-        self._targets = torch.zeros(capacity, target_dim, dtype=torch.float32)
+        self.device = resolve_device(device)
+        like = {"dtype": torch.float32, "device": self.device}
+        self._states = torch.zeros(capacity, state_dim, **like)
+        self._actions = torch.zeros(capacity, action_dim, **like)
+        self._targets = torch.zeros(capacity, target_dim, **like)
         self._next = 0
         self._size = 0
 
     def __len__(self) -> int:
         return self._size
 
-    @staticmethod
-    def _as_rows(name: str, value: object, width: int) -> Tensor:
+    def _as_rows(self, name: str, value: object, width: int) -> Tensor:
         if isinstance(value, Tensor):
-            t = value.detach().to(device="cpu", dtype=torch.float32)
+            t = value.detach().to(device=self.device, dtype=torch.float32)
         elif isinstance(value, np.ndarray | list | tuple):
-            t = torch.as_tensor(np.asarray(value, dtype=np.float32))
+            t = torch.as_tensor(np.asarray(value, dtype=np.float32)).to(self.device)
         else:
             raise TypeError(
                 f"{name} must be a numpy array or torch tensor, got {type(value).__name__}"
@@ -88,7 +107,7 @@ class TransitionBuffer:
         if n > self.capacity:  # only the newest `capacity` rows survive
             s, a, y = s[-self.capacity :], a[-self.capacity :], y[-self.capacity :]
             n = self.capacity
-        idx = (self._next + torch.arange(n)) % self.capacity
+        idx = ((self._next + torch.arange(n)) % self.capacity).to(self.device)
         self._states[idx] = s
         self._actions[idx] = a
         self._targets[idx] = y
@@ -105,12 +124,12 @@ class TransitionBuffer:
             generator: Source of randomness (CPU generator); ``None`` uses torch's global one.
 
         Returns:
-            ``(states, actions, targets)`` float32 tensors (copies).
+            ``(states, actions, targets)`` float32 tensors (copies) on :attr:`device`.
         """
         batch_size = _positive_int("batch_size", batch_size)
         if self._size == 0:
             raise ValueError("cannot sample from an empty TransitionBuffer; add transitions first")
-        idx = torch.randint(self._size, (batch_size,), generator=generator)
+        idx = torch.randint(self._size, (batch_size,), generator=generator).to(self.device)
         return self._states[idx], self._actions[idx], self._targets[idx]
 
     def contents(self) -> tuple[Tensor, Tensor, Tensor]:

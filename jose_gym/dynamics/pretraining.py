@@ -5,6 +5,13 @@ model and the command's are the same computation: seed, then the model's initial
 state normaliser set once from the whole training set (the data do not move, so a running
 estimate would only lag), then ``updates`` Adam steps on uniform batches.
 
+``device`` puts the model, its Adam state and the transitions on a GPU for the fit
+(:func:`~jose_gym.dynamics.resolve_device`); the initial weights, the normaliser and the batch
+indices are computed on the CPU whatever the device, and the fitted model comes back on the
+CPU, so that :func:`~jose_gym.dynamics.save_dynamics` writes a file any machine reads. On a
+GPU the dropout masks come from its own random stream, so a CUDA fit is not the CPU fit's
+numbers, only as good.
+
 Example:
     >>> import torch
     >>> states, actions = torch.randn(400, 4), torch.rand(400, 6) * 2 - 1
@@ -19,12 +26,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
 from jose_gym.dynamics.buffer import TransitionBuffer
+from jose_gym.dynamics.device import resolve_device
 from jose_gym.dynamics.network import ControlAffineDynamics
 from jose_gym.dynamics.table_ii import TABLE_II
 from jose_gym.dynamics.trainer import DynamicsTrainer
@@ -40,16 +48,19 @@ class PretrainResult:
     """A fitted model and how its fit went.
 
     Attributes:
-        model: The model, in training mode (dropout on).
+        model: The model, in training mode (dropout on), on the CPU whatever device it was
+            fitted on.
         losses: The NLL of every update (nats per transition; ``nan`` where skipped).
         skipped_steps: Updates skipped for a non-finite batch, loss or gradient.
         seconds: Wall time of the updates.
+        device: The device the updates ran on.
     """
 
     model: ControlAffineDynamics
     losses: list[float]
     skipped_steps: int
     seconds: float
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
 
 
 def pretrain_dynamics(
@@ -68,6 +79,7 @@ def pretrain_dynamics(
     progress: bool = False,
     report: Report | None = None,
     report_chunks: int = 5,
+    device: str | torch.device = "cpu",
 ) -> PretrainResult:
     """Fit a new :class:`ControlAffineDynamics` on transitions ``(s, a, y')`` by maximum likelihood.
 
@@ -88,13 +100,18 @@ def pretrain_dynamics(
         report: Called after each of ``report_chunks`` chunks of updates (a long fit logs
             where no bar is shown); ``None``: one chunk, no calls.
         report_chunks: How many chunks ``report`` sees.
+        device: Where the updates run: ``"cpu"`` (the default: the same numbers on every
+            machine), ``"cuda"``, ``"cuda:N"`` or ``"auto"`` (CUDA when present); see the
+            module docs. ``jose pretrain --device`` defaults to ``"auto"``.
 
     Returns:
-        The model and its losses.
+        The model (on the CPU) and its losses.
 
     Raises:
-        ValueError: For transitions of unequal counts, or none.
+        ValueError: For transitions of unequal counts, or none; for a device this machine
+            lacks (before any work).
     """
+    device = resolve_device(device)
     states, actions, targets = (torch.as_tensor(x) for x in (states, actions, targets))
     n = states.shape[0]
     if n == 0 or actions.shape[0] != n or targets.shape[0] != n:
@@ -112,7 +129,8 @@ def pretrain_dynamics(
         dropout=tuple(dropout),
     )
     model.update_normalizer(states)
-    buffer = TransitionBuffer(n, states.shape[1], actions.shape[1], targets.shape[1])
+    model.to(device)
+    buffer = TransitionBuffer(n, states.shape[1], actions.shape[1], targets.shape[1], device=device)
     buffer.add(states, actions, targets)
     trainer = DynamicsTrainer(
         model,
@@ -131,4 +149,7 @@ def pretrain_dynamics(
         losses += trainer.fit(buffer, steps, progress=progress, generator=generator)
         if report is not None:
             report(len(losses), losses, time.perf_counter() - start)
-    return PretrainResult(model, losses, trainer.skipped_steps, time.perf_counter() - start)
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)  # the wall time includes the queued work
+    seconds = time.perf_counter() - start
+    return PretrainResult(model.cpu(), losses, trainer.skipped_steps, seconds, device)

@@ -26,6 +26,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from jose_gym.dynamics.device import device_name
 from jose_gym.dynamics.table_ii import TABLE_II
 from jose_gym.manifold.basis import BASES, Basis
 
@@ -97,6 +98,14 @@ class ManifoldConfig:
             1e-5: at this cadence the model sees thousands of updates, not millions.
         seed: Seeds a new model's weights, the fallback basis, the dropout samples and the
             batch draws. Default ``None``: fresh entropy.
+        device: Where the online learner trains: the model, its Adam state and the replay
+            memory (``"cpu"``, ``"cuda"``, ``"cuda:N"`` or ``"auto"``: CUDA if
+            present; :func:`jose_gym.dynamics.resolve_device`). Acting always reads the numpy
+            copy of the model on the CPU (refreshed after each round), and a saved checkpoint
+            holds CPU tensors. A model passed as ``dynamics=`` is moved there in place. A device
+            this machine lacks is an error when the wrapper is built. Default ``"cpu"``: 10
+            updates of a small model every 500 steps gain little from a GPU, and the numbers
+            stay the same on every machine (a GPU draws its own dropout masks).
     """
 
     rank: int | Literal["auto"] | None = TABLE_II.rank
@@ -113,6 +122,7 @@ class ManifoldConfig:
     batch_size: int = 256
     lr: float = 1e-3
     seed: int | None = None
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -142,6 +152,7 @@ class ManifoldConfig:
             raise ValueError(f"lr must be positive, got {self.lr!r}")
         if self.seed is not None:
             set_(self, "seed", _int_at_least("seed", self.seed, 0))
+        set_(self, "device", device_name(self.device))  # the name: the machine is checked later
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

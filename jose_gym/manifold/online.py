@@ -14,6 +14,11 @@ slower (:class:`~jose_gym.manifold.config.ManifoldConfig` gives each default's r
 (which trains its SAC networks at that cadence anyway) trains the model at the paper's cadence
 itself; see ``benchmarks/RESULTS.md`` for the measured cost of each setting.
 
+On a GPU (``ManifoldConfig(device="cuda")``) the model, its Adam state and the replay memory
+live there; the transitions of a round are gathered on the host and copied over in one
+transfer before the round, and the snapshot is taken from a CPU copy of the weights, so
+acting never waits on the device.
+
 Example:
     >>> import numpy as np
     >>> from jose_gym.dynamics import ControlAffineDynamics
@@ -31,6 +36,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -41,11 +47,14 @@ from jose_gym.dynamics import (
     DynamicsTrainer,
     TransitionBuffer,
     autograd_enabled,
+    resolve_device,
 )
 from jose_gym.dynamics.snapshot import PrecoderSnapshot
 from jose_gym.manifold.config import ManifoldConfig
 
 __all__ = ["OnlineDynamics"]
+
+_STAGED_ROWS = 1024  # host rows gathered before a copy to the replay memory, at the most
 
 
 class OnlineDynamics:
@@ -57,25 +66,42 @@ class OnlineDynamics:
     learns, and gets its own context back.
 
     Args:
-        model: The model to train in place (new or pretrained).
+        model: The model to train in place (new or pretrained); it is moved to
+            ``config.device``.
         config: Its settings (default: :class:`ManifoldConfig`'s): ``learn`` (``False``
             freezes the model: transitions are neither stored nor trained on),
             ``buffer_size`` (oldest transitions are overwritten), ``learning_starts``,
             ``train_every`` (recorded transitions between rounds), ``gradient_steps``,
-            ``batch_size``, ``lr`` (constant) and ``seed`` (of the batch sampling).
+            ``batch_size``, ``lr`` (constant), ``seed`` (of the batch sampling) and
+            ``device`` (of the model, its Adam state and the replay memory).
+
+    Attributes:
+        device: The resolved ``config.device``.
+
+    Raises:
+        ValueError: If ``config.device`` is not on this machine (the message names the fix).
     """
 
     def __init__(self, model: ControlAffineDynamics, config: ManifoldConfig | None = None) -> None:
         config = ManifoldConfig() if config is None else config
+        self.device = resolve_device(config.device)  # a missing GPU fails here, not in a round
         self.model = model
         self.learn = config.learn
         self.learning_starts = config.learning_starts
         self.train_every = config.train_every
         self.gradient_steps = config.gradient_steps
         with autograd_enabled():  # not inference tensors, which no later update may write
+            # Off the CPU, the snapshot reads a CPU copy of the weights (numpy needs them there)
+            self._host_model = None if self.device.type == "cpu" else copy.deepcopy(model).cpu()
+            model.to(self.device)
             self.buffer = TransitionBuffer(
-                config.buffer_size, model.state_dim, model.action_dim, model.target_dim
+                config.buffer_size,
+                model.state_dim,
+                model.action_dim,
+                model.target_dim,
+                device=self.device,
             )
+        self._staged: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.trainer = DynamicsTrainer(model, lr=config.lr, batch_size=config.batch_size)
         self.generator = torch.Generator()
         self.seed(config.seed)
@@ -85,7 +111,7 @@ class OnlineDynamics:
         self._since_training = 0
         # A full-rank model's manifold is its top-`rank` row space (rank None: all targets).
         self.manifold_rank = config.rank if model.rank is None else None
-        self.snapshot = PrecoderSnapshot.from_model(model, self.manifold_rank)
+        self.snapshot = PrecoderSnapshot.from_model(self._snapshot_source(), self.manifold_rank)
 
     def seed(self, seed: int | None) -> None:
         """Reseed the batch sampling (``None``: from fresh OS entropy).
@@ -115,26 +141,66 @@ class OnlineDynamics:
         if not (np.isfinite(state).all() and np.isfinite(target).all()):
             self.dropped += 1
             return False
-        with autograd_enabled():
-            self.buffer.add(state[None], unit_action[None], target[None])
+        row = tuple(np.array(x, dtype=np.float32) for x in (state, unit_action, target))
+        buffer = self.buffer
+        widths = (buffer.state_dim, buffer.action_dim, buffer.target_dim)
+        if tuple(x.shape for x in row) != tuple((w,) for w in widths):
+            raise ValueError(
+                f"a transition needs a state, unit action and target of sizes {widths}, got "
+                f"{tuple(x.shape for x in row)}"
+            )
+        self._staged.append(row)  # type: ignore[arg-type]
+        if len(self._staged) >= _STAGED_ROWS:
+            self.flush()
         self._since_training += 1
-        if (
-            len(self.buffer) < max(self.learning_starts, 1)
-            or self._since_training < self.train_every
-        ):
+        if self.stored < max(self.learning_starts, 1) or self._since_training < self.train_every:
             return False
         self._since_training = 0
         return self.train(self.gradient_steps)
 
+    @property
+    def stored(self) -> int:
+        """Transitions stored: in the replay memory, and gathered for its next copy."""
+        return min(len(self.buffer) + len(self._staged), self.buffer.capacity)
+
+    def flush(self) -> None:
+        """Copy the gathered transitions into the replay memory (one transfer), in order.
+
+        Training rounds do this themselves; call it before reading :attr:`buffer` directly.
+        """
+        if not self._staged:
+            return
+        states, actions, targets = (np.stack(column) for column in zip(*self._staged, strict=True))
+        self._staged = []
+        with autograd_enabled():
+            self.buffer.add(states, actions, targets)
+
+    def _snapshot_source(self) -> ControlAffineDynamics:
+        """The model on the CPU: itself there, else its CPU copy brought up to date."""
+        if self._host_model is None:
+            return self.model
+        with autograd_enabled():
+            self._host_model.load_state_dict(self.model.state_dict())
+        return self._host_model
+
+    def _random_streams(self) -> list[int]:
+        """The CUDA devices whose random state a round draws from (and must give back)."""
+        return [self.device.index] if self.device.type == "cuda" else []
+
     def train(self, n_steps: int) -> bool:
         """Run ``n_steps`` updates now and refresh the snapshot; ``False`` if nothing ran."""
+        self.flush()
         if n_steps == 0 or len(self.buffer) == 0:
             return False
-        # Training dropout masks come from torch's global RNG: draw them from a stream seeded
-        # by this learner's generator, leaving the global state as it was.
+        # Training dropout masks come from torch's global RNG (on the model's device): draw
+        # them from a stream seeded by this learner's generator, leaving the global state (of
+        # the CPU and of every CUDA device) as it was.
         stream_seed = int(torch.randint(2**62, (1,), generator=self.generator))
-        with torch.random.fork_rng(devices=[]), autograd_enabled():
-            torch.manual_seed(stream_seed)
+        with torch.random.fork_rng(devices=self._random_streams()), autograd_enabled():
+            torch.random.default_generator.manual_seed(stream_seed)
+            if self.device.type == "cuda":
+                with torch.cuda.device(self.device):
+                    torch.cuda.manual_seed(stream_seed)
             losses = self.trainer.fit(self.buffer, n_steps, generator=self.generator)
         finite = [loss for loss in losses if math.isfinite(loss)]
         self.last_loss = float(np.mean(finite)) if finite else math.nan
@@ -147,7 +213,7 @@ class OnlineDynamics:
 
         Training rounds do this themselves; call it after changing the model by hand.
         """
-        self.snapshot = PrecoderSnapshot.from_model(self.model, self.manifold_rank)
+        self.snapshot = PrecoderSnapshot.from_model(self._snapshot_source(), self.manifold_rank)
 
     def diagnostics(self) -> dict[str, float | int | None]:
         """Model loss (mean NLL of the last round in nats, ``None`` before any finite one),
@@ -156,6 +222,6 @@ class OnlineDynamics:
             "model_loss": None if math.isnan(self.last_loss) else self.last_loss,
             "updates": self.updates,
             "skipped_updates": self.trainer.skipped_steps,
-            "transitions": len(self.buffer),
+            "transitions": self.stored,
             "dropped_transitions": self.dropped,
         }
