@@ -1,6 +1,7 @@
 # Two commands do all set-up on a fresh machine (Python 3.11):
 #   make demo   train JoSEPi on a small muscle body for a few minutes: run directory + learning curves
-#   make test   lint and run the test suite (the first run installs requirements/interop.txt)
+#   make test   lint and run the test suite (the first run installs requirements/interop.txt and
+#               requirements/sweep.txt)
 #   make docs   the HTML documentation from the docstrings, README and tutorials (docs/_build/html)
 # CI also runs make wheel-check: build the wheel, install it into a fresh venv, check it there.
 PYTHON ?= python3
@@ -32,6 +33,13 @@ $(VENV)/.interop-installed: $(VENV)/.installed requirements/interop.txt requirem
 	$(BIN)/python -m pip install --quiet -r requirements/interop.txt -c requirements/lock.txt
 	touch $@
 
+# What jose sweep needs (requirements/sweep.txt: Ray core, rliable and arch 8), so that
+# tests/test_sweep.py runs a real local Ray. --no-deps: rliable declares arch<8, which pandas 3
+# rules out (the file says why); every name it needs beyond lock.txt is pinned there.
+$(VENV)/.sweep-installed: $(VENV)/.installed requirements/sweep.txt requirements/lock.txt
+	$(BIN)/python -m pip install --quiet --no-deps -r requirements/sweep.txt -c requirements/lock.txt
+	touch $@
+
 # Replaces $(DEMO_OUT) each time. The dynamics lr is 1e-3, not the paper's 1e-5, which is meant
 # for millions of updates (this run makes 4000).
 demo: setup
@@ -43,7 +51,7 @@ lint: setup
 	$(BIN)/ruff check jose_gym envs tests benchmarks docs
 	$(BIN)/ruff format --check jose_gym envs tests benchmarks docs
 
-test: lint $(VENV)/.interop-installed
+test: lint $(VENV)/.interop-installed $(VENV)/.sweep-installed
 	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests
 
 # Sphinx with furo and myst-nb (docs/conf.py); every warning fails the build. The notebooks are
@@ -59,13 +67,14 @@ wheel-check: setup
 
 # --all keeps setuptools (pinned: wheel-check builds the wheel with .venv's); pip is left out, and
 # so are the documentation tools that make docs installs (requirements/docs.txt) and the RL
-# libraries that make test installs (requirements/interop.txt).
+# libraries that make test installs (requirements/interop.txt, requirements/sweep.txt).
 DOCS_PINS := $(shell sed -n 's/==.*//p' requirements/docs.txt | paste -sd'|' -)
 INTEROP_PINS := $(shell sed -n 's/==.*//p' requirements/interop.txt | paste -sd'|' -)
+SWEEP_PINS := $(shell sed -n 's/==.*//p' requirements/sweep.txt | paste -sd'|' -)
 lock: setup
 	{ echo "# Exact versions the README's make targets install (Python 3.11, CPU). Regenerate with: make lock"; \
 	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -vi '^jose' | grep -v '^pip==' \
-	  | grep -viE '^($(DOCS_PINS)|$(INTEROP_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
+	  | grep -viE '^($(DOCS_PINS)|$(INTEROP_PINS)|$(SWEEP_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build

@@ -24,11 +24,11 @@ the rows also carry statistics of the unit muscle commands sent (saturation, mea
 effective dimension) and the policy's entropy coefficient and action spread.
 
 Then it aggregates the complete runs: IQM with 95 % stratified-bootstrap confidence intervals
-(rliable's, or the same percentile bootstrap in numpy where rliable's cannot run; rliable 1.2.0
-declares ``arch < 8``, and arch 7.x does not import with pandas 3, so install it by hand:
-``pip install rliable==1.2.0 --no-deps && pip install arch==8.0.0 seaborn``, which this script
-adapts to) and mean ±
-s.e.m. of the final fraction solved and return, into ``ROOT/<task>/summary.md``, and learning
+(``jose_gym.experiments.statistics``: rliable's, or the same percentile bootstrap in numpy where
+rliable's cannot run; rliable 1.2.0 declares ``arch < 8``, and arch 7.x does not import with
+pandas 3, so ``make test`` installs rliable 1.2.0 and arch 8.0.0 from requirements/sweep.txt
+with ``--no-deps``, which that module adapts to) and mean ± s.e.m. of the final fraction solved
+and return, into ``ROOT/<task>/summary.md``, and learning
 curves (mean ± s.e.m. over seeds) into ``ROOT/<task>/learning_curves.png``.
 
 The defaults are the measured matrix (``runs/latent_learning/myoHandReachFixed-v0``): SB3 SAC,
@@ -570,94 +570,6 @@ def _complete_runs(task_dir: Path, variants: Sequence[str]) -> dict[str, list[Pa
     return runs
 
 
-def _numpy_iqm(x: np.ndarray) -> float:
-    """IQM as rliable computes it: ``scipy.stats.trim_mean(x, 0.25)`` over all runs."""
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.asarray(x).reshape(-1), proportiontocut=0.25, axis=None))
-
-
-def _numpy_interval(scores: np.ndarray, reps: int, seed: int) -> tuple[float, float, float]:
-    """IQM and its 95 % percentile bootstrap CI, runs resampled within the (single) task."""
-    rng = np.random.default_rng(seed)
-    n = scores.shape[0]
-    boot = [_numpy_iqm(scores[rng.integers(0, n, n)]) for _ in range(reps)]
-    low, high = np.percentile(boot, [2.5, 97.5])
-    return _numpy_iqm(scores), float(low), float(high)
-
-
-def _rliable_intervals(
-    scores: dict[str, np.ndarray], reps: int, seed: int, adapt: bool
-) -> dict[str, tuple[float, float, float]]:
-    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task).
-
-    ``adapt``: run rliable's ``StratifiedBootstrap`` on arch >= 8, which renamed the
-    ``random_state`` keyword that rliable 1.2.0 passes to ``seed`` (arch 7.x, the range rliable
-    declares, fails to import with pandas 3). Only the keyword is translated; the resampling is
-    rliable's own (``numpy.random.choice`` on the global generator, seeded here).
-    """
-    import arch.bootstrap as arch_bs
-    from rliable import library as rly
-    from rliable import metrics
-
-    original = rly.StratifiedBootstrap
-
-    class Adapted(original):
-        def __init__(self, *args: Any, random_state: Any = None, task_bootstrap: bool = False):
-            arch_bs.IIDBootstrap.__init__(self, *args, seed=random_state)
-            self._args_shape = args[0].shape
-            self._num_tasks = self._args_shape[1]
-            self._parameters = [self._num_tasks, task_bootstrap]
-            self._task_bootstrap = task_bootstrap
-            self._strata_indices = self._get_strata_indices()
-
-    def iqm(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x)])
-
-    state = np.random.get_state()  # noqa: NPY002 - rliable resamples with the global one
-    np.random.seed(seed)  # noqa: NPY002
-    if adapt:
-        rly.StratifiedBootstrap = Adapted
-    try:
-        points, intervals = rly.get_interval_estimates(
-            {v: s[:, None] for v, s in scores.items()},
-            iqm,
-            reps=reps,
-            random_state=np.random.RandomState(seed),
-        )
-    finally:
-        rly.StratifiedBootstrap = original
-        np.random.set_state(state)  # noqa: NPY002
-    return {v: (float(points[v][0]), *map(float, intervals[v][:, 0])) for v in scores}
-
-
-def interval_estimates(
-    scores: dict[str, np.ndarray], reps: int, seed: int
-) -> tuple[dict[str, tuple[float, float, float]], str]:
-    """``{variant: (IQM, low, high)}`` and what computed them (rliable, else numpy)."""
-    version = _rliable_version()
-    try:
-        return _rliable_intervals(scores, reps, seed, adapt=False), f"rliable {version}"
-    except Exception as error:  # rliable missing, or incompatible with its arch
-        first = f"{type(error).__name__}: {str(error).splitlines()[0][:120]}"
-    try:
-        out = _rliable_intervals(scores, reps, seed, adapt=True)
-        return out, f"rliable {version}, StratifiedBootstrap adapted to arch >= 8 ({first})"
-    except Exception as error:
-        reason = f"{type(error).__name__}: {str(error).splitlines()[0][:120]}"
-    out = {v: _numpy_interval(s, reps, seed) for v, s in scores.items()}
-    return out, f"numpy (same IQM and percentile bootstrap over seeds; rliable failed: {reason})"
-
-
-def _rliable_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("rliable")
-    except Exception:
-        return "not installed"
-
-
 def _fmt(value: float, digits: int) -> str:
     return f"{value:.{digits}f}"
 
@@ -665,6 +577,9 @@ def _fmt(value: float, digits: int) -> str:
 def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000) -> str:
     """Write ``summary.md`` and ``learning_curves.png`` of the complete runs; returns the table."""
     import matplotlib
+
+    from jose_gym.experiments.statistics import interval_estimates
+    from jose_gym.experiments.statistics import rliable_version as _rliable_version
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

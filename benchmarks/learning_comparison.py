@@ -1,13 +1,20 @@
 """Learning comparison: JoSEPi against its baselines, several seeds, one task, one budget.
 
-Runs ``jose train`` for every (configuration, seed) pair, ``--jobs`` at a time, into
-``--root/<label>-s<seed>``; a finished run is skipped and an interrupted one resumed
-(``jose train --resume``), so the script can be rerun until the matrix is complete. Then it
-writes ``--root/learning_curves.png`` (mean ± s.e.m. over seeds) and prints the table of
-the final evaluations.
+A thin caller of ``jose sweep`` (:mod:`jose_gym.experiments.sweep`): it turns each
+configuration and seed into a sweep trial, run on a local Ray ``--jobs`` at a time (or on a
+cluster with ``--address``) into ``--root/<label>-s<seed>`` (this script's layout, which
+``benchmarks/runs/`` keeps; ``jose sweep`` itself names them ``<task>/<label>-s<seed>``). A
+finished run is skipped, an interrupted one resumed (``jose train --resume``) and a worker
+that dies is retried from the run's last checkpoint, so the script can be rerun until the
+matrix is complete. Then it writes ``--root/learning_curves.png`` (mean ± s.e.m. over seeds)
+and ``--root/summary.md`` / ``.csv`` / ``.json`` (IQM with 95 % stratified-bootstrap CIs and
+mean ± s.e.m. of the final evaluations) and prints the table. It needs the sweep's
+requirements (``make test`` installs them; ``pip install --no-deps -r
+requirements/sweep.txt``).
 
 Configurations are ``label=algo[:option=value,...]`` with ``jose train`` options, e.g.
-``josepi-lr1e-3=josepi:dynamics-lr=1e-3``.
+``josepi-lr1e-3=josepi:dynamics-lr=1e-3`` (a product of algorithms and overrides is
+``jose sweep``'s own command line).
 
 Small scale (2 cores; the figures in RESULTS.md):
     ``python benchmarks/learning_comparison.py --task HandReach --steps 20000 --seeds 0 1 2
@@ -22,10 +29,7 @@ Paper scale (a 20-core machine; Reorient8, 1M steps, 5 seeds):
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 
@@ -41,50 +45,28 @@ def _parse_config(text: str) -> tuple[str, str, list[str]]:
     return label, algo, extra
 
 
-def _command(args: argparse.Namespace, label: str, algo: str, extra: list[str], seed: int):
-    run_dir = args.root / f"{label}-s{seed}"
-    base = [sys.executable, "-m", "jose_gym.cli"]
-    if (run_dir / "checkpoint").is_dir():
-        return run_dir, [*base, "train", "--resume", "--out", str(run_dir), "--no-progress"]
-    if (run_dir / "run.json").exists():  # started, no checkpoint yet: start again
-        import shutil
+def trials(args: argparse.Namespace) -> list:
+    """The sweep's trials: every (configuration, seed), seed-major, named ``<label>-s<seed>``."""
+    from jose_gym.experiments.sweep import Trial
 
-        shutil.rmtree(run_dir)
-    command = [
-        *base,
-        "train",
-        args.task,
-        "--algo",
-        algo,
-        "--steps",
-        str(args.steps),
-        "--seed",
-        str(seed),
-        "--out",
-        str(run_dir),
-        "--label",
-        label,
-        "--eval-freq",
-        str(args.eval_freq),
-        "--eval-episodes",
-        str(args.eval_episodes),
-        "--checkpoint-freq",
-        str(args.eval_freq),
-        "--no-progress",
-        *extra,
+    common = ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
+    common += ["--checkpoint-freq", str(args.eval_freq)]
+    return [
+        Trial(
+            name=f"{label}-s{seed}",
+            task=args.task,
+            algo=algo,
+            seed=seed,
+            steps=args.steps,
+            label=label,
+            options=(*common, *extra),
+        )
+        for seed in args.seeds  # seed-major: every configuration gets its first seed early
+        for label, algo, extra in args.configs
     ]
-    return run_dir, command
 
 
-def _finished(run_dir: Path, steps: int) -> bool:
-    evaluations = run_dir / "evaluations.csv"
-    if not evaluations.exists():
-        return False
-    rows = evaluations.read_text().strip().splitlines()[1:]
-    return bool(rows) and int(float(rows[-1].split(",")[0])) >= steps
-
-
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="HandReach")
     parser.add_argument("--steps", type=int, default=20_000)
@@ -95,40 +77,27 @@ def main() -> None:
     parser.add_argument("--eval-freq", type=int, default=2_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--address", default=None, help="a Ray cluster (default: local)")
     parser.add_argument("--root", type=Path, default=Path("benchmarks/runs/handreach"))
-    args = parser.parse_args()
-    args.root.mkdir(parents=True, exist_ok=True)
+    args = parser.parse_args(argv)
 
-    jobs = []
-    for seed in args.seeds:  # seed-major: every configuration gets its first seed early
-        for label, algo, extra in args.configs:
-            run_dir, command = _command(args, label, algo, extra, seed)
-            if not _finished(run_dir, args.steps):
-                jobs.append((run_dir, command))
+    from jose_gym.experiments.sweep import SweepError, aggregate_sweep, run_sweep, validate_trials
 
-    def launch(job: tuple[Path, list[str]]) -> tuple[Path, int, float]:
-        run_dir, command = job
-        run_dir.parent.mkdir(parents=True, exist_ok=True)
-        start = time.perf_counter()
-        log = run_dir.parent / f"{run_dir.name}.log"
-        with open(log, "a") as out:
-            code = subprocess.call(command, stdout=out, stderr=subprocess.STDOUT)
-        return run_dir, code, time.perf_counter() - start
-
-    print(f"{len(jobs)} runs to do, {args.jobs} at a time", flush=True)
-    with ThreadPoolExecutor(args.jobs) as pool:
-        for run_dir, code, seconds in pool.map(launch, jobs):
-            print(f"{run_dir.name}: exit {code} after {seconds / 60:.1f} min", flush=True)
-
-    from jose_gym.experiments.plotting import plot_learning_curves
-    from jose_gym.experiments.results import find_runs, format_summary_table
-
-    runs = find_runs(args.root)
-    title = f"{args.task}, {args.steps} steps"
-    path = plot_learning_curves(runs, args.root / "learning_curves.png", title=title)
-    print(format_summary_table(runs))
-    print(f"\nplot: {path}")
+    todo = trials(args)
+    try:
+        validate_trials(todo)
+    except SweepError as error:
+        parser.error(str(error))
+    report = run_sweep(todo, args.root, address=args.address, jobs=args.jobs)
+    try:
+        summary = aggregate_sweep(args.root, todo, title=f"{args.task}, {args.steps} steps")
+    except SweepError as error:
+        print(error, file=sys.stderr)
+        return 1
+    print(summary.markdown)
+    print(f"plot: {args.root / 'learning_curves.png'}")
+    return 0 if report.complete else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

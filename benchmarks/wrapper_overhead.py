@@ -1,48 +1,57 @@
-"""Per-step cost of JoSEActionWrapper relative to the raw env, measured in the same run.
+"""Per-step cost of the JoSE latent action relative to the raw env, measured in the same run.
 
-Variants, each stepped with random actions (latent ones for the wrapper), resetting at episode
-ends: the raw muscle env; the latent env frozen (``learn=False``, the cost of a pretrained
-manifold: state read, precoder evaluation with Thompson sampling, health check, symmetric
-orthonormalisation, squashing); the same with the paper's rows basis (no orthonormalisation);
-the same with ``thompson="off"`` (no dropout sample: evaluation, or a fixed pretrained
-manifold); the shipped pretrained manifold (a full-rank ``G``, its top-k row space), without
-and with Thompson sampling; the latent env learning online at its default cadence. Each is
-run in a single env and in a Gymnasium ``SyncVectorEnv`` (one wrapper per sub-env), and
-frozen/online also through the batched vector path
-(:func:`jose_gym.wrappers.vector.make_jose_vector_env`: one precoder pass for all sub-envs). Rounds
-alternate between variants so that machine noise hits all of them alike; the script prints
-the median time per env step and the ratio to raw.
+Issue 9's three targets, printed at the end against what was measured:
+
+- one env, frozen: at most +10 % of a raw step (``gymnasium.make(latent_id, pretrained=True)``,
+  the shipped manifold; and a rank-15 model with ``learn=False``);
+- the batched vector path (:func:`jose_gym.wrappers.vector.make_jose_vector_env`, one precoder
+  pass for all sub-envs) with ``--num-envs`` envs (default 8), frozen: at most +5 % per env
+  step against a Gymnasium ``SyncVectorEnv`` of raw envs;
+- online learning at the default cadence (10 updates at batch 256 every 500 env steps): at
+  most +30 % over the same wrapper frozen.
+
+Every variant steps with random actions (latent ones for the wrappers) and resets at episode
+ends. Rounds alternate between the variants, and each ratio is taken within a round (variant
+time over the raw time of the same round), so that load from other processes hits both sides
+of a ratio alike; the script prints the median over rounds of each ratio with its range.
+``--steps`` should be a multiple of 500 so that every online round holds the same number of
+training rounds.
 
 Usage:
-    python benchmarks/wrapper_overhead.py --task PenTwirl --steps 2000 --rounds 5
+    python benchmarks/wrapper_overhead.py --task PenTwirl --steps 1000 --rounds 7
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
 from collections.abc import Callable
-from datetime import date
+from datetime import datetime, timezone
 
 import gymnasium as gym
+import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.envs import latent_env_id, raw_env_id
 from jose_gym.wrappers.vector import make_jose_vector_env
 
+Runner = Callable[[int], float]  # steps -> seconds per env step
 
-def make_single(env_id: str, **kwargs) -> Callable[[int], float]:
+
+def single(env_id: str, **kwargs) -> Runner:
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
 
     def run(steps: int) -> float:
+        actions = [env.action_space.sample() for _ in range(steps)]
         start = time.perf_counter()
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
             if terminated or truncated:
                 env.reset()
         return (time.perf_counter() - start) / steps
@@ -50,9 +59,7 @@ def make_single(env_id: str, **kwargs) -> Callable[[int], float]:
     return run
 
 
-def make_vector(
-    env_id: str, num_envs: int, batched: bool = False, **kwargs
-) -> Callable[[int], float]:
+def vector(env_id: str, num_envs: int, batched: bool, **kwargs) -> Runner:
     if batched:
         envs = make_jose_vector_env(env_id, num_envs, **kwargs)
     else:
@@ -61,11 +68,11 @@ def make_vector(
     envs.action_space.seed(0)
 
     def run(steps: int) -> float:
-        vector_steps = max(1, steps // num_envs)
+        actions = [envs.action_space.sample() for _ in range(max(1, steps // num_envs))]
         start = time.perf_counter()
-        for _ in range(vector_steps):
-            envs.step(envs.action_space.sample())
-        return (time.perf_counter() - start) / (vector_steps * num_envs)
+        for action in actions:
+            envs.step(action)  # next-step autoreset
+        return (time.perf_counter() - start) / (len(actions) * num_envs)
 
     return run
 
@@ -73,56 +80,86 @@ def make_vector(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="PenTwirl")
-    parser.add_argument("--steps", type=int, default=2000, help="env steps per variant and round")
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--num-envs", type=int, default=4)
+    parser.add_argument("--steps", type=int, default=1000, help="env steps per variant and round")
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (online training)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    raw, latent = raw_env_id(args.task), latent_env_id(args.task)
-    variants = {
-        "raw": make_single(raw),
-        "latent frozen": make_single(latent, learn=False, seed=0),
-        "latent frozen, thompson off": make_single(latent, learn=False, thompson="off", seed=0),
-        "latent frozen, rows basis": make_single(latent, learn=False, basis="rows", seed=0),
-        # the shipped manifold: a full-rank G, its top-k row space (two small eigensolves)
-        "pretrained (full-rank top-k)": make_single(latent, pretrained=True, seed=0),
-        "pretrained, thompson step": make_single(latent, pretrained=True, thompson="step", seed=0),
-        "latent online": make_single(latent, seed=0),
-        f"raw x{args.num_envs} (sync vector)": make_vector(raw, args.num_envs),
-        f"latent frozen x{args.num_envs}": make_vector(latent, args.num_envs, learn=False, seed=0),
-        f"latent online x{args.num_envs}": make_vector(latent, args.num_envs, seed=0),
-        f"batched frozen x{args.num_envs}": make_vector(
-            raw, args.num_envs, batched=True, learn=False, seed=0
+    raw, latent, n = raw_env_id(args.task), latent_env_id(args.task), args.num_envs
+    model = {"rank": 15, "learn": False, "seed": 0}  # a new rank-15 model, frozen
+    variants: dict[str, tuple[str, Runner]] = {
+        "raw": ("raw", single(raw)),
+        "frozen, pretrained": ("raw", single(latent, pretrained=True)),
+        "frozen, rank-15 model": ("raw", single(latent, **model)),
+        "frozen, rank-15, rows, thompson off": (
+            "raw",
+            single(latent, **model, basis="rows", thompson="off"),
         ),
-        f"batched online x{args.num_envs}": make_vector(raw, args.num_envs, batched=True, seed=0),
+        "online, rank-15 (default cadence)": ("raw", single(latent, rank=15, seed=0)),
+        f"raw x{n} (sync vector)": (f"raw x{n} (sync vector)", vector(raw, n, False)),
+        f"batched x{n}, frozen, pretrained": (
+            f"raw x{n} (sync vector)",
+            vector(latent, n, True, pretrained=True),
+        ),
+        f"batched x{n}, frozen, rank-15 model": (
+            f"raw x{n} (sync vector)",
+            vector(raw, n, True, **model),
+        ),
+        f"batched x{n}, online, rank-15": (
+            f"raw x{n} (sync vector)",
+            vector(raw, n, True, rank=15, seed=0),
+        ),
     }
-    for run in variants.values():  # warm-up (and fill the online models past learning_starts)
-        run(min(args.steps, 1200))
+    for _, run in variants.values():  # warm-up; fills the online models past learning_starts
+        run(1200)
     times: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(args.rounds):
-        for name, run in variants.items():
+        for name, (_, run) in variants.items():
             times[name].append(run(args.steps))
+
+    def ratios(name: str, baseline: str) -> np.ndarray:
+        return np.array(times[name]) / np.array(times[baseline])
+
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     print(
-        f"# wrapper overhead on {args.task}, {date.today()}, {platform.processor() or 'cpu'}, "
-        f"{torch.get_num_threads()} torch thread(s), {args.rounds} rounds x {args.steps} steps"
+        f"# wrapper overhead on {args.task}, {stamp}, {platform.machine()} "
+        f"({os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end), "
+        f"torch {torch.__version__} on {torch.get_num_threads()} thread(s), "
+        f"numpy {np.__version__}, {args.rounds} rounds x {args.steps} env steps"
     )
-    print(f"{'variant':32s} {'us/step':>9s} {'vs raw':>8s}  (median; min..max)")
-    baseline = {
-        "single": statistics.median(times["raw"]),
-        "vector": statistics.median(times[f"raw x{args.num_envs} (sync vector)"]),
-    }
-    for name, values in times.items():
-        median = statistics.median(values)
-        ref = baseline["vector" if f"x{args.num_envs}" in name else "single"]
+    print(f"{'variant':40s} {'us/env step':>11s} {'vs raw':>7s}  (per-round ratios: min..max)")
+    for name, (baseline, _) in variants.items():
+        r = ratios(name, baseline)
         print(
-            f"{name:32s} {median * 1e6:9.1f} {median / ref:8.3f}  "
-            f"({min(values) * 1e6:.0f}..{max(values) * 1e6:.0f})"
+            f"{name:40s} {statistics.median(times[name]) * 1e6:11.1f} "
+            f"{np.median(r):7.3f}  ({r.min():.3f}..{r.max():.3f})"
         )
-    overhead = statistics.median(times["latent frozen"]) / baseline["single"] - 1.0
-    print(f"frozen overhead, one env: {100 * overhead:+.1f} % of a raw step (target <= 5 %)")
-    batched = statistics.median(times[f"batched frozen x{args.num_envs}"]) / baseline["vector"]
-    print(f"frozen overhead, batched x{args.num_envs}: {100 * (batched - 1):+.1f} % of a raw step")
+    online = ratios("online, rank-15 (default cadence)", "frozen, rank-15 model")
+    batched_online = ratios(
+        f"batched x{n}, online, rank-15", f"batched x{n}, frozen, rank-15 model"
+    )
+    checks = [
+        ("one env, frozen, pretrained", ratios("frozen, pretrained", "raw"), 0.10),
+        ("one env, frozen, rank-15 model", ratios("frozen, rank-15 model", "raw"), 0.10),
+        (
+            f"batched x{n}, frozen, pretrained",
+            ratios(f"batched x{n}, frozen, pretrained", f"raw x{n} (sync vector)"),
+            0.05,
+        ),
+        (
+            f"batched x{n}, frozen, rank-15 model",
+            ratios(f"batched x{n}, frozen, rank-15 model", f"raw x{n} (sync vector)"),
+            0.05,
+        ),
+        ("online over frozen, one env", online, 0.30),
+        (f"online over frozen, batched x{n}", batched_online, 0.30),
+    ]
+    print("\ntarget check (median over rounds):")
+    for label, r, target in checks:
+        over = np.median(r) - 1.0
+        verdict = "met" if over <= target else "NOT met"
+        print(f"  {label:38s} {100 * over:+7.1f} %  (target <= +{100 * target:.0f} %): {verdict}")
 
 
 if __name__ == "__main__":

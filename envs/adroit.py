@@ -57,6 +57,8 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import EzPickle
 
+from jose_gym.envs.factory import StrictKeywordsMixin
+
 # The classes are built on first access by the module's __getattr__ (below).
 __all__ = [
     "JoSEAdroitDoorEnv",  # noqa: F822
@@ -68,7 +70,7 @@ __all__ = [
 _INSTALL = "pip install 'jose_gym[robotics]' (gymnasium-robotics)"
 
 
-class _AdroitTask:
+class _AdroitTask(StrictKeywordsMixin):
     """What the JoSE raw ids change on a Gymnasium-Robotics Adroit env (module docstring)."""
 
     def __init__(self, reward_type: str = "dense", **kwargs: Any) -> None:

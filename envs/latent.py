@@ -10,9 +10,10 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import EnvSpec, load_env_creator
 
+from jose_gym.envs.factory import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
-__all__ = ["make_latent_env"]
+__all__ = ["make_latent_env", "pretrained_settings"]
 
 
 def make_latent_env(
@@ -46,9 +47,9 @@ def make_latent_env(
             :func:`~jose_gym.envs.registration.same_body_ids` of ``raw_id`` (to transfer a
             model on purpose, wrap the raw env yourself: ``JoSEActionWrapper(env,
             dynamics=PATH)`` checks only the sizes), or its sizes differ.
-        TypeError: If a keyword is neither the wrapper's nor a named parameter of the raw env
-            but is close to a wrapper setting (a typo that the raw env, MyoSuite's in
-            particular, would swallow); the message names the setting. Also if ``dynamics``
+        TypeError: If a keyword is neither the wrapper's nor one the raw env accepts
+            (:func:`jose_gym.envs.factory.env_keywords`: a typo that MyoSuite's envs would
+            swallow); the message names the nearest valid keyword of either. Also if ``dynamics``
             is a model object: ``gymnasium.make`` records its kwargs in
             ``env.spec``, which must stay rebuildable; save the model and pass its path.
 
@@ -59,31 +60,27 @@ def make_latent_env(
         ((3,), 'MuscleFingerReachEnv')
     """
     from jose_gym.manifold import ManifoldConfig
-    from jose_gym.pretrained import pretrained_path
     from jose_gym.wrappers.action import JoSEActionWrapper
 
     if pretrained:
-        if kwargs.get("dynamics") is not None:
-            raise TypeError("pass pretrained=True or dynamics=PATH, not both")
-        if pretrained_name is None:
-            raise ValueError(
-                f"no pretrained manifold ships for {raw_id}; train one (jose pretrain {raw_id}) "
-                "and pass dynamics=PATH"
-            )
-        kwargs = {
-            "learn": False,
-            "thompson": "off",
-            **kwargs,
-            "dynamics": str(pretrained_path(pretrained_name)),
-        }
+        kwargs = pretrained_settings(raw_id, pretrained_name, kwargs)
 
     accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
     accepted |= set(ManifoldConfig.names())
     wrapper_kwargs = {name: kwargs.pop(name) for name in list(kwargs) if name in accepted}
-    for name in kwargs:  # the env's own keywords, or typos of the wrapper's
-        close = difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.75)
-        if close and name not in _named_parameters(gym.spec(raw_id)):
-            raise unknown_setting_error(name, sorted(accepted), "JoSE manifold setting")
+    env_accepts = _env_keywords(gym.spec(raw_id))
+    if env_accepts is not None:  # the rest must be the raw env's own keywords
+        check_keywords(
+            kwargs,
+            env_accepts,
+            _latent_id(raw_id),
+            hints=_hints(accepted),
+            takes=f"it takes the JoSE wrapper's settings and {raw_id}'s keywords",
+        )
+    else:  # an env whose keywords cannot be read: refuse only a wrapper setting's typo
+        for name in kwargs:
+            if difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.75):
+                raise unknown_setting_error(name, sorted(accepted), "JoSE manifold setting")
     dynamics = wrapper_kwargs.get("dynamics")
     if (
         dynamics is not None
@@ -102,6 +99,42 @@ def make_latent_env(
     return JoSEActionWrapper(env, **wrapper_kwargs)
 
 
+def pretrained_settings(
+    raw_id: str, pretrained_name: str | None, kwargs: dict[str, Any]
+) -> dict[str, Any]:
+    """``kwargs`` for acting on the shipped manifold ``pretrained_name`` of ``raw_id``'s body.
+
+    Frozen and deterministic (``learn=False``, ``thompson="off"``) unless ``kwargs`` says
+    otherwise, with ``dynamics`` set to the shipped checkpoint; the one meaning of
+    ``pretrained=True`` for :func:`make_latent_env` and
+    :func:`jose_gym.wrappers.vector.make_jose_vector_env`.
+
+    Raises:
+        TypeError: If ``kwargs`` also gives a ``dynamics``.
+        ValueError: If no manifold ships for the task (``pretrained_name`` is ``None``).
+
+    Example:
+        >>> settings = pretrained_settings("JoSE-PenTwirl-Muscles-v0", "pentwirl_rank15", {})
+        >>> settings["learn"], settings["thompson"], settings["dynamics"].endswith(".pt")
+        (False, 'off', True)
+    """
+    from jose_gym.pretrained import pretrained_path
+
+    if kwargs.get("dynamics") is not None:
+        raise TypeError("pass pretrained=True or dynamics=PATH, not both")
+    if pretrained_name is None:
+        raise ValueError(
+            f"no pretrained manifold ships for {raw_id}; train one (jose pretrain {raw_id}) "
+            "and pass dynamics=PATH"
+        )
+    return {
+        "learn": False,
+        "thompson": "off",
+        **kwargs,
+        "dynamics": str(pretrained_path(pretrained_name)),
+    }
+
+
 def _check_checkpoint_task(dynamics: Any, raw_id: str) -> None:
     """Refuse a checkpoint whose metadata names a task of another body (before the env is
     built); the wrapper then loads it and checks its sizes."""
@@ -111,16 +144,20 @@ def _check_checkpoint_task(dynamics: Any, raw_id: str) -> None:
     load_dynamics(dynamics, task=same_body_ids(raw_id))
 
 
-def _named_parameters(spec: EnvSpec) -> set[str]:
-    """Keyword names the env of ``spec`` declares: its classes' ``__init__`` and, for
-    MyoSuite, ``_setup`` (where MyoSuite's ``**kwargs`` end up)."""
+def _env_keywords(spec: EnvSpec) -> frozenset[str] | None:
+    """Keyword names the env of ``spec`` accepts (:func:`jose_gym.envs.factory.env_keywords`,
+    and ``render_mode``, which ``gymnasium.make`` may pass); ``None``: unknown."""
     creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
-    names: set[str] = set()
-    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-    for klass in getattr(creator, "__mro__", (creator,)):
-        for method in ("__init__", "_setup"):
-            function = vars(klass).get(method) if isinstance(klass, type) else klass
-            if callable(function):
-                parameters = inspect.signature(function).parameters.values()
-                names |= {p.name for p in parameters if p.kind in kinds}
-    return names
+    names = env_keywords(creator)
+    return None if names is None else names | {"render_mode"}
+
+
+def _latent_id(raw_id: str) -> str:
+    """The latent id of ``raw_id`` (for an error message)."""
+    suffix = "-Muscles-v0"
+    return raw_id.removesuffix(suffix) + "-v0" if raw_id.endswith(suffix) else raw_id
+
+
+def _hints(wrapper_keywords: set[str]) -> set[str]:
+    """Names a typo of a latent id's keyword may be of besides the raw env's."""
+    return wrapper_keywords | {"pretrained", *GYMNASIUM_MAKE_KEYWORDS}

@@ -11,12 +11,14 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.utils import EzPickle
 
+from jose_gym.envs.factory import StrictKeywordsMixin
+
 __all__ = ["MuscleFingerReachEnv"]
 
 ASSET = Path(__file__).resolve().parent / "assets" / "muscle_finger.xml"
 
 
-class MuscleFingerReachEnv(MujocoEnv, EzPickle):
+class MuscleFingerReachEnv(StrictKeywordsMixin, MujocoEnv, EzPickle):
     """Move the tip of a planar three-joint finger, driven by seven muscles, to a target.
 
     ## Description

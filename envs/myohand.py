@@ -54,6 +54,8 @@ from myosuite.envs.myo.tasks.basic.hand.pen import PenTwirlRandomEnvV0
 from myosuite.envs.myo.tasks.challenge.baoding import BaodingEnv
 from myosuite.envs.myo.tasks.challenge.reorient import ReorientEnv
 
+from jose_gym.envs.factory import StrictKeywordsMixin
+
 __all__ = [
     "BAODING_REWARD_WEIGHTS",
     "DIE_REORIENT_REWARD_WEIGHTS",
@@ -173,7 +175,7 @@ def _weighted_sum(terms: Mapping[str, Any], weights: Mapping[str, float]) -> flo
     return float(sum(w * float(np.asarray(terms[k]).item()) for k, w in weights.items()))
 
 
-class _SolvedFlagMixin:
+class _SolvedFlagMixin(StrictKeywordsMixin):
     """Make ``solved`` a Python ``bool`` in the reward dict and put it in the reset info too."""
 
     def get_reward_dict(self, obs_dict: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -16,7 +16,12 @@ from myosuite.envs.myo.tasks.basic.arm.reach import ReachEnvV0
 
 from jose_gym.envs.myohand import _SolvedFlagMixin
 
-__all__ = ["HAND_REACH_RANGES", "JoSEHandReachEnv"]
+__all__ = [
+    "HAND_REACH_FIXED_TARGETS",
+    "HAND_REACH_RANGES",
+    "JoSEHandReachEnv",
+    "JoSEHandReachFixedEnv",
+]
 
 HAND_REACH_RANGES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     "THtip_r": ((-0.185, -0.577, 1.455), (-0.125, -0.517, 1.535)),
@@ -26,6 +31,15 @@ HAND_REACH_RANGES: dict[str, tuple[tuple[float, float, float], tuple[float, floa
     "LFtip_r": ((-0.188, -0.548, 1.424), (-0.108, -0.508, 1.444)),
 }
 """Fingertip target boxes (low, high) of ``myoHandReachRandom-v0`` in MyoSuite 3.0.0 (m, world)."""
+
+HAND_REACH_FIXED_TARGETS: dict[str, tuple[float, float, float]] = {
+    "THtip_r": (-0.165, -0.537, 1.495),
+    "IFtip_r": (-0.151, -0.547, 1.455),
+    "MFtip_r": (-0.146, -0.547, 1.447),
+    "RFtip_r": (-0.148, -0.543, 1.445),
+    "LFtip_r": (-0.148, -0.528, 1.434),
+}
+"""Fingertip targets of ``myoHandReachFixed-v0`` in MyoSuite 3.0.0 (m, world): one point each."""
 
 
 class JoSEHandReachEnv(_SolvedFlagMixin, ReachEnvV0):
@@ -89,3 +103,29 @@ class JoSEHandReachEnv(_SolvedFlagMixin, ReachEnvV0):
             seed=seed,
             **kwargs,
         )
+
+
+class JoSEHandReachFixedEnv(JoSEHandReachEnv):
+    """HandReachFixed: the five fingertips to fixed targets (``myoHandReachFixed-v0``).
+
+    As :class:`JoSEHandReachEnv` with MyoSuite 3.0.0's ``myoHandReachFixed-v0`` settings: every
+    episode has the same targets (:data:`HAND_REACH_FIXED_TARGETS`) and terminates with the
+    penalty beyond ``far_th`` 0.044 m. It is the task where SAC on the JoSE latent action
+    beats the raw muscles within 25k env steps on a 2-core CPU (``benchmarks/RESULTS.md``,
+    "The learning proof at CPU scale"); the body, and so the shipped manifold, is HandReach's.
+
+    Args:
+        far_th: Distance beyond which the episode terminates with the penalty.
+        **kwargs: Further :class:`JoSEHandReachEnv` arguments.
+
+    Example:
+        >>> env = JoSEHandReachFixedEnv()
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape
+        (115,)
+    """
+
+    def __init__(self, *, far_th: float = 0.044, **kwargs: Any) -> None:
+        targets = {site: (point, point) for site, point in HAND_REACH_FIXED_TARGETS.items()}
+        kwargs.setdefault("target_reach_range", targets)
+        super().__init__(far_th=far_th, **kwargs)

@@ -14,7 +14,7 @@ MyoSuite's own ids, each MyoHand id ends in MyoSuite's ``MjInstabilityTerminatio
 
 | tasks | body and raw action | latent id's wrapper | episode |
 |---|---|---|---|
-| :data:`MYOHAND_TASKS`, HandReach | MyoHand, 39 muscles | rank 15 (the paper's) | 50-200 |
+| :data:`MYOHAND_TASKS`, HandReach(Fixed) | MyoHand, 39 muscles | rank 15 (the paper's) | 50-200 |
 | ``MuscleFinger`` | 3-joint finger, 7 muscles | rank 3 | 100 |
 | ``AdroitPen`` | Adroit hand, 24 position servos | ``actuators="all"``, rank 23 | 200 |
 | ``AdroitDoor`` | Adroit arm and hand, 28 servos | ``actuators="all"``, rank 25 | 200 |
@@ -65,6 +65,7 @@ __all__ = [
     "UnknownTaskError",
     "default_rank",
     "latent_env_id",
+    "pretrained_name",
     "raw_env_id",
     "register_jose_envs",
     "resolve_task",
@@ -176,6 +177,15 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
         "myoHandReachRandom-v0",
         wrappers=(INSTABILITY_WRAPPER,),
         pretrained="handreach_rank15",
+    ),
+    MyoHandTask(
+        "HandReachFixed",
+        "jose_gym.envs.myohand_basic:JoSEHandReachFixedEnv",
+        100,
+        MappingProxyType({}),
+        "myoHandReachFixed-v0",
+        wrappers=(INSTABILITY_WRAPPER,),
+        pretrained="handreach_rank15",  # HandReach's body and state layout
     ),
 )
 """MyoSuite tasks outside the paper where learning shows within a 2-core CPU budget."""
@@ -292,6 +302,20 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
             internal = ("raw_id", "pretrained_name")
             return raw_id, {k: v for k, v in spec.kwargs.items() if k not in internal}
     return env_id, {}
+
+
+def pretrained_name(env_id: str) -> str | None:
+    """The shipped manifold of a JoSE id's task (latent or raw id), ``None`` if none ships.
+
+    Example:
+        >>> _ = register_jose_envs()
+        >>> pretrained_name("JoSE-PenTwirl-Muscles-v0"), pretrained_name("JoSE-MuscleFinger-v0")
+        ('pentwirl_rank15', None)
+    """
+    for spec in gym.registry.values():
+        if spec.entry_point == _LATENT_ENTRY_POINT and env_id in (spec.id, spec.kwargs["raw_id"]):
+            return spec.kwargs["pretrained_name"]
+    return None
 
 
 def default_rank(task: str) -> int:

@@ -179,3 +179,76 @@ def test_branched_full_rank_pretrain_serves_a_top_k_latent_env(tmp_path, capsys)
     env.reset(seed=0)
     _, _, _, _, info = env.step(env.action_space.sample())
     assert np.isfinite(info["jose"]["muscle_action"]).all() and info["jose"]["fallbacks"] == 0
+
+
+# --------------------------------------------------------------------------- the parser
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["train", "MuscleFinger", "--stpes", "3000"],
+            "jose train: error: unrecognized argument '--stpes' (did you mean '--steps'?)",
+        ),
+        (  # a prefix is no longer taken for the whole name
+            ["train", "MuscleFinger", "--step", "3000"],
+            "jose train: error: unrecognized argument '--step' (did you mean '--steps'?)",
+        ),
+        (
+            ["train", "MuscleFinger", "--checkpoint-frq=500"],
+            "unrecognized argument '--checkpoint-frq' (did you mean '--checkpoint-freq'?)",
+        ),
+        (
+            ["eval", "RUN", "--episods", "3"],
+            "jose eval: error: unrecognized argument '--episods' (did you mean '--episodes'?)",
+        ),
+        (
+            ["plot", "RUN", "--titel", "x"],
+            "jose plot: error: unrecognized argument '--titel' (did you mean '--title'?)",
+        ),
+        (
+            ["pretrain", PEN_TASK, "--trian-steps", "5"],
+            "jose pretrain: error: unrecognized argument '--trian-steps' (did you mean "
+            "'--train-steps'?)",
+        ),
+        (
+            ["play", "MuscleFinger", "--out", "p.npz", "--stpes", "5"],
+            "jose play: error: unrecognized argument '--stpes' (did you mean '--steps'?)",
+        ),
+        (["trian", "MuscleFinger"], "jose: error: argument COMMAND: invalid choice: 'trian' "),
+        (["trian", "MuscleFinger"], "(did you mean 'train'?)"),
+        (
+            ["train", "MuscleFinger", "--algo", "sacc"],
+            "jose train: error: argument --algo: invalid choice: 'sacc' (did you mean 'sac'?)",
+        ),
+        (["analyze", "contakt", "PenTwirl"], "invalid choice: 'contakt' (did you mean 'contact'?)"),
+        (
+            ["train", "MuscleFinger", "--stpes=3", "--sed", "1"],
+            "unrecognized arguments '--stpes' (did you mean '--steps'?), '--sed' (did you mean "
+            "'--seed'?)",
+        ),
+        (
+            ["train", "MuscleFinger", "surplus"],
+            "jose train: error: unrecognized argument 'surplus' (this command takes no more "
+            "values)",
+        ),
+    ],
+)
+def test_a_misspelt_option_verb_or_choice_names_the_nearest_and_exits_2(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert "Traceback" not in err
+
+
+def test_every_verb_parser_takes_whole_option_names_only():
+    from jose_gym.cli import build_parser
+    from jose_gym.cli._common import JoseArgumentParser
+
+    parser = build_parser()
+    verbs = parser._subparsers._group_actions[0].choices
+    assert {"play", "pretrain", "train", "eval", "plot", "analyze"} <= set(verbs)
+    for name, verb in verbs.items():
+        assert isinstance(verb, JoseArgumentParser) and not verb.allow_abbrev, name
+    assert not parser.allow_abbrev

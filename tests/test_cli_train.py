@@ -228,3 +228,35 @@ def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, monkeyp
     assert steps == [100, 200]  # the new run's episodes only, once each
     code, _, err = run_cli(*command)  # now it holds a checkpoint: never replaced
     assert code == 2 and "already holds a run; continue it with --resume" in err
+
+
+def test_rank_sets_the_k_of_a_latent_env_on_a_full_rank_manifold(tmp_path):
+    """``--rank`` reaches the latent env of sac on a latent id (the top-k row space of a
+    full-rank manifold), as the rank sweep of Table VI needs; without it, the id's own k."""
+    torch.manual_seed(0)
+    model = ControlAffineDynamics(13, 3, 7, rank=None, hidden_sizes=(32,), dropout=(0.1,))
+    full = tmp_path / "full.pt"
+    save_dynamics(model, full)
+    shapes = {}
+    for rank in ("2", "task"):
+        out = tmp_path / f"rank-{rank}"
+        code, _, err = run_cli(
+            "train", "JoSE-MuscleFinger-v0", "--algo", "sac", "--dynamics", str(full),
+            "--rank", rank, "--steps", "100", "--learning-starts", "50", "--batch-size", "16",
+            "--hidden", "16", "--eval-freq", "0", "--out", str(out), "--no-progress",
+        )  # fmt: skip
+        assert code == 0, err
+        spec = json.loads((out / "run.json").read_text())["spec"]
+        agent = run_module.load_trained(out)[0]
+        shapes[rank] = (spec["manifold"].get("rank"), agent.action_space.shape)
+    assert shapes == {"2": (2, (2,)), "task": (None, (3,))}
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error of a machine without CUDA")
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_a_missing_cuda_device_is_a_usage_error_for_every_algorithm(tmp_path, algo):
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        "train", "MuscleFinger", "--algo", algo, "--device", "cuda", "--out", str(out)
+    )
+    assert code == 2 and "--device: device 'cuda' was asked for" in err and not out.exists()

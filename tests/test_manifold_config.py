@@ -53,7 +53,8 @@ def test_bad_settings_are_named(bad, message):
     ids=["wrapper", "gymnasium.make", "vector"],
 )
 def test_a_misspelt_setting_names_the_nearest(make):
-    expected = r"unknown JoSE manifold setting 'lerning_starts' \(did you mean 'learning_starts'"
+    # the wrappers name a manifold setting; gymnasium.make any keyword of the id
+    expected = r"unknown .*'lerning_starts' .*\(did you mean 'learning_starts'\?\)"
     with pytest.raises(TypeError, match=expected):
         make(lerning_starts=5)
 

@@ -26,6 +26,7 @@ from jose_gym.manifold import (
     fallback_basis,
     healthy_precoders,
     precoder_is_healthy,
+    precoders_are_healthy,
 )
 from jose_gym.math.action_density import manifold_pre_activation
 from jose_gym.math.precoding import aligned_top_subspace
@@ -68,6 +69,9 @@ def test_full_rank_top_k_manifold_is_one_definition_in_torch_and_numpy():
     snapshot = PrecoderSnapshot.from_model(model, rank=2)
     assert snapshot.latent_dim == 2
     np.testing.assert_allclose(snapshot(states.numpy()), expected.numpy(), atol=1e-4)
+    # the vector path's batched eigensolves give the one-state path's manifold
+    one_by_one = np.concatenate([snapshot(state[None]) for state in states.numpy()])
+    np.testing.assert_allclose(snapshot(states.numpy()), one_by_one, atol=2e-6)
     # MC-dropout samples: the same masks give the same manifold in both views
     masks = model.draw_masks(7)
     sampled = model.precoder(states, stochastic=True)  # draws its own masks: just finite
@@ -124,6 +128,7 @@ def test_torch_and_numpy_guards_agree_entry_by_entry():
     numpy_view = [precoder_is_healthy(theta) for theta in stacked]
     torch_view = healthy_precoders(torch.from_numpy(stacked)).tolist()
     assert torch_view == numpy_view
+    assert precoders_are_healthy(stacked.copy()).tolist() == numpy_view  # the vector path's
     assert numpy_view.count(False) == 4  # the two collapsed and the two non-finite
 
 
@@ -210,3 +215,20 @@ def test_one_physics_state_capture_for_observation_and_info():
     for key in (STATE_KEY, VELOCITY_KEY):
         np.testing.assert_array_equal(obs[key], info[key][0])
     vec.close()
+
+
+def test_a_batched_pass_runs_on_one_blas_thread_and_gives_the_limit_back():
+    from threadpoolctl import threadpool_info
+
+    from jose_gym.dynamics.snapshot import one_blas_thread
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    before = blas_threads()
+    with one_blas_thread():
+        assert set(blas_threads()) <= {1}
+    assert blas_threads() == before
+    with pytest.raises(RuntimeError), one_blas_thread():
+        raise RuntimeError("the limit is given back on an error too")
+    assert blas_threads() == before

@@ -5,6 +5,13 @@ twin of another seed are made once per module; each case copies the run, damages
 (truncated, emptied, one bit flipped, replaced by the twin's, deleted, or edited) and runs
 the verbs that read that file: ``jose train --resume``, ``jose eval`` and ``jose plot``. Each
 must exit non-zero with a single stderr line that names the file, and no traceback.
+
+Which verb reads which file: ``jose train --resume`` every one (the CSVs too: it checks them
+against the sizes and hashes the checkpoint's manifest recorded, then cuts them back to
+those); ``jose eval`` ``run.json`` and the checkpoint's agent, normaliser, state and manifest
+(not the replay buffer, nor the CSVs); ``jose plot`` ``run.json`` (its run id against the
+manifest's) and the CSVs (against the manifest's records). A SAR run's ``synergies.pkl`` is
+read by the resume and the evaluation.
 """
 
 from __future__ import annotations
@@ -39,19 +46,23 @@ FILES = {  # file -> the verbs that read it
     "checkpoint/state.pkl": (RESUME, EVAL),
     "checkpoint/manifest.json": (RESUME, EVAL),
     "checkpoint/replay.npz": (RESUME,),
+    "evaluations.csv": (RESUME, PLOT),
+    "episodes.csv": (RESUME, PLOT),
 }
 
 
-def _spec(seed: int) -> RunSpec:
+def _spec(seed: int, algo: str = "sac") -> RunSpec:
     return RunSpec(
         "MuscleFinger",
-        "sac",
+        algo,
         seed=seed,
         total_timesteps=200,
         eval_freq=0,
         eval_episodes=1,
         checkpoint_freq=200,
         agent_kwargs=TINY,
+        play_steps=300,
+        n_synergies=3,
     )
 
 
@@ -179,3 +190,35 @@ def test_an_intact_copy_still_resumes_evaluates_and_plots(runs, tmp_path):
         assert code == 0, err
     assert fallback_warning(run) is None  # SAC has no precoder: nothing to warn about
     assert ckpt.checkpoint_path(run) == run / "checkpoint"
+
+
+@pytest.fixture(scope="module")
+def sar_runs(tmp_path_factory) -> tuple[Path, Path]:
+    """A finished tiny SAR run and another seed's: their ``synergies.pkl`` differ."""
+    root = tmp_path_factory.mktemp("sar")
+    return start_run(root / "a", _spec(1, "sar"), progress=False), start_run(
+        root / "b", _spec(2, "sar"), progress=False
+    )
+
+
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_damaged_synergies_file_is_named_by_the_resume_and_the_evaluation(
+    sar_runs, tmp_path, damage
+):
+    run, other = _copy(sar_runs, tmp_path)
+    DAMAGE[damage](run / "synergies.pkl", other / "synergies.pkl")
+    for verb in (RESUME, EVAL):
+        _assert_refused(verb, run, "synergies.pkl", damage)
+
+
+def test_a_csv_with_rows_after_the_checkpoint_or_a_cut_line_still_resumes_and_plots(runs, tmp_path):
+    """What a kill leaves in the CSVs (rows of steps past the checkpoint, a last line cut
+    short) is no damage: the plot reads it, the resume cuts it back to the checkpoint's bytes."""
+    run, _ = _copy(runs, tmp_path)
+    kept = {name: (run / name).read_bytes() for name in ("evaluations.csv", "episodes.csv")}
+    with open(run / "episodes.csv", "ab") as file:
+        file.write(b"300,-1.5,0.0,100,0\n350,-2")
+    for verb in (PLOT, RESUME):
+        code, _, err = run_cli(*[part.format(run=run) for part in verb])
+        assert code == 0, err
+    assert {name: (run / name).read_bytes() for name in kept} == kept

@@ -17,7 +17,8 @@ Shared: :mod:`~jose_gym.analysis.rollouts` (seeded rollouts with contact states)
 :mod:`~jose_gym.analysis.contacts` (the fingertip rule and the switch label),
 :mod:`~jose_gym.analysis.predictive` (MC-dropout error and uncertainty, manifold bases),
 :mod:`~jose_gym.analysis.stats`, :mod:`~jose_gym.analysis.report` and
-:mod:`~jose_gym.analysis.checkpoints`.
+:mod:`~jose_gym.analysis.checkpoints`. Besides: :mod:`~jose_gym.analysis.video` renders
+episodes of a run or of random latents to MP4 or GIF, headless (``jose video``).
 
 Example:
     >>> import gymnasium as gym, jose_gym

@@ -5,9 +5,11 @@
 | ``jose play TASK`` | record muscle play (transitions for the dynamics model, SAR, SD-SAR) |
 | ``jose pretrain TASK`` | fit the control-affine dynamics on play and save a checkpoint |
 | ``jose train TASK --algo A`` | train JoSEPi, SAC, SAR or SD-SAR into a run directory |
+| ``jose sweep TASK... --algos A...`` | a matrix of ``jose train`` runs on Ray, aggregated |
 | ``jose eval RUN`` | fraction solved of a run's deterministic policy |
 | ``jose plot RUN...`` | learning curves (mean ± s.e.m. over seeds) as PNG, and a table |
 | ``jose analyze NAME TASK`` | analyses of a dynamics model on rollouts (paper appendix G) |
+| ``jose video RUN`` or ``TASK`` | episodes of a run or of random latents as MP4 or GIF |
 
 Example:
     >>> main(["train", "NoSuchTask", "--algo", "sac"])
@@ -20,20 +22,22 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from jose_gym.cli import analyze, evaluate, play, plot, pretrain, train
-from jose_gym.cli._common import UsageError
+from jose_gym.cli import analyze, evaluate, play, plot, pretrain, sweep, train, video
+from jose_gym.cli._common import JoseArgumentParser, UsageError
 from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
 
 __all__ = ["baseline_nll", "build_parser", "main", "whitened_spectrum"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``jose`` argument parser with every subcommand."""
-    parser = argparse.ArgumentParser(
+    """The ``jose`` argument parser with every subcommand (each a
+    :class:`~jose_gym.cli._common.JoseArgumentParser`: whole option names, errors naming the
+    nearest valid option, verb or choice)."""
+    parser = JoseArgumentParser(
         prog="jose", description="Joint-Space Empowerment (JoSE) tools for MuJoCo bodies."
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (play, pretrain, train, evaluate, plot, analyze):
+    for module in (play, pretrain, train, sweep, evaluate, plot, analyze, video):
         module.add_parser(commands)
     return parser
 

@@ -1,11 +1,15 @@
-"""Argument types and errors shared by the ``jose`` subcommands."""
+"""Argument types, the argument parser and errors shared by the ``jose`` subcommands."""
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
+from collections.abc import Sequence
+from typing import Any
 
 __all__ = [
+    "JoseArgumentParser",
     "UsageError",
     "add_play_shaping",
     "fraction",
@@ -19,6 +23,87 @@ __all__ = [
 
 class UsageError(Exception):
     """A bad command line detected after parsing; reported with exit code 2."""
+
+
+_HINT_CUTOFF = 0.6
+
+
+def _nearest(word: str, candidates: Sequence[str]) -> str:
+    """`` (did you mean 'X'?)`` for the candidate nearest ``word``, or nothing."""
+    close = difflib.get_close_matches(word, list(candidates), n=1, cutoff=_HINT_CUTOFF)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+class JoseArgumentParser(argparse.ArgumentParser):
+    """The ``jose`` argument parser: whole option names only, and errors that name the nearest
+    valid one.
+
+    argparse takes a unique prefix of an option (``--step`` for ``--steps``), so a prefix
+    that a later option makes ambiguous would break a working command line; this parser takes
+    whole names only (``allow_abbrev=False``). An unknown option, verb or choice value is an
+    error (exit code 2) of the verb that got it, naming the nearest valid one:
+    ``jose train: error: unrecognized argument '--stpes' (did you mean '--steps'?)``. The
+    verbs' parsers are of this class too (``add_subparsers`` makes them of the parent's class).
+
+    Example:
+        >>> parser = JoseArgumentParser(prog="jose train")
+        >>> _ = parser.add_argument("--steps", type=int)
+        >>> parser.unrecognized(["--stpes", "300"])
+        "unrecognized argument '--stpes' (did you mean '--steps'?)"
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+    def parse_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> argparse.Namespace:
+        """Parse ``args``; an unrecognized one exits (2) with an error of the verb it was
+        given to (:meth:`unrecognized`)."""
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:
+            verb = self._verb_parser(parsed)
+            verb.error(verb.unrecognized(extras))
+        return parsed
+
+    def _verb_parser(self, namespace: argparse.Namespace) -> JoseArgumentParser:
+        """The (sub)parser of the innermost verb the command line chose."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                chosen = getattr(namespace, action.dest, None) if action.dest else None
+                parser = action.choices.get(chosen) if isinstance(chosen, str) else None
+                if isinstance(parser, JoseArgumentParser):
+                    return parser._verb_parser(namespace)
+        return self
+
+    def option_names(self) -> list[str]:
+        """Every option string of this parser (``--steps``, ``-h`` ...)."""
+        return sorted(self._option_string_actions)
+
+    def unrecognized(self, extras: Sequence[str]) -> str:
+        """The message for ``extras``, the arguments no action took: each unknown option (or,
+        when there is none, each extra value) with the nearest option of this parser."""
+        options = [extra for extra in extras if extra.startswith("-") and len(extra) > 1]
+        named = [
+            f"{name!r}{_nearest(name, self.option_names())}"
+            for name in dict.fromkeys(option.split("=", 1)[0] for option in options)
+        ]
+        tail = ""
+        if not named:
+            named, tail = [repr(extra) for extra in extras], " (this command takes no more values)"
+        return f"unrecognized argument{'s' if len(named) > 1 else ''} {', '.join(named)}{tail}"
+
+    def _check_value(self, action: argparse.Action, value: Any) -> None:
+        """argparse's choice check, with the nearest valid choice in the message."""
+        choices = action.choices
+        if choices is not None and value not in choices:
+            names = [str(choice) for choice in choices]
+            raise argparse.ArgumentError(
+                action,
+                f"invalid choice: {value!r}{_nearest(str(value), names)} (choose from "
+                f"{', '.join(map(repr, names))})",
+            )
 
 
 def positive_int(text: str) -> int:

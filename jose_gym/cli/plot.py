@@ -38,10 +38,17 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose plot``; returns the exit code."""
     from jose_gym.experiments.plotting import plot_learning_curves
     from jose_gym.experiments.results import find_runs, format_summary_table
-    from jose_gym.experiments.run_directory import PLOT_FILE, RunDirectoryError, is_run_directory
+    from jose_gym.experiments.run_directory import (
+        PLOT_FILE,
+        RunDirectoryError,
+        is_run_directory,
+        verify_logs,
+    )
 
     try:
         runs = find_runs(args.runs)
+        for record in runs:  # each CSV as its last checkpoint recorded it, and appended to
+            verify_logs(record.path)
     except RunDirectoryError as error:
         raise UsageError(str(error)) from error
     single = len(args.runs) == 1 and is_run_directory(args.runs[0])

@@ -39,7 +39,12 @@ from jose_gym.cli._common import (
     positive_int,
     rank_or_task,
 )
-from jose_gym.dynamics import TABLE_II, DynamicsCheckpointError, load_dynamics
+from jose_gym.dynamics import (
+    TABLE_II,
+    DynamicsCheckpointError,
+    load_dynamics,
+    resolve_device,
+)
 from jose_gym.envs.registration import same_body_ids
 from jose_gym.experiments.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.experiments.checkpoint import CheckpointError
@@ -160,7 +165,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         type=rank_or_task,
         default="task",
         help='manifold dimension k, "full", or "task": 15 for MyoHand, the latent id\'s rank '
-        "for jose_gym's own bodies (3 for MuscleFinger)",
+        "for jose_gym's own bodies (3 for MuscleFinger); also the latent env's k (sac, lattice, "
+        "td3, ppo on a latent id: the top-k row space of a full-rank manifold)",
     )
     jose.add_argument("--dynamics-lr", type=positive_float, default=TABLE_II.learning_rate)
     jose.add_argument(
@@ -254,10 +260,14 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
         return {}
     if args.pretrained and args.dynamics is not None:
         raise UsageError("give --pretrained or --dynamics PATH, not both")
-    if args.dynamics is None:
-        return {"pretrained": True}
-    manifold: dict[str, Any] = {"dynamics": _checkpoint(args.dynamics, args.task)}  # frozen
-    if args.no_thompson:
+    manifold: dict[str, Any] = (
+        {"pretrained": True}
+        if args.dynamics is None
+        else {"dynamics": _checkpoint(args.dynamics, args.task)}  # frozen
+    )
+    if args.rank != "task":  # else the latent id's own rank
+        manifold["rank"] = args.rank
+    if args.no_thompson and args.dynamics is not None:
         manifold["thompson"] = "off"
     return manifold
 
@@ -267,6 +277,10 @@ def _spec(args: argparse.Namespace) -> RunSpec:
         raise UsageError("give a TASK (or --resume --out RUN to continue a run)")
     if args.eval_freq < 0:
         raise UsageError(f"--eval-freq must be >= 0, got {args.eval_freq}")
+    try:  # every algorithm: SB3 would turn a missing CUDA into the CPU without a word
+        resolve_device(args.device)
+    except ValueError as error:
+        raise UsageError(f"--device: {error}") from error
     return RunSpec(
         task=args.task,
         algo=args.algo,

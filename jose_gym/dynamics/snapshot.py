@@ -21,7 +21,9 @@ Example:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import functools
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,9 +32,46 @@ from scipy.linalg import lapack
 
 from jose_gym.dynamics.network import ControlAffineDynamics
 
-__all__ = ["PrecoderSnapshot"]
+__all__ = ["PrecoderSnapshot", "one_blas_thread"]
 
 _ROW_NORM_FLOOR = 1e-12  # as jose_gym.math.precoding.normalized_row_basis
+
+
+@functools.cache
+def _blas_libraries() -> tuple:
+    """threadpoolctl's controllers of the BLAS libraries loaded in this process (found once)."""
+    from threadpoolctl import ThreadpoolController
+
+    return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Run the enclosed numpy products on one BLAS thread, then restore the previous limit.
+
+    Why: a batched pass (one state per sub-env) makes numpy call OpenBLAS's threaded
+    ``sgemm``, whose worker threads spin and wait for each other. On a 2-core machine with the
+    other core busy (a second run, the vector env's workers), a pass over 8 MyoHand states
+    took 5.3 ms instead of 0.3 ms on one thread: the batched vector path cost 3.4x a raw
+    step. Products this small gain nothing from a second thread. The limit is set through
+    threadpoolctl's controllers (found once per process) and put back on exit; a one-state
+    pass uses ``sgemv``, which OpenBLAS does not thread, and skips this.
+
+    Example:
+        >>> with one_blas_thread():
+        ...     product = np.ones((8, 4), np.float32) @ np.ones((4, 3), np.float32)
+        >>> product.shape
+        (8, 3)
+    """
+    libraries = _blas_libraries()
+    saved = [library.num_threads for library in libraries]
+    for library in libraries:
+        library.set_num_threads(1)
+    try:
+        yield
+    finally:
+        for library, threads in zip(libraries, saved, strict=True):
+            library.set_num_threads(threads)
 
 
 def _numpy(tensor: torch.Tensor) -> np.ndarray:
@@ -53,8 +92,8 @@ class _Layer:
 class PrecoderSnapshot:
     """Numpy float32 evaluator of ``model.precoder``, batched over states.
 
-    Build it with :meth:`from_model`; it does not follow later changes of the model's
-    weights, so rebuild it after training.
+    Build it with :meth:`from_model` (from a model on any device); it does not follow later
+    changes of the model's weights, so rebuild it after training.
 
     Attributes:
         state_dim: Size of the state.
@@ -122,7 +161,7 @@ class PrecoderSnapshot:
         reference = None
         if model.rank is None and rank is not None:  # rows: G, then its top-rank subspace
             noise_weight = noise_bias = None
-            reference = model.reference_subspace(rank).to(torch.float32).numpy().copy()
+            reference = _numpy(model.reference_subspace(rank))
             latent = rank
         elif model.rank is None:  # precoder rows: G, whitened by the noise rows
             noise_weight, noise_bias = weight[:, head.noise].copy(), bias[head.noise].copy()
@@ -131,8 +170,8 @@ class PrecoderSnapshot:
             noise_weight = noise_bias = None
             latent = model.rank
         return cls(
-            mean=norm.mean.to(torch.float32).numpy().copy(),
-            std=torch.sqrt(norm.var + norm.eps).to(torch.float32).numpy().copy(),
+            mean=_numpy(norm.mean),
+            std=_numpy(torch.sqrt(norm.var + norm.eps)),
             clip=norm.clip,
             layers=layers,
             rows_weight=weight[:, rows].copy(),
@@ -177,9 +216,18 @@ class PrecoderSnapshot:
         Returns:
             Float32 ``(batch, action_dim, latent_dim)`` with unit-norm columns.
         """
+        states = np.asarray(states, dtype=np.float32)
+        if states.shape[0] == 1:
+            return self._precoders(states, masks)
+        with one_blas_thread():
+            return self._precoders(states, masks)
+
+    def _precoders(
+        self, states: np.ndarray, masks: Sequence[np.ndarray | None] | None
+    ) -> np.ndarray:
         # Written op by op with in-place updates: at one state per call, numpy's per-call
         # overhead (not arithmetic) dominates, so every temporary and reduction counts.
-        h = np.asarray(states, dtype=np.float32) - self._mean
+        h = states - self._mean
         h *= self._inv_std
         if self._clip is not None:
             np.minimum(h, self._clip, out=h)
@@ -231,6 +279,11 @@ class PrecoderSnapshot:
         """
         k = self.latent_dim
         reference = self._reference.astype(np.float64)
+        if gain.shape[0] > 1:  # the vector path: numpy's batched eigh, one call per stage
+            try:
+                return self._aligned_top_subspaces(gain.astype(np.float64), reference)
+            except np.linalg.LinAlgError:  # a non-finite G: state by state, as below
+                pass
         out = np.empty((gain.shape[0], self.action_dim, k), np.float32)
         with np.errstate(divide="ignore", invalid="ignore"):
             for i, g in enumerate(gain.astype(np.float64)):
@@ -240,3 +293,17 @@ class PrecoderSnapshot:
                 gram, rotation, _ = lapack.dsyevd(c.T @ c, compute_v=1, lower=1)
                 out[i] = top @ (c @ ((rotation / np.sqrt(gram)) @ rotation.T))
         return out
+
+    def _aligned_top_subspaces(self, gain: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """:meth:`_aligned_top_subspace` of a float64 batch, with numpy's batched ``eigh``."""
+        k = self.latent_dim
+        transposed = gain.transpose(0, 2, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            values, vectors = np.linalg.eigh(gain @ transposed)  # ascending
+            top = (transposed @ vectors[:, :, : -k - 1 : -1]) / np.sqrt(
+                values[:, None, : -k - 1 : -1]
+            )
+            c = top.transpose(0, 2, 1) @ reference
+            gram, rotation = np.linalg.eigh(c.transpose(0, 2, 1) @ c)
+            polar = (rotation / np.sqrt(gram)[:, None, :]) @ rotation.transpose(0, 2, 1)
+            return (top @ (c @ polar)).astype(np.float32)

@@ -9,7 +9,8 @@ A checkpoint is a folder ``checkpoint/`` in the run directory:
 | ``replay.npz`` | the filled part of the replay buffer (PPO: its rollout buffer) |
 | ``state.pkl`` | random states, episode snapshots, run bookkeeping (below) |
 | ``manifest.json`` | the run's id and the SHA-256 of every file above (and of the run's |
-| | ``synergies.pkl``, for SAR / SD-SAR) and of itself, written last |
+| | ``synergies.pkl``, for SAR / SD-SAR), the size and SHA-256 of the run's CSVs then |
+| | (:func:`~jose_gym.experiments.run_directory.log_records`), and its own, written last |
 
 ``state.pkl`` holds the RNG states (torch, numpy, python, the agent's action space), each
 env's episode snapshot (:class:`~jose_gym.experiments.episodes.ReplayableEpisodes`) and the
@@ -18,8 +19,10 @@ run's counters.
 It is written into a temporary folder ``.checkpoint-*.tmp`` beside it, then swapped in by
 renames, so a crash leaves either the previous checkpoint or the new one: the previous one
 is moved to ``checkpoint.old/`` (picked up if the crash fell between the renames), the new
-one renamed into place, and only then is ``checkpoint.old/`` removed. Temporary folders that
-a killed process left behind are removed by the next save (and by a resume).
+one renamed into place, and only then is ``checkpoint.old/`` removed (renamed into a
+temporary folder first, so a kill while it is being deleted leaves no half-deleted checkpoint
+folder). Temporary folders that a killed process left behind are removed by the next save (and
+by a resume).
 
 Before a checkpoint is read, :func:`verify_checkpoint` compares each file it needs with the
 manifest, so a truncated, bit-flipped or swapped file is named before anything unpickles it
@@ -47,13 +50,20 @@ from stable_baselines3.common.buffers import BaseBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
-from jose_gym.experiments.run_directory import CHECKPOINT_DIR, MANIFEST_FILE, OLD_CHECKPOINT_DIR
+from jose_gym.experiments.run_directory import (
+    CHECKPOINT_DIR,
+    LOG_FILES,
+    MANIFEST_FILE,
+    OLD_CHECKPOINT_DIR,
+    log_records,
+)
 
 __all__ = [
     "CheckpointError",
     "NoCheckpointError",
     "agent_buffer",
     "capture_rng",
+    "checkpoint_logs",
     "checkpoint_path",
     "has_checkpoint",
     "load_replay",
@@ -155,12 +165,42 @@ def _buffer_arrays(buffer: BaseBuffer) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _flattened_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The shape ``BaseBuffer.swap_and_flatten`` gives an array of ``shape``."""
+    shape = (*shape, 1) if len(shape) < 3 else shape
+    return (shape[0] * shape[1], *shape[2:])
+
+
+def _set_array(buffer: BaseBuffer, name: str, value: np.ndarray) -> None:
+    """Replace the array ``name`` of :func:`_buffer_arrays` (``"observations/key"``: a dict's)."""
+    attribute, _, key = name.partition("/")
+    if key:
+        getattr(buffer, attribute)[key] = value
+    else:
+        setattr(buffer, attribute, value)
+
+
 def save_replay(buffer: BaseBuffer, path: Path) -> None:
-    """Write the filled rows of a (dict) replay buffer and its position to ``path`` (npz)."""
+    """Write the filled rows of a (dict) replay buffer and its position to ``path`` (npz).
+
+    A rollout buffer that PPO has trained on holds most of its arrays flattened
+    (``generator_ready``: Stable-Baselines3's ``get`` swaps and flattens them, as a run's last
+    checkpoint sees them): they are written whole, and flagged, so that :func:`load_replay`
+    restores them so.
+    """
+    ready = bool(getattr(buffer, "generator_ready", False))
     filled = buffer.buffer_size if buffer.full else buffer.pos
-    arrays = {name: value[:filled] for name, value in _buffer_arrays(buffer).items()}
+    arrays = {
+        name: value if ready else value[:filled] for name, value in _buffer_arrays(buffer).items()
+    }
     with open(path, "wb") as file:
-        np.savez(file, __pos=np.array(buffer.pos), __full=np.array(buffer.full), **arrays)
+        np.savez(
+            file,
+            __pos=np.array(buffer.pos),
+            __full=np.array(buffer.full),
+            __generator_ready=np.array(ready),
+            **arrays,
+        )
 
 
 def load_replay(buffer: BaseBuffer, path: Path) -> None:
@@ -175,11 +215,15 @@ def load_replay(buffer: BaseBuffer, path: Path) -> None:
             f"the file, or {_START_AGAIN.format(folder=path.parent)})"
         )
     with reading(path, "the replay buffer"), np.load(path) as data:
+        flattened = "__generator_ready" in data.files and bool(data["__generator_ready"])
         own = _buffer_arrays(buffer)
         for name, target in own.items():
             if name not in data:
                 raise CheckpointError(f"{path} lacks replay array {name!r}")
             rows = data[name]
+            if flattened and rows.shape == _flattened_shape(target.shape) != target.shape:
+                _set_array(buffer, name, rows.astype(target.dtype))  # one get() flattened
+                continue
             if rows.shape[1:] != target.shape[1:] or rows.shape[0] > target.shape[0]:
                 raise CheckpointError(
                     f"{path}: replay array {name!r} has shape {rows.shape}, the buffer "
@@ -188,6 +232,8 @@ def load_replay(buffer: BaseBuffer, path: Path) -> None:
             target[: rows.shape[0]] = rows
         buffer.pos = int(data["__pos"])
         buffer.full = bool(data["__full"])
+        if flattened:
+            buffer.generator_ready = True
 
 
 def _fsync_tree(folder: Path) -> None:
@@ -208,6 +254,17 @@ def _fsync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(handle)
+
+
+def _durable_log_records(run_dir: Path) -> dict[str, Any]:
+    """:func:`~jose_gym.experiments.run_directory.log_records`, after the CSVs are fsynced: the
+    bytes a checkpoint records must survive a power cut, as the checkpoint does."""
+    for name in LOG_FILES:
+        path = run_dir / name
+        if path.is_file():
+            with open(path, "ab") as file:  # writable: Windows fsyncs only those
+                os.fsync(file.fileno())
+    return log_records(run_dir)
 
 
 def _sha256(path: Path) -> str:
@@ -235,6 +292,15 @@ def remove_staging(run_dir: Path) -> list[Path]:
     return stale
 
 
+def _set_aside(run_dir: Path, folder: Path) -> Path:
+    """Move a checkpoint folder into a new staging folder (one rename) and return the latter:
+    deleting that takes many steps, and a kill among them must leave a staging folder (the
+    next save or resume removes it), never a half-deleted ``checkpoint.old/``."""
+    aside = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp"))
+    os.replace(folder, aside / folder.name)
+    return aside
+
+
 def _swap_in(run_dir: Path, staging: Path) -> Path:
     """Rename ``staging`` to ``checkpoint/``, never deleting a checkpoint before its successor
     is in place (module docs)."""
@@ -242,14 +308,12 @@ def _swap_in(run_dir: Path, staging: Path) -> Path:
     leftovers = []
     if final.exists():
         if old.exists():  # an interrupted swap's leftover: checkpoint/ is the newer one
-            aside = Path(tempfile.mkdtemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp"))
-            os.replace(old, aside / OLD_CHECKPOINT_DIR)
-            leftovers.append(aside)
+            leftovers.append(_set_aside(run_dir, old))
         os.replace(final, old)
     os.replace(staging, final)
     _fsync_dir(run_dir)
     if old.exists():
-        leftovers.append(old)
+        leftovers.append(_set_aside(run_dir, old))
     for folder in leftovers:
         shutil.rmtree(folder)
     return final
@@ -295,6 +359,7 @@ def save_checkpoint(
             "timesteps": int(agent.num_timesteps),
             "files": {name: _sha256(staging / name) for name in RESUME_FILES},
             "run_files": {name: _sha256(run_dir / name) for name in run_files},
+            "logs": _durable_log_records(run_dir),
         }
         manifest["sha256"] = _manifest_digest(manifest)
         (staging / MANIFEST_FILE).write_text(json.dumps(manifest, indent=2))
@@ -408,6 +473,20 @@ def verify_checkpoint(
                 "checkpoint was written (truncated, overwritten, or replaced by another run's "
                 f"file); restore it, or {_START_AGAIN.format(folder=folder)}"
             )
+
+
+def checkpoint_logs(folder: Path) -> dict[str, Any] | None:
+    """The CSV records (:func:`~jose_gym.experiments.run_directory.log_records`) of a
+    checkpoint's manifest, read and its own SHA-256 checked; ``None`` for a checkpoint without
+    them (no manifest, or one of an older jose_gym).
+
+    Raises:
+        CheckpointError: If the manifest is damaged.
+    """
+    manifest = _read_manifest(Path(folder))
+    if manifest is None or "logs" not in manifest:
+        return None
+    return manifest["logs"]
 
 
 _STATE_KEYS: Mapping[str, type | tuple[type, ...]] = {

@@ -27,7 +27,10 @@ with one env, so that they see the same episodes for any ``n_envs``.
 
 ``run.json`` records a random run id that each checkpoint's manifest repeats, and each
 checkpoint records the run's settings, so a run file swapped with another run's, edited, or
-damaged is named before anything is loaded (:class:`RunError`). A run killed before its first
+damaged is named before anything is loaded (:class:`RunError`). The manifest also records the
+size and SHA-256 of ``evaluations.csv`` and ``episodes.csv`` at the checkpoint: a resume
+names a CSV that is gone, shorter, or differs in those bytes, and cuts each back to them (the
+rows logged after the checkpoint, and a line a kill cut short, go). A run killed before its first
 checkpoint cannot be resumed (there is nothing to resume from); :func:`start_run` into the
 same directory starts it again, replacing its files (only while it holds no checkpoint
 folder).
@@ -99,8 +102,11 @@ from jose_gym.experiments.run_directory import (
     PLOT_FILE,
     RUN_FILE,
     SYNERGIES_FILE,
+    RunDirectoryError,
     append_row,
+    check_logs,
     csv_text,
+    cut_logs,
     dynamics_snapshot_path,
     progress_file_name,
     write_json,
@@ -358,6 +364,34 @@ def _truncate_rows(path: Path, timesteps: int) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
 
 
+def _checked_logs(run_dir: Path, folder: Path) -> dict[str, Any] | None:
+    """The checkpoint's records of the CSVs, once the CSVs are checked against them
+    (:func:`~jose_gym.experiments.run_directory.check_logs`); ``None``: a checkpoint of an
+    older jose_gym, without records.
+
+    Raises:
+        RunError: If a CSV is missing, shorter, or differs from the checkpoint's record.
+    """
+    try:
+        records = ckpt.checkpoint_logs(folder)
+        if records is not None:
+            timesteps = json.loads((folder / ckpt.MANIFEST_FILE).read_text()).get("timesteps")
+            check_logs(run_dir, records, timesteps=timesteps)
+    except (ckpt.CheckpointError, RunDirectoryError) as error:
+        raise RunError(str(error)) from error
+    return records
+
+
+def _cut_logs(run_dir: Path, records: dict[str, Any] | None, timesteps: int) -> None:
+    """Cut the CSVs back to the checkpoint: to the bytes it recorded, or (a checkpoint of an
+    older jose_gym) by dropping the rows of later steps."""
+    if records is None:
+        for name in (EPISODES_FILE, EVALUATIONS_FILE):
+            _truncate_rows(run_dir / name, timesteps)
+    else:
+        cut_logs(run_dir, records)
+
+
 def _make_logger(run_dir: Path, timesteps: int) -> Logger:
     folder = run_dir / LOGS_DIR
     folder.mkdir(parents=True, exist_ok=True)
@@ -553,6 +587,9 @@ class _Session:
             "spec": self.spec.to_json(),
             "precoder_fallbacks": self._fallback_state(),
             "round_steps": self.round_steps,
+            # VecNormalize's running discounted return (its ret_rms statistics' input), which
+            # its own save leaves out: a resume would restart it at 0 and drift from the run
+            "normalizer_returns": self.agent.get_vec_normalize_env().returns.copy(),
         }
         ckpt.save_checkpoint(
             self.run_dir,
@@ -562,6 +599,14 @@ class _Session:
             run_files=_run_files(self.spec),
         )
         self._snapshot_dynamics()
+
+    def snapshot_if_missing(self) -> None:
+        """Write JoSEPi's dynamics snapshot of the current step if it is not there: a run
+        killed after a checkpoint's swap, before its snapshot, resumes from that checkpoint,
+        whose model is the one the snapshot would have held."""
+        if isinstance(self.agent, JoSEPi):
+            if not dynamics_snapshot_path(self.run_dir, self.agent.num_timesteps).exists():
+                self._snapshot_dynamics()
 
     def _snapshot_dynamics(self) -> None:
         """Keep JoSEPi's dynamics model at this checkpoint (``jose analyze training`` reads
@@ -651,9 +696,11 @@ def _check_new_run_dir(run_dir: Path) -> list[Path]:
         raise RunError(f"{run_dir} is a file, not a folder; choose another --out")
     entries = sorted(run_dir.iterdir())
     if not (run_dir / RUN_FILE).exists():
-        if entries:
+        # a run killed while its run.json was being written leaves only that temporary file
+        half_written = [path for path in entries if path.match(f".{RUN_FILE}.*.tmp")]
+        if len(half_written) < len(entries):
             raise RunError(f"{run_dir} exists and is not empty; choose another --out")
-        return []
+        return half_written
     if ckpt.has_checkpoint(run_dir):
         raise RunError(
             f"{run_dir} already holds a run; continue it with --resume, or choose another --out"
@@ -887,13 +934,13 @@ def resume_run(
         folder, synergies = _open_checkpoint(
             run_dir, spec, meta, ckpt.RESUME_FILES, "there is nothing to resume"
         )
+        logs = _checked_logs(run_dir, folder)
         agent, state = _restore(folder, spec, synergies, device=device or spec.device, exact=True)
         ckpt.load_replay(ckpt.agent_buffer(agent), folder / ckpt.REPLAY_FILE)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
     timesteps = int(state["timesteps"])
-    for name in (EPISODES_FILE, EVALUATIONS_FILE):
-        _truncate_rows(run_dir / name, timesteps)
+    _cut_logs(run_dir, logs, timesteps)
     ckpt.remove_staging(run_dir)
     agent.set_logger(_make_logger(run_dir, timesteps))
     fallbacks = state.get("precoder_fallbacks") or {}
@@ -906,8 +953,15 @@ def resume_run(
         run_id=meta.get("run_id"),
         acting_fallbacks=int(fallbacks.get("acting", 0)),
     )
+    session.round_steps = state.get("round_steps")  # recorded again if no rollout is left
+    try:
+        _restore_normalizer_returns(agent, state, folder)
+    except BaseException:
+        session.close()
+        raise
     ckpt.restore_rng(agent, state["rng"])
     try:
+        session.snapshot_if_missing()  # a kill between the checkpoint and its snapshot
         if state["pending_train"]:
             _train_due(agent, state.get("round_steps"))
     except BaseException:
@@ -915,6 +969,23 @@ def resume_run(
         raise
     session.learn()
     return run_dir
+
+
+def _restore_normalizer_returns(agent: BaseAlgorithm, state: dict[str, Any], folder: Path) -> None:
+    """Put back VecNormalize's running discounted returns (a checkpoint of an older jose_gym
+    has none: they stay at 0, as its resume always did)."""
+    returns = state.get("normalizer_returns")
+    normalizer = agent.get_vec_normalize_env()
+    if returns is None or normalizer is None:
+        return
+    returns = np.asarray(returns)
+    if returns.shape != normalizer.returns.shape:
+        raise RunError(
+            f"{folder / ckpt.STATE_FILE} holds normaliser returns of shape {returns.shape}, the "
+            f"run's {normalizer.returns.shape}: the file is damaged or another run's; restore "
+            "the run's own files"
+        )
+    normalizer.returns = returns.astype(normalizer.returns.dtype, copy=True)
 
 
 def _train_due(agent: BaseAlgorithm, round_steps: int | None) -> None:

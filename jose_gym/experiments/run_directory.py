@@ -19,6 +19,12 @@ checkpoint folder's own files are :mod:`~jose_gym.experiments.checkpoint`'s.
 CSV lines end in ``\\n`` whatever the platform, so a resumed run's files are byte-identical to
 an uninterrupted run's.
 
+Each checkpoint's manifest records, for each of :data:`LOG_FILES`, how many bytes it held when
+the checkpoint was written and their SHA-256 (:func:`log_records`): rows are only ever
+appended, so a file that is shorter, differs in those bytes or is gone was truncated, edited
+or replaced by another run's (:func:`check_logs` names it), and a resume cuts each file back to
+those bytes (:func:`cut_logs`). ``jose plot`` checks them too (:func:`verify_logs`).
+
 Example:
     >>> import tempfile
     >>> run = Path(tempfile.mkdtemp())
@@ -34,8 +40,10 @@ Example:
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -52,6 +60,7 @@ __all__ = [
     "EVALUATIONS_FILE",
     "EVALUATION_COLUMNS",
     "LOGS_DIR",
+    "LOG_FILES",
     "MANIFEST_FILE",
     "OLD_CHECKPOINT_DIR",
     "PLOT_FILE",
@@ -60,15 +69,19 @@ __all__ = [
     "SYNERGIES_FILE",
     "RunDirectoryError",
     "append_row",
+    "check_logs",
     "csv_text",
+    "cut_logs",
     "dynamics_snapshot_name",
     "dynamics_snapshot_path",
     "dynamics_snapshot_step",
     "dynamics_snapshots",
     "is_run_directory",
+    "log_records",
     "progress_file_name",
     "read_csv",
     "run_directories_below",
+    "verify_logs",
     "write_json",
 ]
 
@@ -100,6 +113,9 @@ READ_EPISODE_COLUMNS = ("timesteps", "return", "solved", "length")
 EPISODE_COLUMNS = (*READ_EPISODE_COLUMNS, "unstable")
 """Columns of ``episodes.csv``, in the order they are written (``unstable``: MuJoCo
 instabilities in the episode)."""
+
+LOG_FILES = (EVALUATIONS_FILE, EPISODES_FILE)
+"""The appended CSVs whose state at each checkpoint its manifest records (module docs)."""
 
 _INTEGER_COLUMNS = frozenset({"timesteps", "episodes", "length", "unstable"})
 _CSV_LINE_END = "\n"
@@ -240,3 +256,116 @@ def _number(cell: str, column: str) -> float:
         return float(cell)
     except ValueError:
         raise ValueError(f"column {column!r} holds {cell!r}, not a number") from None
+
+
+# --------------------------------------------------------------------------- logs at a checkpoint
+
+
+def _prefix_digest(path: Path, size: int) -> str:
+    """SHA-256 of the first ``size`` bytes of ``path``."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        left = size
+        while left > 0:
+            block = file.read(min(left, 1 << 20))
+            if not block:
+                break
+            digest.update(block)
+            left -= len(block)
+    return digest.hexdigest()
+
+
+def log_records(run_dir: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """The size and SHA-256 of each of :data:`LOG_FILES` now (a missing file: 0 bytes), for a
+    checkpoint's manifest.
+
+    Example:
+        >>> import tempfile
+        >>> log_records(tempfile.mkdtemp())["episodes.csv"]["bytes"]
+        0
+    """
+    records = {}
+    for name in LOG_FILES:
+        path = Path(run_dir) / name
+        size = path.stat().st_size if path.is_file() else 0
+        digest = _prefix_digest(path, size) if size else hashlib.sha256().hexdigest()
+        records[name] = {"bytes": size, "sha256": digest}
+    return records
+
+
+def check_logs(run_dir: str | os.PathLike[str], records: Any, *, timesteps: Any = None) -> None:
+    """Check that each file of ``records`` (:func:`log_records` of a checkpoint) still begins
+    with the bytes it held then.
+
+    Args:
+        run_dir: The run directory.
+        records: The manifest's records; anything else is a damaged manifest.
+        timesteps: The checkpoint's step, for the message.
+
+    Raises:
+        RunDirectoryError: Naming the first file that is missing, shorter, or differs in those
+            bytes (edited, damaged, or another run's), or records that are malformed.
+    """
+    at = f"the checkpoint at step {timesteps}" if timesteps is not None else "the checkpoint"
+    if not isinstance(records, dict):
+        raise RunDirectoryError(f"{at} records its CSV files malformed; the manifest is damaged")
+    for name, record in records.items():
+        path = Path(run_dir) / str(name)
+        size = record.get("bytes") if isinstance(record, dict) else None
+        digest = record.get("sha256") if isinstance(record, dict) else None
+        if isinstance(size, bool) or not isinstance(size, int) or not isinstance(digest, str):
+            raise RunDirectoryError(f"{at} records {name} malformed; the manifest is damaged")
+        if size == 0:
+            continue
+        fix = "restore the file, or delete the run directory and train the run again"
+        if not path.is_file():
+            raise RunDirectoryError(
+                f"{path} is missing, but {at} recorded {size} bytes of it (deleted or moved); {fix}"
+            )
+        held = path.stat().st_size
+        if held < size:
+            raise RunDirectoryError(
+                f"{path} holds {held} bytes, fewer than the {size} {at} recorded: it was "
+                f"truncated or emptied; {fix}"
+            )
+        if _prefix_digest(path, size) != digest:
+            raise RunDirectoryError(
+                f"{path} differs from what {at} recorded (the SHA-256 of its first {size} "
+                f"bytes): it was edited, damaged or replaced by another run's file; {fix}"
+            )
+
+
+def cut_logs(run_dir: str | os.PathLike[str], records: dict[str, dict[str, Any]]) -> None:
+    """Cut each file of ``records`` (checked by :func:`check_logs`) back to the bytes it held
+    at the checkpoint, atomically: the rows logged after it, and a line a kill cut short, go.
+    A file the checkpoint saw empty or absent is removed (its next row writes the header)."""
+    for name, record in records.items():
+        path = Path(run_dir) / name
+        size = int(record["bytes"])
+        if size == 0:
+            path.unlink(missing_ok=True)
+        elif path.stat().st_size != size:
+            with open(path, "rb") as file:
+                head = file.read(size)
+            atomic_write(path, lambda f, data=head: f.write(data))
+
+
+def verify_logs(run_dir: str | os.PathLike[str]) -> None:
+    """:func:`check_logs` against the records of the run's latest checkpoint, if it has one
+    with records (a run before its first checkpoint, or of an older jose_gym, passes; a
+    damaged manifest is left to the checkpoint's readers, which name it).
+
+    Raises:
+        RunDirectoryError: As :func:`check_logs`.
+    """
+    for folder in (CHECKPOINT_DIR, OLD_CHECKPOINT_DIR):
+        path = Path(run_dir) / folder / MANIFEST_FILE
+        if not path.is_file():
+            continue
+        try:
+            manifest = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError):
+            return
+        if isinstance(manifest, dict) and "logs" in manifest:
+            check_logs(run_dir, manifest["logs"], timesteps=manifest.get("timesteps"))
+        return

@@ -20,6 +20,7 @@ from jose_gym.manifold.guard import (
     fallback_basis,
     healthy_precoders,
     precoder_is_healthy,
+    precoders_are_healthy,
 )
 from jose_gym.manifold.latent_manifold import (
     DynamicsSource,
@@ -48,5 +49,6 @@ __all__ = [
     "fallback_basis",
     "healthy_precoders",
     "precoder_is_healthy",
+    "precoders_are_healthy",
     "recorded_dynamics",
 ]

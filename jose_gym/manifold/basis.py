@@ -44,7 +44,12 @@ def apply_basis(precoders: np.ndarray, basis: Basis) -> np.ndarray:
     """
     if basis == "rows":
         return precoders
-    # Runs once per env step: LAPACK's symmetric eigensolver on each k x k Gram matrix, called
+    if len(precoders) > 1:  # the vector path: numpy's batched eigh, one call for the batch
+        wide = precoders.astype(np.float64)
+        eigenvalues, vectors = np.linalg.eigh(wide.transpose(0, 2, 1) @ wide)
+        inv_sqrt = (vectors / np.sqrt(eigenvalues)[:, None, :]) @ vectors.transpose(0, 2, 1)
+        return precoders @ inv_sqrt.astype(np.float32)
+    # Runs once per env step: LAPACK's symmetric eigensolver on the k x k Gram matrix, called
     # directly (about 40 us a state at k = 15 here, half of numpy's batched eigh at batch 1).
     out = np.empty_like(precoders)
     for i, theta in enumerate(precoders):

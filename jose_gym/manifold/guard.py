@@ -27,6 +27,7 @@ __all__ = [
     "fallback_basis",
     "healthy_precoders",
     "precoder_is_healthy",
+    "precoders_are_healthy",
 ]
 
 RANK_COLLAPSE_TOL = 1e-6
@@ -55,6 +56,31 @@ def precoder_is_healthy(precoder: np.ndarray, tol: float = RANK_COLLAPSE_TOL) ->
         else (lapack.dpotrf(gram, lower=1, clean=0))
     )
     return info == 0 and bool(np.diagonal(factor).min() ** 2 > tol)
+
+
+def precoders_are_healthy(precoders: np.ndarray, tol: float = RANK_COLLAPSE_TOL) -> np.ndarray:
+    """:func:`precoder_is_healthy` for a numpy batch ``(batch, m, k)``: a bool mask ``(batch,)``.
+
+    For the vector path's one precoder per sub-env: one stacked Gram product and one batched
+    Cholesky (numpy's, LAPACK's ``potrf`` as above) instead of a Python loop over the batch.
+    Non-finite Gram matrices are swapped for the identity before the factorisation and marked
+    unhealthy; should the factorisation still fail on one of them (numpy raises for the whole
+    batch), the batch is tested precoder by precoder.
+
+    Example:
+        >>> batch = np.stack([np.eye(3, dtype=np.float32)[:, :2], np.ones((3, 2), np.float32)])
+        >>> precoders_are_healthy(batch).tolist()
+        [True, False]
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        gram = precoders.transpose(0, 2, 1) @ precoders
+    finite = np.isfinite(gram).all(axis=(1, 2))
+    gram[~finite] = np.eye(gram.shape[-1], dtype=gram.dtype)
+    try:
+        factor = np.linalg.cholesky(gram)
+    except np.linalg.LinAlgError:
+        return np.array([precoder_is_healthy(theta, tol) for theta in precoders], bool)
+    return finite & (np.diagonal(factor, axis1=1, axis2=2).min(axis=1) ** 2 > tol)
 
 
 def healthy_precoders(precoders: torch.Tensor, tol: float = RANK_COLLAPSE_TOL) -> torch.Tensor:
@@ -119,10 +145,15 @@ class PrecoderGuard:
 
     def __call__(self, precoders: np.ndarray) -> np.ndarray:
         """Guard precoders ``(batch, m, k)``; returns them with bad ones replaced."""
-        for i, precoder in enumerate(precoders):
-            if precoder_is_healthy(precoder):
-                self._last[i] = precoder
-            else:
-                precoders[i] = self._last[i]
-                self.fallbacks += 1
+        if len(precoders) == 1:
+            healthy = np.array([precoder_is_healthy(precoders[0])])
+        else:
+            healthy = precoders_are_healthy(precoders)
+        if healthy.all():
+            self._last[...] = precoders
+            return precoders
+        sick = ~healthy
+        self._last[healthy] = precoders[healthy]
+        precoders[sick] = self._last[sick]
+        self.fallbacks += int(sick.sum())
         return precoders

@@ -63,7 +63,8 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             one of ``config``: ``rank`` (``None``: full rank), ``learn``, ``thompson``
             (``"step"``, ``"episode"`` or ``"off"``), ``latent_scale``, ``hidden_sizes``,
             ``dropout``, ``buffer_size``, ``learning_starts``, ``train_every``,
-            ``gradient_steps``, ``batch_size``, ``lr`` and ``seed`` (a new model's weights,
+            ``gradient_steps``, ``batch_size``, ``lr``, ``device`` (where the online model
+            trains; acting reads a CPU copy) and ``seed`` (a new model's weights,
             the fallback basis, the dropout samples and the batch draws;
             ``reset(seed=...)`` reseeds the latter two).
 

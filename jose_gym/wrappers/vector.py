@@ -33,7 +33,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.body.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutReader
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.envs.registration import split_latent_id
+from jose_gym.envs.latent import pretrained_settings
+from jose_gym.envs.registration import pretrained_name, split_latent_id
 from jose_gym.manifold import DynamicsSource, LatentManifold, ManifoldConfig
 
 __all__ = ["JoSEVectorActionWrapper", "PhysicsStateInfo", "make_jose_vector_env"]
@@ -181,6 +182,7 @@ def make_jose_vector_env(
     actuators: Literal["muscles", "all"] = "muscles",
     dofs: Sequence[int | str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    pretrained: bool = False,
     **wrapper_kwargs: Any,
 ) -> JoSEVectorActionWrapper:
     """A vector of ``num_envs`` raw envs ``env_id`` behind one batched JoSE latent action.
@@ -195,10 +197,18 @@ def make_jose_vector_env(
         actuators: As for :class:`PhysicsStateInfo`.
         dofs: As for :class:`PhysicsStateInfo`.
         env_kwargs: Keyword arguments of the raw env.
+        pretrained: Act on the manifold that ships for the task's body, frozen and
+            deterministic unless given otherwise, as ``gymnasium.make(latent_id,
+            pretrained=True)`` does (:func:`jose_gym.envs.latent.pretrained_settings`).
         **wrapper_kwargs: Keyword arguments of :class:`JoSEVectorActionWrapper`.
+
+    Raises:
+        ValueError: If ``pretrained=True`` but no manifold ships for the task.
     """
     env_id, latent_defaults = split_latent_id(env_id)
     wrapper_kwargs = {**latent_defaults, **wrapper_kwargs}
+    if pretrained:
+        wrapper_kwargs = pretrained_settings(env_id, pretrained_name(env_id), wrapper_kwargs)
     envs = gym.make_vec(
         env_id,
         num_envs=num_envs,
