@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from jose_gym.envs.factory import StrictKeywordsMixin
+from jose_gym.envs.keywords import StrictKeywordsMixin
 
 # The classes are built on first access by the module's __getattr__ (below).
 __all__ = [

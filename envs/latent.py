@@ -10,7 +10,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import EnvSpec, load_env_creator
 
-from jose_gym.envs.factory import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
+from jose_gym.envs.keywords import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
 __all__ = ["make_latent_env", "pretrained_settings"]
@@ -48,7 +48,7 @@ def make_latent_env(
             model on purpose, wrap the raw env yourself: ``JoSEActionWrapper(env,
             dynamics=PATH)`` checks only the sizes), or its sizes differ.
         TypeError: If a keyword is neither the wrapper's nor one the raw env accepts
-            (:func:`jose_gym.envs.factory.env_keywords`: a typo that MyoSuite's envs would
+            (:func:`jose_gym.envs.keywords.env_keywords`: a typo that MyoSuite's envs would
             swallow); the message names the nearest valid keyword of either. Also if ``dynamics``
             is a model object: ``gymnasium.make`` records its kwargs in
             ``env.spec``, which must stay rebuildable; save the model and pass its path.
@@ -145,7 +145,7 @@ def _check_checkpoint_task(dynamics: Any, raw_id: str) -> None:
 
 
 def _env_keywords(spec: EnvSpec) -> frozenset[str] | None:
-    """Keyword names the env of ``spec`` accepts (:func:`jose_gym.envs.factory.env_keywords`,
+    """Keyword names the env of ``spec`` accepts (:func:`jose_gym.envs.keywords.env_keywords`,
     and ``render_mode``, which ``gymnasium.make`` may pass); ``None``: unknown."""
     creator = spec.entry_point if callable(spec.entry_point) else load_env_creator(spec.entry_point)
     names = env_keywords(creator)

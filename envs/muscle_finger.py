@@ -11,7 +11,7 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.utils import EzPickle
 
-from jose_gym.envs.factory import StrictKeywordsMixin
+from jose_gym.envs.keywords import StrictKeywordsMixin
 
 __all__ = ["MuscleFingerReachEnv"]
 

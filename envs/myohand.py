@@ -54,7 +54,7 @@ from myosuite.envs.myo.tasks.basic.hand.pen import PenTwirlRandomEnvV0
 from myosuite.envs.myo.tasks.challenge.baoding import BaodingEnv
 from myosuite.envs.myo.tasks.challenge.reorient import ReorientEnv
 
-from jose_gym.envs.factory import StrictKeywordsMixin
+from jose_gym.envs.keywords import StrictKeywordsMixin
 
 __all__ = [
     "BAODING_REWARD_WEIGHTS",

@@ -3,7 +3,7 @@
 ``gymnasium.make("JoSE-Baoding-v0", pretraind=True)`` and ``frame_skp=3`` were passed on to
 MyoSuite, which dropped them without a word; on MuscleFinger, Gymnasium's ``MujocoEnv`` raised a
 bare ``TypeError``. Now every registered JoSE id, latent and raw, refuses them before anything is
-built (:mod:`jose_gym.envs.factory`), and so does the wrapper. The ``jose`` command line's
+built (:mod:`jose_gym.envs.keywords`), and so does the wrapper. The ``jose`` command line's
 options are tested in tests/test_cli.py.
 """
 
@@ -15,7 +15,7 @@ import gymnasium as gym
 import pytest
 
 from jose_gym import JoSEActionWrapper
-from jose_gym.envs.factory import StrictKeywordsMixin, env_keywords
+from jose_gym.envs.keywords import StrictKeywordsMixin, env_keywords
 from jose_gym.envs.registration import register_jose_envs
 
 IDS = register_jose_envs()
