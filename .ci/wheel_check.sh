@@ -107,7 +107,19 @@ unset PYTHONPATH PYTHONHOME PYTHONSTARTUP
 export PYTHONNOUSERSITE=1 PYTHONDONTWRITEBYTECODE=1
 
 step "pip check (the wheel's install_requires against the installed versions)"
-"$PY" -m pip --python "$VPY" check
+# One known conflict is allowed, and only in reuse mode, where .venv's test-only packages are
+# visible: rliable 1.2.0 declares arch<8, but arch 7 does not import with the lock's pandas 3, so
+# requirements/sweep.txt installs arch 8 with --no-deps (jose_gym.experiments.statistics adapts
+# rliable to it). Any other line fails the check.
+KNOWN_CONFLICT='^rliable 1\.2\.0 has requirement arch<8\.0,>=5\.3\.1, but you have arch 8\.'
+if ! "$PY" -m pip --python "$VPY" check >"$WORK/pip-check.txt" 2>&1; then
+	if [[ "$MODE" == reuse ]] && ! grep -v -E "$KNOWN_CONFLICT" "$WORK/pip-check.txt" | grep -q .; then
+		sed 's/^/    allowed (requirements\/sweep.txt): /' "$WORK/pip-check.txt"
+	else
+		cat "$WORK/pip-check.txt" >&2
+		exit 1
+	fi
+fi
 
 step "jose --help"
 "$WORK/venv/bin/jose" --help >"$WORK/jose-help.txt"
