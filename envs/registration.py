@@ -53,7 +53,7 @@ from types import MappingProxyType
 from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
-from gymnasium.envs.registration import WrapperSpec
+from gymnasium.envs.registration import EnvSpec, WrapperSpec
 
 __all__ = [
     "ADROIT_TASKS",
@@ -294,14 +294,19 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
         >>> split_latent_id("JoSE-MuscleFinger-Muscles-v0")
         ('JoSE-MuscleFinger-Muscles-v0', {'rank': 3})
     """
+    spec = _latent_spec(env_id)
+    if spec is None:
+        return env_id, {}
+    internal = ("raw_id", "pretrained_name")
+    return spec.kwargs["raw_id"], {k: v for k, v in spec.kwargs.items() if k not in internal}
+
+
+def _latent_spec(env_id: str) -> EnvSpec | None:
+    """The registered latent id's spec of ``env_id`` (the id itself or its raw id), else None."""
     for spec in gym.registry.values():
-        if spec.entry_point != _LATENT_ENTRY_POINT:
-            continue
-        raw_id = spec.kwargs["raw_id"]
-        if env_id in (spec.id, raw_id):
-            internal = ("raw_id", "pretrained_name")
-            return raw_id, {k: v for k, v in spec.kwargs.items() if k not in internal}
-    return env_id, {}
+        if spec.entry_point == _LATENT_ENTRY_POINT and env_id in (spec.id, spec.kwargs["raw_id"]):
+            return spec
+    return None
 
 
 def pretrained_name(env_id: str) -> str | None:
@@ -312,10 +317,8 @@ def pretrained_name(env_id: str) -> str | None:
         >>> pretrained_name("JoSE-PenTwirl-Muscles-v0"), pretrained_name("JoSE-MuscleFinger-v0")
         ('pentwirl_rank15', None)
     """
-    for spec in gym.registry.values():
-        if spec.entry_point == _LATENT_ENTRY_POINT and env_id in (spec.id, spec.kwargs["raw_id"]):
-            return spec.kwargs["pretrained_name"]
-    return None
+    spec = _latent_spec(env_id)
+    return None if spec is None else spec.kwargs["pretrained_name"]
 
 
 def default_rank(task: str) -> int:
