@@ -10,7 +10,7 @@ BIN := $(VENV)/bin
 DEMO_TASK ?= MuscleFinger
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup demo test lint docs wheel-check lock clean
+.PHONY: setup demo test lint docs wheel-check lock clean bench-deps
 
 $(VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,14 @@ $(VENV)/.sweep-installed: $(VENV)/.installed requirements/sweep.txt requirements
 	$(BIN)/python -m pip install --quiet --no-deps -r requirements/sweep.txt -c requirements/lock.txt
 	touch $@
 
+# What the benchmarks need beyond the tests (requirements/sbx.txt: sbx and its JAX stack, for
+# benchmarks/agent_throughput.py --sbx); nothing in jose_gym or tests imports it.
+$(VENV)/.bench-installed: $(VENV)/.installed requirements/sbx.txt requirements/lock.txt
+	$(BIN)/python -m pip install --quiet -r requirements/sbx.txt -c requirements/lock.txt
+	touch $@
+
+bench-deps: $(VENV)/.bench-installed
+
 # Replaces $(DEMO_OUT) each time. The dynamics lr is 1e-3, not the paper's 1e-5, which is meant
 # for millions of updates (this run makes 4000).
 demo: setup
@@ -67,14 +75,16 @@ wheel-check: setup
 
 # --all keeps setuptools (pinned: wheel-check builds the wheel with .venv's); pip is left out, and
 # so are the documentation tools that make docs installs (requirements/docs.txt) and the RL
-# libraries that make test installs (requirements/interop.txt, requirements/sweep.txt).
+# libraries that make test installs (requirements/interop.txt, requirements/sweep.txt) and
+# make bench-deps (requirements/sbx.txt).
 DOCS_PINS := $(shell sed -n 's/==.*//p' requirements/docs.txt | paste -sd'|' -)
 INTEROP_PINS := $(shell sed -n 's/==.*//p' requirements/interop.txt | paste -sd'|' -)
 SWEEP_PINS := $(shell sed -n 's/==.*//p' requirements/sweep.txt | paste -sd'|' -)
+BENCH_PINS := $(shell sed -n 's/==.*//p' requirements/sbx.txt | paste -sd'|' -)
 lock: setup
 	{ echo "# Exact versions the README's make targets install (Python 3.11, CPU). Regenerate with: make lock"; \
 	  $(BIN)/python -m pip freeze --all --exclude-editable | grep -vi '^jose' | grep -v '^pip==' \
-	  | grep -viE '^($(DOCS_PINS)|$(INTEROP_PINS)|$(SWEEP_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
+	  | grep -viE '^($(DOCS_PINS)|$(INTEROP_PINS)|$(SWEEP_PINS)|$(BENCH_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build

@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from functools import partial
 from typing import Any, ClassVar
 
@@ -182,6 +183,26 @@ _LR_SCHEDULES = ("linear", "constant")
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 _SDE_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
 """SAC actor kwargs of gSDE, which the manifold actor does not take."""
+
+
+@contextmanager
+def _without_weight_gradients(module: nn.Module) -> Iterator[None]:
+    """A pass through ``module`` whose graph carries gradients to its inputs, not its weights.
+
+    The actor's loss reads the critic at the actor's actions: its backward pass needs the
+    critic's input gradients only. Stable-Baselines3's SAC also computes the critic's weight
+    gradients there and throws them away (the critic's next ``zero_grad``), about 4 ms of a
+    35 ms round at Table I's sizes; recorded without them, the run is bitwise the same
+    (``tests/test_josepi_sac_parity.py``).
+    """
+    weights = [p for p in module.parameters() if p.requires_grad]
+    for p in weights:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p in weights:
+            p.requires_grad_(True)
 
 
 class ManifoldActor(BasePolicy):
@@ -824,7 +845,9 @@ class JoSEPi(SAC):
             critic_losses.append(critic_loss.item())
             self._guarded_step(self.critic.optimizer, critic_loss)
 
-            q_pi = torch.cat(self.critic(obs, actions_pi), dim=1).min(dim=1, keepdim=True).values
+            with _without_weight_gradients(self.critic):
+                q_pi = torch.cat(self.critic(obs, actions_pi), dim=1)
+            q_pi = q_pi.min(dim=1, keepdim=True).values
             actor_loss = (ent_coef * log_prob - q_pi).mean()
             actor_losses.append(actor_loss.item())
             self._guarded_step(self.actor.optimizer, actor_loss)

@@ -278,8 +278,9 @@ class ControlAffineDynamics(nn.Module):
         for _ in range(n_passes):
             for i, (p, h) in enumerate(zip(self.dropout, self.hidden_sizes, strict=True)):
                 if p > 0.0:
+                    # in place, the values of ``(u >= p).to(dtype) / (1 - p)``
                     u = torch.rand(rows, h, dtype=like.dtype, device=like.device)
-                    per_pass[i].append((u >= p).to(like.dtype) / (1.0 - p))
+                    per_pass[i].append(u.ge_(p).div_(1.0 - p))
         return [torch.cat(ms, dim=0) if ms else None for ms in per_pass]
 
     def _hidden(self, flat: Tensor, masks: Sequence[Tensor | None]) -> Tensor:
