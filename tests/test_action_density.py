@@ -145,3 +145,71 @@ def test_saturated_pre_activations_keep_a_finite_log_density_and_gradient():
     # where nothing saturates, the stable form equals 1 - tanh^2
     u = torch.linspace(-20, 20, 101, dtype=torch.float64)
     torch.testing.assert_close(action_density._sech_squared(u), 1 - torch.tanh(u) ** 2)
+
+
+def _autograd_reference(log_pz, precoder, pre_activation, jitter):
+    """The squashed log-density written out for autograd: no closed-form backward."""
+    sech_sq = action_density._sech_squared(pre_activation.to(F64))
+    jacobian = sech_sq.unsqueeze(-1) * precoder.to(F64)
+    return log_pz.to(F64) - 0.5 * log_det_gram(jacobian, jitter)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=SEEDS, m=st.integers(2, 9), batch=st.integers(1, 4), data=st.data())
+def test_squashed_log_prob_gradient_equals_autograds(seed, m, batch, data):
+    """The closed-form backward pass against autograd through the Cholesky factorisation, for
+    the latent, the precoder and the pre-activation, with saturated muscles among them."""
+    k = data.draw(st.integers(1, m))
+    jitter = data.draw(st.sampled_from([0.0, 1e-6, 1e-2]))
+    gen = torch.Generator().manual_seed(seed)
+    precoder = (torch.randn(batch, m, k, generator=gen, dtype=F64) * 0.7).requires_grad_()
+    z = (torch.randn(batch, k, generator=gen, dtype=F64) * 2.0).requires_grad_()
+    log_pz = torch.randn(batch, generator=gen, dtype=F64)
+
+    def grads(density):
+        u = manifold_pre_activation(z, precoder)
+        return torch.autograd.grad(density(log_pz, precoder, u, jitter).sum(), (z, precoder))
+
+    ours = grads(squashed_manifold_log_prob)
+    theirs = grads(_autograd_reference)
+    # both are exact up to rounding amplified by the Gram matrix's condition number (saturated
+    # muscles and no jitter make it large): compare each row to that precision
+    with torch.no_grad():
+        u = manifold_pre_activation(z, precoder)
+        jacobian = action_density._sech_squared(u).unsqueeze(-1) * precoder
+        gram = jacobian.mT @ jacobian + jitter * torch.eye(k, dtype=F64)
+        tolerance = 1e-12 * torch.linalg.cond(gram).clamp_min(1.0)
+    for got, want in zip(ours, theirs, strict=True):
+        error = (got - want).flatten(1).abs().amax(1) / want.flatten(1).abs().amax(1).clamp_min(1)
+        assert (error <= tolerance).all(), (error, tolerance)
+
+
+def test_squashed_log_prob_closed_form_gradient_passes_gradcheck():
+    gen = torch.Generator().manual_seed(3)
+    precoder = torch.randn(2, 6, 3, generator=gen, dtype=F64).requires_grad_()
+    u = torch.randn(2, 6, generator=gen, dtype=F64).requires_grad_()
+    log_pz = torch.zeros(2, dtype=F64)
+    for shared in (precoder, precoder[0].detach().requires_grad_()):  # batched and broadcast
+        assert torch.autograd.gradcheck(
+            lambda p, v: squashed_manifold_log_prob(log_pz, p, v, 1e-6), (shared, u)
+        )
+
+
+def test_squashed_log_prob_value_is_the_log_det_gram_path_bitwise():
+    gen = torch.Generator().manual_seed(4)
+    precoder = torch.randn(256, 39, 15, generator=gen)
+    u = torch.randn(256, 39, generator=gen) * 3.0
+    log_pz = torch.randn(256, generator=gen)
+    sech_sq = action_density._sech_squared(u.to(F64))
+    direct = log_pz.to(F64) - 0.5 * log_det_gram(sech_sq.unsqueeze(-1) * precoder.to(F64))
+    assert torch.equal(squashed_manifold_log_prob(log_pz, precoder, u), direct.float())
+
+
+def test_squashed_log_prob_of_a_non_finite_jacobian_takes_the_eigenvalue_path():
+    precoder = torch.eye(3, 2, dtype=F64).repeat(2, 1, 1)
+    precoder[1, 0, 0] = math.nan
+    u = torch.zeros(2, 3, dtype=F64, requires_grad=True)
+    got = squashed_manifold_log_prob(torch.zeros(2, dtype=F64), precoder, u)
+    assert float(got[0].detach()) == pytest.approx(-0.5 * math.log((1.0 + 1e-6) ** 2))
+    got[0].backward()  # the finite row still has a gradient
+    assert torch.isfinite(u.grad[0]).all()

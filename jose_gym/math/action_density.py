@@ -18,8 +18,10 @@ computed from eigenvalues clamped at ``jitter``. ``1 - a^2`` is computed from th
 pre-activation ``u = theta z`` as ``sech(u)^2 = 4 t / (1 + t)^2`` with ``t = exp(-2|u|)``,
 never from the rounded ``a``: finite, with a finite gradient, for any ``u`` (``1 / cosh(u)^2``
 has a ``0 * inf`` gradient beyond ``|u| = 710``, which once turned a long JoSEPi run's
-networks to NaN). Results are cast
-back to the dtype of ``log_prob_z``.
+networks to NaN). Results are cast back to the dtype of ``log_prob_z``. The squashed
+density's gradient is taken in closed form from the forward's Cholesky factor
+(``_SquashedLogDet``), not by autograd through the factorisation: the same value, a gradient
+equal to float64 rounding, and less than half the time in JoSEPi's actor update.
 
 Example:
     >>> import torch
@@ -142,11 +144,53 @@ def squashed_manifold_log_prob(
             f"pre_activation has {pre_activation.shape[-1]} entries but the precoder has "
             f"{precoder.shape[-2]} rows (actions)"
         )
+    if jitter < 0:
+        raise ValueError(f"jitter must be non-negative, got {jitter}")
     sech_sq = _sech_squared(pre_activation.to(torch.float64))
-    jacobian = sech_sq.unsqueeze(-1) * precoder.to(torch.float64)
-    return (log_prob_z.to(torch.float64) - 0.5 * log_det_gram(jacobian, jitter)).to(
-        log_prob_z.dtype
-    )
+    theta = precoder.to(torch.float64)
+    log_det, info = _SquashedLogDet.apply(sech_sq, theta, jitter)
+    if bool((info != 0).any()):  # a non-finite Jacobian: the eigenvalue path of log_det_gram
+        log_det = log_det_gram(sech_sq.unsqueeze(-1) * theta, jitter)
+    return (log_prob_z.to(torch.float64) - 0.5 * log_det).to(log_prob_z.dtype)
+
+
+class _SquashedLogDet(torch.autograd.Function):
+    """``logdet(J^T J + jitter I)`` for ``J = diag(w) theta``, with its gradient in closed form.
+
+    The forward pass is :func:`log_det_gram`'s, operation for operation (the same value). The
+    backward pass uses ``d logdet / dJ = 2 J G^-1`` with ``G = J^T J + jitter I``, so that
+    ``d logdet / dw_m = 2 w_m (theta G^-1 theta^T)_mm = 2 w_m |L^-1 theta_m|^2`` (``L`` the
+    forward's Cholesky factor): one batched triangular solve, instead of autograd's way back
+    through the factorisation, the Gram product and the broadcast. In JoSEPi's actor update
+    (batch 256, ``m = 39``, ``k = 15``) the log-density's forward and backward passes took
+    8 ms of a 57 ms round autograd's way. Equal to autograd's gradient to float64 rounding
+    (``tests/test_action_density.py``). A failed factorisation is reported in ``info`` (not
+    differentiable); the caller then takes the eigenvalue path.
+    """
+
+    @staticmethod
+    def forward(ctx, weights: Tensor, theta: Tensor, jitter: float) -> tuple[Tensor, Tensor]:
+        jacobian = weights.unsqueeze(-1) * theta
+        k = theta.shape[-1]
+        eye = torch.eye(k, dtype=theta.dtype, device=theta.device)
+        chol, info = torch.linalg.cholesky_ex(jacobian.mT @ jacobian + jitter * eye)
+        log_det = 2.0 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
+        ctx.save_for_backward(weights, theta, chol)
+        ctx.mark_non_differentiable(info)
+        return log_det, info
+
+    @staticmethod
+    def backward(ctx, grad_log_det: Tensor, _grad_info: Tensor) -> tuple[Tensor | None, ...]:
+        weights, theta, chol = ctx.saved_tensors
+        scale = 2.0 * grad_log_det.unsqueeze(-1)
+        grad_weights = grad_theta = None
+        if ctx.needs_input_grad[0]:  # |L^-1 theta_m|^2 = (theta G^-1 theta^T)_mm
+            whitened = torch.linalg.solve_triangular(chol, theta.mT, upper=False)
+            grad_weights = scale * weights * whitened.square().sum(-2)
+        if ctx.needs_input_grad[1]:  # dtheta = w dJ = 2 w^2 theta G^-1
+            solved = torch.cholesky_solve(theta.mT, chol).mT
+            grad_theta = (scale * weights.square()).unsqueeze(-1) * solved
+        return grad_weights, grad_theta, None
 
 
 def linear_manifold_log_prob(log_prob_z: Tensor, precoder: Tensor, jitter: float = 0.0) -> Tensor:
