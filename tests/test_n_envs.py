@@ -200,6 +200,10 @@ def test_n_envs_settings_are_checked_and_the_cadence_scales():
     assert small("sac", one).gradient_steps == 1  # Table I
     assert small("td3", two).gradient_steps == 2  # one per env step, two a vector step
     assert small("sac", two, gradient_steps=5).gradient_steps == 5  # as given, a round
+    # the paper's 20 x 20 cadence (here 2 x 20): one gradient step per env step of the round
+    assert small("sac", two, train_freq=20).gradient_steps == 40
+    assert small("td3", two, train_freq=3).gradient_steps == 6
+    assert small("sac", one, train_freq=(1, "episode")).gradient_steps == 1  # no step count
     assert build_agent("ppo", two, seed=0, n_steps=8, batch_size=16).n_steps == 8  # per env
     with pytest.raises(ValueError, match="n_envs must be >= 1"):
         make_vec_env("MuscleFinger", "sac", seed=0, n_envs=0)

@@ -10,8 +10,9 @@ Example:
 ``--n-envs N`` steps N envs, each in its own worker process (one env: in this process, as
 before): ``--steps`` and the other step counts are env steps over all of them (``--steps``
 must be a multiple of N), an off-policy ``--train-freq`` counts vector steps (one step of each
-env) and an unset ``--gradient-steps`` becomes N a round, Table I's one gradient step per env
-step (:mod:`jose_gym.experiments.algorithms`). ``--resume`` takes the run's own N and refuses
+env) and an unset ``--gradient-steps`` becomes ``--train-freq`` x N a round, Table I's one
+gradient step per env step; the paper's cadence is ``--n-envs 20 --train-freq 20``
+(:mod:`jose_gym.experiments.algorithms`). ``--resume`` takes the run's own N and refuses
 another.
 
 A ``--dynamics`` checkpoint is read before anything runs: a damaged file, non-finite or
@@ -70,7 +71,7 @@ _AGENT_OPTIONS: dict[str, tuple[str, Any, str]] = {
     "--gradient-steps": (
         "gradient_steps",
         positive_int,
-        "gradient steps a round (off-policy; unset: N with --n-envs N)",
+        "gradient steps a round (off-policy; unset: one per env step, --train-freq x N)",
     ),
     "--train-freq": (
         "train_freq",
@@ -122,8 +123,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         metavar="N",
         help="envs stepped in parallel, one worker process each (default 1: in this process); "
         "--steps counts env steps over all of them and must be a multiple of N; an "
-        "off-policy round is --train-freq vector steps (one step of each env) with N gradient "
-        "steps unless --gradient-steps is given; --resume takes the run's own N",
+        "off-policy round is --train-freq vector steps (one step of each env) with one "
+        "gradient step per env step unless --gradient-steps is given (the paper's cadence: "
+        "--n-envs 20 --train-freq 20); --resume takes the run's own N",
     )
     parser.add_argument(
         "--out", type=Path, default=None, help="run directory (default runs/TASK-ALGO-sSEED)"

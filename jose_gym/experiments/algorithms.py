@@ -39,15 +39,15 @@ one step of every sub-env:
 | setting | one env | ``N`` envs |
 |---|---|---|
 | a round (``train_freq=f``) | ``f`` env steps | ``f`` vector steps = ``f x N`` env steps |
-| ``gradient_steps`` unset | Table I's 1 a round | ``N`` a round (same ratio to env steps) |
+| ``gradient_steps`` unset | ``f`` a round (Table I's ratio) | ``f x N`` a round (the same ratio) |
 | ``gradient_steps=g`` given | ``g`` a round | ``g`` a round, as given |
 | PPO's ``n_steps`` | a rollout of ``n_steps`` | ``n_steps`` per sub-env: ``n_steps x N`` |
 
-so an unset ``gradient_steps`` keeps the update-to-data ratio of the same run on one env (Table
-I: one gradient step per env step). The paper's cadence of 20 envs and 20 steps per round is
-``--n-envs 20 --train-freq 20 --gradient-steps 400`` for one gradient step per env step in
-rounds of 400 env steps; plain ``--n-envs 20`` has the same ratio in rounds of 20 env steps
-(one vector step, 20 gradient steps). An off-policy run ends at the first round end at or past
+so an unset ``gradient_steps`` keeps Table I's update-to-data ratio (one gradient step per env
+step) for any ``train_freq`` and ``N``. The paper's cadence of 20 envs and 20 steps per round
+is ``--n-envs 20 --train-freq 20``: rounds of 400 env steps with 400 gradient steps; plain
+``--n-envs 20`` has the same ratio in rounds of 20 env steps (one vector step, 20 gradient
+steps). An off-policy run ends at the first round end at or past
 its budget, PPO at the first rollout end, as with one env.
 
 Example:
@@ -106,7 +106,7 @@ TABLE_I: Mapping[str, Any] = MappingProxyType(
 )
 """Paper Table I: the off-policy settings shared by every agent (with one env, one gradient
 step per env step; networks :data:`NET_ARCH`). With ``N`` envs ``train_freq`` counts vector
-steps and the unset ``gradient_steps`` becomes ``N`` (module docs)."""
+steps and the unset ``gradient_steps`` becomes ``train_freq x N`` (module docs)."""
 
 NET_ARCH = (400, 300)
 """Hidden layers of actor and critic (Table I)."""

@@ -19,8 +19,9 @@ sub-env's steps, clipped at 10, no reward normalisation: Table I).
 
 With ``n_envs`` envs an off-policy agent counts ``train_freq`` in vector steps, as
 Stable-Baselines3 does (a round is ``train_freq x n_envs`` env steps), and
-:func:`build_agent` scales the default ``gradient_steps`` by ``n_envs``, so that every ``n_envs``
-keeps the update-to-data ratio of one env (Table I: one gradient step per env step); a
+:func:`build_agent` sets an unset ``gradient_steps`` to ``train_freq x n_envs``, so that every
+``n_envs`` and ``train_freq`` keeps Table I's update-to-data ratio (one gradient step per env
+step; the paper's 20 envs x 20 steps is ``n_envs=20, train_freq=20``: 400 a round); a
 ``gradient_steps`` given is taken as it is, per round (:mod:`jose_gym.experiments.algorithms`).
 
 Example:
@@ -190,6 +191,15 @@ def make_vec_env(
     )
 
 
+def _table_i_gradient_steps(defaults: Mapping[str, Any], train_freq: Any, n_envs: int) -> int:
+    """Gradient steps a round that keep the default update-to-data ratio for a ``train_freq``
+    of vector steps on ``n_envs`` envs (a ``train_freq`` in episodes keeps the default)."""
+    ratio = int(defaults["gradient_steps"]) / int(defaults["train_freq"])
+    if isinstance(train_freq, bool) or not isinstance(train_freq, int):
+        return int(defaults["gradient_steps"]) * n_envs  # (n, "episode"): no env-step count
+    return max(1, round(ratio * train_freq * n_envs))
+
+
 def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) -> BaseAlgorithm:
     """The agent of ``algo`` with its registry defaults; ``overrides`` replace any of them.
 
@@ -200,8 +210,10 @@ def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) ->
         **overrides: Agent kwargs (``learning_starts``, ``policy_kwargs``, JoSEPi's ``rank``,
             ``dynamics_learning_rate``, ``dynamics`` ...).
 
-    An off-policy agent on ``n`` sub-envs takes ``n`` times its default ``gradient_steps``
-    (module docs) unless ``overrides`` give them. A registry ``policy_kwargs`` default
+    An off-policy agent whose ``overrides`` leave ``gradient_steps`` unset keeps its
+    default's ratio of gradient steps to env steps (Table I's one per env step) for any
+    ``train_freq`` and ``n`` sub-envs: ``train_freq x n`` a round (module docs); given, they
+    are taken as they are. A registry ``policy_kwargs`` default
     (``lattice``'s noise settings) is merged under the ``policy_kwargs`` given.
 
     Returns:
@@ -218,8 +230,10 @@ def build_agent(algo: str, env: VecNormalize, *, seed: int, **overrides: Any) ->
         raise ValueError(f"options {foreign} do not apply to {algo!r}{where}")
     defaults = dict(entry.defaults)
     policy_defaults = dict(defaults.pop("policy_kwargs", {}))  # lattice's noise settings
-    if entry.off_policy:
-        defaults["gradient_steps"] = int(defaults["gradient_steps"]) * env.num_envs
+    if entry.off_policy and "gradient_steps" not in overrides:
+        defaults["gradient_steps"] = _table_i_gradient_steps(
+            defaults, overrides.get("train_freq", defaults["train_freq"]), env.num_envs
+        )
     kwargs = {**defaults, "policy_kwargs": {"net_arch": list(NET_ARCH)}, **overrides}
     kwargs["policy_kwargs"] = {**policy_defaults, **kwargs["policy_kwargs"]}
     if isinstance(kwargs.get("manifold"), Mapping):  # a run spec's JSON form

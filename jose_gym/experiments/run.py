@@ -164,8 +164,8 @@ class RunSpec:
             for an exact resume. Empty: the task's shipped manifold.
         n_envs: Sub-envs stepped in parallel, one worker process each when more than one
             (module docs); it must divide ``total_timesteps``. An off-policy agent counts
-            ``train_freq`` in vector steps and takes ``n_envs`` gradient steps a round by
-            default (:mod:`jose_gym.experiments.algorithms`).
+            ``train_freq`` in vector steps and takes ``train_freq x n_envs`` gradient steps
+            a round by default (:mod:`jose_gym.experiments.algorithms`).
     """
 
     task: str
