@@ -1,27 +1,85 @@
-"""Training throughput of JoSEPi against Stable-Baselines3's SAC: env steps per second.
+"""Training throughput of JoSEPi against Stable-Baselines3's SAC (and sbx's): env steps per second.
 
-Both agents train on the same raw MyoHand task with the paper's settings (Table I: networks
-[400, 300], batch 256, one gradient step per env step, observation normalisation; JoSEPi adds
-its rank-15 dynamics model, [400, 300], dropout 0.5, updated before SAC every round). Each
-agent first fills its buffer past ``learning_starts``, then rounds of ``--steps`` training
-steps alternate between the two agents in one process, so that both see the same machine
-load; the script prints every round and the median env steps/s of each, and their ratio.
+The agents train on the same raw MyoHand task with the paper's settings (Table I: networks
+[400, 300], batch 256, lr 3e-4, gamma 0.98, tau 0.02, buffer 300k, one gradient step per env
+step, observation normalisation by ``VecNormalize``, no reward normalisation; JoSEPi adds its
+dynamics model of the task's rank (``default_rank``, as ``jose train``: 15 on the MyoHand),
+[400, 300], dropout 0.5, updated before SAC every round):
+
+| name | agent |
+|---|---|
+| ``sac`` | Stable-Baselines3's ``SAC`` (PyTorch), from ``build_agent("sac", ...)`` |
+| ``josepi`` | :class:`~jose_gym.agents.JoSEPi` (PyTorch) |
+| ``josepi-overlap`` | JoSEPi with ``overlap_dynamics=True`` (``--overlap``) |
+| ``sbx-sac`` | sbx's ``SAC`` (JAX, the stack of the official JoSE code; ``--sbx``) |
+
+Each agent first fills its buffer past ``learning_starts`` and makes its first updates (for
+``sbx-sac`` this is also where JAX compiles its update and action functions, so that no
+compilation falls in a timed round), then rounds of ``--steps`` training steps alternate between
+the agents in one process, so that all see the same machine load; the script prints every round,
+the median env steps/s of each, and the ratios ``<agent> / sac`` and, with ``--sbx``,
+``josepi / sbx-sac``.
+
+``sbx-sac`` trains on its own copy of ``sac``'s env (``make_vec_env(task, "sac", seed=0)``, the
+same ``VecNormalize``), with every setting read off the built Stable-Baselines3 ``SAC``: lr,
+buffer size, ``learning_starts``, batch, tau, gamma, ``train_freq``, ``gradient_steps``,
+``n_steps``, ``ent_coef="auto"`` (learned, from 1), target entropy ``-dim(action)`` (sbx's
+``"auto"``, checked equal to SB3's), ``net_arch`` for actor and critic, two critics, ReLU, Adam
+with its defaults. sbx's own SAC defaults that differ from Table I (tau 0.005, gamma 0.99,
+buffer 1e6, ``learning_starts`` 100) are all overridden; those of its ``SACPolicy`` that could
+differ from SB3's SAC are set explicitly to SB3's: ``layer_norm=False`` (no critic layer norm),
+``dropout_rate=0.0`` (no DroQ dropout), ``n_critics=2``, ``policy_delay=1`` (actor and
+temperature updated every gradient step, as SB3 does; the target every step too, SB3's
+``target_update_interval=1``). What sbx does not allow to match:
+
+- initialisation: flax ``Dense`` (LeCun-normal weights, zero biases) against torch's ``Linear``
+  (Kaiming-uniform weights, uniform biases), so the two agents' learning curves differ;
+- the order within a gradient step: SB3 updates the temperature first, then the critics, then
+  the actor (with actions sampled before the critic step), then the target; sbx the critics,
+  the target, the actor (sampling again) and the temperature from that actor's entropy. The same
+  number of actor and critic passes a step, so the compute compared is the same;
+- random streams (JAX keys against torch's generator), and sbx copies each sampled batch from
+  the SB3 replay buffer (torch) to numpy and JAX arrays: part of its timed cost.
+
+Threads: ``--threads`` sets torch's threads (``torch.set_num_threads``) and, with ``--sbx``,
+JAX's CPU backend, before jax is first imported: ``PJRT_NPROC=<threads>``, the size of the PJRT
+CPU client's intra-op pool (its ``tf_XLAEigen`` threads; by default one per core), and for one
+thread also ``--xla_cpu_multi_thread_eigen=false`` in ``XLA_FLAGS`` (Eigen's kernels on the
+calling thread). The often quoted ``XLA_FLAGS="--xla_cpu_multi_thread_eigen=false
+intra_op_parallelism_threads=1"`` does not make jaxlib 0.10 single-threaded: on 2 cores an sbx
+round still spread its XLA work evenly over two ``tf_XLAEigen`` threads
+(``intra_op_parallelism_threads`` is no XLA flag: after a ``--`` flag the token is skipped,
+alone it is read as a flags file name). With ``PJRT_NPROC=1`` one ``tf_XLAEigen`` thread does
+the XLA work, handed to it by the PJRT thread that runs the executable, while the main thread
+waits for the result: in /proc samples of a round (2 ms apart, on a loaded 2-core machine) one
+thread was runnable in 72 to 83 %, two or three in the rest, the PJRT and pool threads among
+them (hand-offs or some overlap; Stable-Baselines3's SAC: one thread in 96 %, never two). For a
+strict single core, pin the whole run: ``taskset -c 0 python benchmarks/agent_throughput.py``.
 
 Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5 --overlap``
-(``--overlap`` adds JoSEPi with ``overlap_dynamics=True``; ``--threads`` sets torch's threads.)
+(``--overlap`` adds JoSEPi with ``overlap_dynamics=True``), and with sbx's SAC (needs
+``make bench-deps``, requirements/sbx.txt):
+``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5 --overlap --sbx``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
+import sys
 import time
 from datetime import date
+from typing import Any
 
 import torch
+from stable_baselines3 import SAC
+from stable_baselines3.common.vec_env import VecNormalize
 
-from jose_gym.experiments.factory import build_agent, make_vec_env
+from jose_gym.experiments.factory import build_agent, default_rank, make_vec_env
+
+SBX = "sbx-sac"
 
 
 def _time_round(agent, steps: int) -> float:
@@ -30,28 +88,119 @@ def _time_round(agent, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def set_jax_threads(threads: int) -> str:
+    """Give JAX's CPU backend ``threads`` threads (module docs); returns what was set.
+
+    Raises:
+        RuntimeError: jax is already imported, so the settings would not apply.
+    """
+    if "jax" in sys.modules:
+        raise RuntimeError("jax is already imported: its thread settings would not apply")
+    os.environ["PJRT_NPROC"] = str(threads)
+    settings = f"PJRT_NPROC={threads}"
+    if threads == 1:
+        flags = os.environ.get("XLA_FLAGS", "").split()
+        if not any(flag.startswith("--xla_cpu_multi_thread_eigen") for flag in flags):
+            flags.append("--xla_cpu_multi_thread_eigen=false")
+        os.environ["XLA_FLAGS"] = " ".join(flags)
+        settings += f' XLA_FLAGS="{os.environ["XLA_FLAGS"]}"'
+    return settings
+
+
+def _require(condition: bool, what: str) -> None:
+    if not condition:
+        raise ValueError(f"sbx's SAC cannot match Stable-Baselines3's: {what}")
+
+
+def build_sbx_sac(sac: SAC, env: VecNormalize, *, seed: int) -> Any:
+    """sbx's ``SAC`` on ``env`` with the settings of the Stable-Baselines3 ``sac`` (module docs).
+
+    Raises:
+        SystemExit: sbx is not installed.
+        ValueError: ``sac`` has a setting sbx's SAC does not have.
+    """
+    try:
+        import flax.linen as nn
+        from sbx import SAC as SbxSAC
+    except ImportError as error:
+        raise SystemExit(
+            f"--sbx needs sbx-rl (requirements/sbx.txt): run `make bench-deps` ({error})"
+        ) from error
+
+    policy = sac.policy
+    _require(sac.target_update_interval == 1, "target_update_interval != 1")
+    _require(not sac.use_sde and sac.action_noise is None, "gSDE or action noise")
+    _require(policy.activation_fn is torch.nn.ReLU, f"activation {policy.activation_fn}")
+    _require(not policy.share_features_extractor, "shared features extractor")
+    _require(
+        policy.optimizer_class is torch.optim.Adam and not policy.optimizer_kwargs,
+        f"optimizer {policy.optimizer_class.__name__}{policy.optimizer_kwargs}",
+    )
+    agent = SbxSAC(
+        "MlpPolicy",
+        env,
+        learning_rate=sac.learning_rate,
+        buffer_size=sac.buffer_size,
+        learning_starts=sac.learning_starts,
+        batch_size=sac.batch_size,
+        tau=sac.tau,
+        gamma=sac.gamma,
+        train_freq=(sac.train_freq.frequency, sac.train_freq.unit.value),
+        gradient_steps=sac.gradient_steps,
+        n_steps=sac.n_steps,
+        policy_delay=1,
+        ent_coef=sac.ent_coef,
+        target_entropy="auto",
+        policy_kwargs={
+            "net_arch": policy.net_arch,
+            "n_critics": policy.critic_kwargs["n_critics"],
+            "layer_norm": False,
+            "dropout_rate": 0.0,
+            "activation_fn": nn.relu,
+        },
+        seed=seed,
+    )
+    _require(
+        float(agent.target_entropy) == sac.target_entropy,
+        f"target entropy {agent.target_entropy} != {sac.target_entropy}",
+    )
+    return agent
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="PenTwirl")
     parser.add_argument("--steps", type=int, default=300, help="training steps per round")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--learning-starts", type=int, default=512)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads, and JAX's with --sbx"
+    )
     parser.add_argument(
         "--overlap", action="store_true", help="also JoSEPi with overlap_dynamics=True"
     )
+    parser.add_argument(
+        "--sbx", action="store_true", help="also sbx's SAC (JAX; needs `make bench-deps`)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    jax_threads = set_jax_threads(args.threads) if args.sbx else None
 
-    configs = {"sac": ("sac", {}), "josepi": ("josepi", {})}
+    # JoSEPi's rank as `jose train` picks it: 15 on the MyoHand, 3 on MuscleFinger
+    rank = {"rank": default_rank(args.task)}
+    configs = {"sac": ("sac", {}), "josepi": ("josepi", rank)}
     if args.overlap:
-        configs["josepi-overlap"] = ("josepi", {"overlap_dynamics": True})
+        configs["josepi-overlap"] = ("josepi", {**rank, "overlap_dynamics": True})
     agents = {}
     for name, (algo, extra) in configs.items():
         env = make_vec_env(args.task, algo, seed=0)
         agent = build_agent(algo, env, seed=0, learning_starts=args.learning_starts, **extra)
         agent.learn(args.learning_starts + 10)  # fill the buffer, first updates
         agents[name] = agent
+    if args.sbx:
+        agent = build_sbx_sac(agents["sac"], make_vec_env(args.task, "sac", seed=0), seed=0)
+        agent.learn(args.learning_starts + 10)  # fill the buffer, first updates: JIT compiles
+        agents[SBX] = agent
 
     rates: dict[str, list[float]] = {algo: [] for algo in agents}
     for round_index in range(args.rounds):
@@ -66,11 +215,20 @@ def main() -> None:
         f"{torch.get_num_threads()} torch thread(s), task {args.task}, "
         f"{args.rounds} rounds x {args.steps} steps"
     )
+    if jax_threads is not None:
+        import jax
+        import sbx
+
+        print(f"sbx {sbx.__version__}, jax {jax.__version__} on CPU: {jax_threads}")
     for algo, value in median.items():
         print(f"median {algo:14s} {value:6.1f} env steps/s")
     for algo in median:
         if algo != "sac":
             print(f"ratio {algo} / sac = {median[algo] / median['sac']:.3f}")
+    if SBX in median:
+        for algo in median:
+            if algo.startswith("josepi"):
+                print(f"ratio {algo} / {SBX} = {median[algo] / median[SBX]:.3f}")
 
 
 if __name__ == "__main__":
