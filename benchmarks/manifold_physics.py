@@ -55,6 +55,19 @@ reach more of the joint-velocity space? For each body:
    each space; **continuity** of each basis along rollouts: ``||theta_{t+1} - theta_t||_F /
    sqrt(k)`` and the normalised chordal distance between consecutive subspaces.
 
+6. **Held precoder** (``--precoder-every 1 2 4 8``, instead of 1-5; issue 9): the wrapper's
+   opt-in ``ManifoldConfig(precoder_every=N)`` computes ``theta(s)`` at the first step of an
+   episode and every ``N`` steps after, and holds it in between. Along pink-noise rollouts of
+   the raw env from their reset (seeds 9000 + episode, at most ``--held-length`` consecutive
+   states each, ``--held-rollouts`` of them), every state gets its LS reference (as in 3.), and
+   the manifold acting uses there, computed by the wrapper's own
+   :class:`~jose_gym.manifold.LatentManifold` with ``precoder_every=N`` (the shipped checkpoint
+   of the body, or ``--held-dynamics``; frozen, deterministic), is scored by its distance and
+   energy against that state's reference, for each ``N``, with the paired change from
+   ``N = 1``, the distance by the held precoder's age, and beside them the per-state oracle
+   held the same way, the best static subspace (Fréchet mean of the other rollouts'
+   references) and a random subspace. Written to ``held_<body>.{md,json}``.
+
 Caches (resumable): play data and fitted models under ``$JOSE_PHYSICS_CACHE`` (default
 ``~/.cache/jose_gym/manifold_physics``)
 (models are :func:`jose_gym.dynamics.save_dynamics` checkpoints whose metadata names the
@@ -63,7 +76,8 @@ command space), per-state references and per-manifold figures under
 
 Example:
     ``python benchmarks/manifold_physics.py --quick`` (a smoke check, under 2 minutes);
-    ``python benchmarks/manifold_physics.py --bodies PenTwirl --spaces A E``.
+    ``python benchmarks/manifold_physics.py --bodies PenTwirl --spaces A E``;
+    ``python benchmarks/manifold_physics.py --bodies PenTwirl --precoder-every 1 2 4 8``.
 """
 
 from __future__ import annotations
@@ -99,6 +113,8 @@ from jose_gym.dynamics import (
 )
 from jose_gym.dynamics.fit_report import baseline_nll
 from jose_gym.dynamics.pretraining import pretrain_dynamics
+from jose_gym.envs.registration import default_rank, pretrained_name
+from jose_gym.manifold import LatentManifold, ManifoldConfig
 from jose_gym.math.grassmann import (
     frechet_mean,
     normalized_chordal_distance,
@@ -134,7 +150,7 @@ FULL_BASIS_LABEL = {
 }
 SPACE_LABEL = {"A": "env action a", "E": "excitation u_e = 2 ctrl - 1"}
 HELD_OUT = 0.05  # share of the play held out for the NLL
-STATE_SEED, SEQUENCE_SEED = 1000, 5000
+STATE_SEED, SEQUENCE_SEED, HELD_SEED = 1000, 5000, 9000
 
 
 def log(message: str) -> None:
@@ -930,6 +946,232 @@ def machine() -> str:
     )
 
 
+# --------------------------------------------------------------------------- held precoder
+
+
+def held_rollouts(body: str, n_rollouts: int, length: int, ls: int, seed: int):
+    """Consecutive states of pink-noise rollouts from their reset (seed 9000 + episode), each
+    until it ends or after ``length`` states, with the LS input matrix (space A) at every one,
+    and at the first rollout's states a refit on fresh commands (the reference's own floor).
+
+    Returns:
+        ``(states, episode, step, G, G2)``: float64 ``[n, state_dim]``, the rollout and the
+        step in it of each state, ``[n, dofs, m]``, and the refits ``[n_first, dofs, m]``.
+    """
+    env = gym.make(f"JoSE-{body}-Muscles-v0")
+    layout = BodyLayout.from_env(env)
+    horizon = env.spec.max_episode_steps
+    states, episodes, steps, gains, refits = [], [], [], [], []
+    for episode in range(n_rollouts):
+        rng = np.random.default_rng(HELD_SEED + episode)
+        env.reset(seed=HELD_SEED + episode)
+        noise = np.clip(PINK_STD * colored_noise(horizon, layout.action_dim, rng), -1.0, 1.0)
+        for t in range(min(length, horizon)):
+            model, data = find_mujoco(env)
+            states.append(physics_state(model, data, layout.actuator_ids))
+            commands = play_like(
+                np.random.default_rng(seed + 1000 * episode + t), ls, layout.action_dim
+            )
+            gains.append(lstsq_input(commands, simulate(env, layout, commands, "A")))
+            if episode == 0:
+                again = play_like(np.random.default_rng(seed + 999_999 - t), ls, layout.action_dim)
+                refits.append(lstsq_input(again, simulate(env, layout, again, "A")))
+            episodes.append(episode)
+            steps.append(t)
+            action = np.zeros(env.action_space.shape, np.float32)
+            action[list(layout.actuator_ids)] = noise[t]
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                break
+        log(f"  rollout {episode + 1}/{n_rollouts}: {steps[-1] + 1} states")
+    env.close()
+    return (
+        np.stack(states),
+        np.array(episodes),
+        np.array(steps),
+        np.stack(gains),
+        np.stack(refits),
+    )
+
+
+def held_precoders(
+    body: str, dynamics: str, states: np.ndarray, episodes: np.ndarray, k: int, every: int
+) -> np.ndarray:
+    """The precoders the wrapper acts through at each state with ``precoder_every=every``:
+    its own :class:`~jose_gym.manifold.LatentManifold` (frozen, deterministic), fed the states
+    in rollout order with a new episode at each rollout's first; float64 ``[n, m, k]``."""
+    env = gym.make(f"JoSE-{body}-Muscles-v0")
+    config = ManifoldConfig(rank=k, learn=False, thompson="off", precoder_every=every)
+    manifold = LatentManifold(
+        BodyLayout.from_env(env), env.action_space, config=config, dynamics=dynamics
+    )
+    env.close()
+    latent = np.zeros((1, manifold.latent_dim), np.float32)
+    out = []
+    for i, state in enumerate(states.astype(np.float32)):
+        if i == 0 or episodes[i] != episodes[i - 1]:
+            manifold.new_episode()
+        manifold.act(latent, state[None])
+        out.append(manifold.acting_precoders[0].astype(np.float64))
+    return np.stack(out)
+
+
+def run_held(body: str, args, command: str) -> dict:
+    """The held-precoder figures of ``body`` (module docstring, 6.)."""
+    start = time.perf_counter()
+    k = default_rank(body) if args.held_rank is None else args.held_rank
+    if args.held_dynamics is not None:
+        dynamics, label = args.held_dynamics, os.fspath(args.held_dynamics)
+    else:
+        name = pretrained_name(f"JoSE-{body}-Muscles-v0")
+        if name is None:
+            raise SystemExit(f"no manifold ships for {body}: pass --held-dynamics PATH")
+        dynamics, label = str(pretrained_path(name)), f"shipped {name}"
+    cache = RESULTS / ("quick" if args.quick else "") / "cache"
+    cache.mkdir(parents=True, exist_ok=True)
+    key = f"{body}_held_r{args.held_rollouts}_t{args.held_length}_ls{args.ls_samples}_s{args.seed}"
+    path = cache / f"{key}.npz"
+    if path.exists():
+        with np.load(path) as archive:
+            states, episodes, steps, gains, refits = (
+                archive[n] for n in ("states", "episode", "step", "G", "G2")
+            )
+        log(f"{body}: held-precoder states and references from {path.name}")
+        cached = True
+    else:
+        cached = False
+        log(
+            f"{body}: {args.held_rollouts} rollouts of at most {args.held_length} states, LS "
+            f"over {args.ls_samples} commands at each"
+        )
+        states, episodes, steps, gains, refits = held_rollouts(
+            body, args.held_rollouts, args.held_length, args.ls_samples, args.seed
+        )
+        write_npz(path, states=states, episode=episodes, step=steps, G=gains, G2=refits)
+    n = states.shape[0]
+    reference = np.stack([top_k(g, k) for g in gains])
+    refit = np.stack([top_k(g, k) for g in refits])
+    m = reference.shape[1]
+    rows: dict[str, dict] = {}
+    exact = None
+    for every in args.precoder_every:
+        bases = held_precoders(body, dynamics, states, episodes, k, every)
+        # The schedule, checked: the basis at each state is the exact one of its refresh state.
+        refresh = np.flatnonzero(steps % every == 0)
+        source = refresh[np.searchsorted(refresh, np.arange(n), side="right") - 1]
+        if exact is None and every == 1:
+            exact = bases
+        if exact is not None:
+            assert np.array_equal(bases, exact[source]), "held precoders off the schedule"
+        held_oracle = reference[source]
+        rows[str(every)] = {
+            "dist": distances(bases, reference).tolist(),
+            "energy": energy_kept(gains, bases).tolist(),
+            "oracle_dist": distances(held_oracle, reference).tolist(),
+            "oracle_energy": energy_kept(gains, held_oracle).tolist(),
+            "age": (steps - steps[source]).tolist(),
+        }
+    static = np.stack(
+        [
+            frechet_mean(torch.as_tensor(reference[episodes != e])).numpy()
+            for e in range(int(episodes.max()) + 1)
+        ]
+    )[episodes]
+    random_span = np.linalg.qr(np.random.default_rng(args.seed + 7).standard_normal((n, m, k)))[0]
+    context = {
+        "static": {
+            "dist": distances(static, reference).tolist(),
+            "energy": energy_kept(gains, static).tolist(),
+        },
+        "random": {
+            "dist": distances(random_span, reference).tolist(),
+            "energy": energy_kept(gains, random_span).tolist(),
+        },
+        "refit": {  # the first rollout's states: the LS reference against its own refit
+            "dist": distances(refit, reference[: len(refit)]).tolist(),
+            "energy": energy_kept(gains[: len(refit)], refit).tolist(),
+        },
+    }
+    return {
+        "body": body,
+        "task": f"JoSE-{body}-Muscles-v0",
+        "command": command,
+        "machine": machine(),
+        "date": datetime.date.today().isoformat(),
+        "manifold": label,
+        "rank": k,
+        "states": n,
+        "rollouts": int(episodes.max()) + 1,
+        "rollout_lengths": np.bincount(episodes).tolist(),
+        "ls_samples": args.ls_samples,
+        "held": rows,
+        "context": context,
+        "seconds": time.perf_counter() - start,
+        "cached": cached,
+    }
+
+
+def held_markdown(result: dict) -> str:
+    rows, context = result["held"], result["context"]
+    base = rows.get("1")
+    lines = [
+        f"# Held precoder: {result['body']} (`{result['task']}`), {result['manifold']}",
+        "",
+        f"- Command: `{result['command']}`",
+        f"- Machine: {result['machine']}",
+        f"- Date: {result['date']}; wall time {result['seconds']:.0f} s"
+        + (" (states and references from the cache)" if result.get("cached") else ""),
+        f"- States: {result['states']} consecutive states of {result['rollouts']} pink-noise "
+        f"rollouts from their reset (seeds {HELD_SEED}+episode; lengths "
+        f"{', '.join(map(str, result['rollout_lengths']))}); LS reference over "
+        f"{result['ls_samples']} play-like commands at every state; manifold rank "
+        f"{result['rank']}, frozen, deterministic.",
+        "- Distance = normalised chordal distance of the acting manifold to the state's LS "
+        "top-k row space; energy = ||G P||^2/||G||^2. Mean ± s.e.m. over states (consecutive "
+        "states are correlated: the s.e.m. understates the spread); Δ is paired with N = 1.",
+        "",
+        "| precoder_every N | distance | Δ distance vs N = 1 | energy kept | Δ energy vs N = 1 "
+        "| per-state oracle held N: distance | its energy |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for every, row in rows.items():
+        delta_d = delta_e = "—"
+        if base is not None and every != "1":
+            delta_d = fmt(np.asarray(row["dist"]) - np.asarray(base["dist"]))
+            delta_e = fmt(np.asarray(row["energy"]) - np.asarray(base["energy"]))
+        lines.append(
+            f"| {every} | {fmt(row['dist'])} | {delta_d} | {fmt(row['energy'])} | {delta_e} | "
+            f"{fmt(row['oracle_dist'])} | {fmt(row['oracle_energy'])} |"
+        )
+    for name, label in (
+        ("refit", "same state: LS refit (the reference's floor; first rollout)"),
+        ("static", "static: Fréchet mean of the other rollouts"),
+        ("random", f"random {result['rank']}-subspace"),
+    ):
+        entry = context[name]
+        lines.append(f"| {label} | {fmt(entry['dist'])} | | {fmt(entry['energy'])} | | | |")
+    longest = max(rows, key=int)
+    ages = np.asarray(rows[longest]["age"])
+    dist = np.asarray(rows[longest]["dist"])
+    oracle = np.asarray(rows[longest]["oracle_dist"])
+    change = dist - np.asarray(base["dist"]) if base is not None else None
+    lines += [
+        "",
+        f"Distance by the held precoder's age (steps since its refresh), N = {longest}; Δ is "
+        "paired with N = 1 at the same states:",
+        "",
+        "| age | states | learned manifold | Δ vs N = 1 | per-state oracle held |",
+        "|---|---|---|---|---|",
+    ]
+    for age in range(int(ages.max()) + 1):
+        pick = ages == age
+        delta = fmt(change[pick]) if change is not None else "—"
+        lines.append(
+            f"| {age} | {int(pick.sum())} | {fmt(dist[pick])} | {delta} | {fmt(oracle[pick])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 # --------------------------------------------------------------------------- reporting
 
 
@@ -1218,6 +1460,23 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-shipped", dest="shipped", action="store_false")
     parser.add_argument("--seed", type=int, default=0, help="play and training seed")
     parser.add_argument("--quick", action="store_true", help="tiny smoke run (< 2 min)")
+    parser.add_argument(
+        "--precoder-every",
+        type=int,
+        nargs="+",
+        default=None,
+        help="run the held-precoder evaluation (module docstring, 6.) for these N instead",
+    )
+    parser.add_argument("--held-rollouts", type=int, default=8, help="held: rollouts")
+    parser.add_argument(
+        "--held-length", type=int, default=32, help="held: at most this many states per rollout"
+    )
+    parser.add_argument(
+        "--held-dynamics", default=None, help="held: a checkpoint (default: the body's shipped)"
+    )
+    parser.add_argument(
+        "--held-rank", type=int, default=None, help="held: manifold rank (default: the task's)"
+    )
     args = parser.parse_args(argv)
     if args.quick:
         args.bodies = args.bodies if "--bodies" in argv else ["PenTwirl"]
@@ -1227,6 +1486,23 @@ def main(argv: list[str] | None = None) -> None:
         args.sequences, args.sequence_length, args.sequence_refs = 2, 8, 3
     torch.set_num_threads(1)
     command = "python benchmarks/manifold_physics.py " + shlex.join(argv)
+    if args.precoder_every is not None:
+        if min(args.precoder_every) < 1:
+            parser.error("--precoder-every takes ints >= 1")
+        args.precoder_every = sorted(set(args.precoder_every))
+        if args.quick:
+            args.held_rollouts, args.held_length, args.ls_samples = 2, 10, 120
+        folder = RESULTS / ("quick" if args.quick else "")
+        bodies = args.bodies if "--bodies" in argv else ["PenTwirl"]
+        for body in bodies:
+            log(f"=== {body}: held precoder, N = {args.precoder_every} ===")
+            result = run_held(body, args, command)
+            write_json(folder / f"held_{body}.json", result)
+            text = held_markdown(result)
+            write_text(folder / f"held_{body}.md", text)
+            print(text, flush=True)
+            log(f"{body}: done in {result['seconds']:.0f} s")
+        return
     folder = RESULTS / ("quick" if args.quick else "")
     for body in args.bodies:
         log(f"=== {body} ===")

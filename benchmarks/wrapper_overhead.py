@@ -10,6 +10,12 @@ Issue 9's three targets, printed at the end against what was measured:
 - online learning at the default cadence (10 updates at batch 256 every 500 env steps): at
   most +30 % over the same wrapper frozen.
 
+The same one-env and batched frozen variants also run with the approximate, opt-in held
+precoder (``precoder_every=N`` for each ``--precoder-every`` N, default 4 and 8: ``theta(s)``
+computed every N steps and held in between), printed against the same targets and labelled
+"approximate (opt-in)"; its fidelity is measured by
+``benchmarks/manifold_physics.py --precoder-every``.
+
 Every variant steps with random actions (latent ones for the wrappers) and resets at episode
 ends. Rounds alternate between the variants, and each ratio is taken within a round (variant
 time over the raw time of the same round), so that load from other processes hits both sides
@@ -84,6 +90,13 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--num-envs", type=int, default=8)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (online training)")
+    parser.add_argument(
+        "--precoder-every",
+        type=int,
+        nargs="*",
+        default=[4, 8],
+        help="held-precoder rows (approximate, opt-in) for these N; none: no such rows",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     raw, latent, n = raw_env_id(args.task), latent_env_id(args.task), args.num_envs
@@ -111,6 +124,34 @@ def main() -> None:
             vector(raw, n, True, rank=15, seed=0),
         ),
     }
+    held: list[tuple[str, str, float]] = []  # (variant, baseline, target) of the held rows
+    for every in args.precoder_every:
+        tag = f", precoder_every {every}"
+        rows = {
+            f"frozen, pretrained{tag}": (
+                "raw",
+                single(latent, pretrained=True, precoder_every=every),
+                0.10,
+            ),
+            f"frozen, rank-15 model{tag}": (
+                "raw",
+                single(latent, **model, precoder_every=every),
+                0.10,
+            ),
+            f"batched x{n}, frozen, pretrained{tag}": (
+                f"raw x{n} (sync vector)",
+                vector(latent, n, True, pretrained=True, precoder_every=every),
+                0.05,
+            ),
+            f"batched x{n}, frozen, rank-15{tag}": (
+                f"raw x{n} (sync vector)",
+                vector(raw, n, True, **model, precoder_every=every),
+                0.05,
+            ),
+        }
+        for name, (baseline, run, target) in rows.items():
+            variants[name] = (baseline, run)
+            held.append((name, baseline, target))
     for _, run in variants.values():  # warm-up; fills the online models past learning_starts
         run(1200)
     times: dict[str, list[float]] = {name: [] for name in variants}
@@ -128,11 +169,15 @@ def main() -> None:
         f"torch {torch.__version__} on {torch.get_num_threads()} thread(s), "
         f"numpy {np.__version__}, {args.rounds} rounds x {args.steps} env steps"
     )
-    print(f"{'variant':40s} {'us/env step':>11s} {'vs raw':>7s}  (per-round ratios: min..max)")
+    width = max(40, *(len(name) for name in variants))
+    print(f"{'variant':{width}s} {'us/env step':>11s} {'vs raw':>7s}  (per-round ratios: min..max)")
+    first_held = held[0][0] if held else None
     for name, (baseline, _) in variants.items():
+        if name == first_held:
+            print("approximate (opt-in): the held precoder, theta(s) every N steps")
         r = ratios(name, baseline)
         print(
-            f"{name:40s} {statistics.median(times[name]) * 1e6:11.1f} "
+            f"{name:{width}s} {statistics.median(times[name]) * 1e6:11.1f} "
             f"{np.median(r):7.3f}  ({r.min():.3f}..{r.max():.3f})"
         )
     online = ratios("online, rank-15 (default cadence)", "frozen, rank-15 model")
@@ -160,6 +205,16 @@ def main() -> None:
         over = np.median(r) - 1.0
         verdict = "met" if over <= target else "NOT met"
         print(f"  {label:38s} {100 * over:+7.1f} %  (target <= +{100 * target:.0f} %): {verdict}")
+    if held:
+        print("\ntarget check, approximate (opt-in): the held precoder (median over rounds):")
+        label_width = max(len(name) for name, _, _ in held)
+        for name, baseline, target in held:
+            over = np.median(ratios(name, baseline)) - 1.0
+            verdict = "met" if over <= target else "NOT met"
+            print(
+                f"  {name:{label_width}s} {100 * over:+7.1f} %  "
+                f"(target <= +{100 * target:.0f} %): {verdict}"
+            )
 
 
 if __name__ == "__main__":

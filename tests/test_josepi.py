@@ -264,6 +264,7 @@ def test_a_manifold_config_builds_the_same_agent_as_its_keywords():
         ({"basis": "symmetric"}, "rows of R"),
         ({"seed": 3}, "own seed"),
         ({"batch_size": 64}, "SAC's replay buffer"),
+        ({"precoder_every": 4}, "leave it at 1"),
     ],
 )
 def test_josepi_refuses_manifold_settings_it_cannot_honour(changes, message):

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from functools import partial
@@ -52,7 +52,6 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, GymEnv, Schedule
-from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -129,7 +128,8 @@ def josepi_manifold(base: ManifoldConfig | None = None, **changes: Any) -> Manif
             ``basis="symmetric"``, a seed (JoSEPi's ``seed`` seeds its model), or an
             online-learning cadence other than the default (it trains on SAC's buffer and
             rounds: set ``buffer_size``, ``batch_size`` ... on JoSEPi itself), or a device
-            (the model lives on the agent's: ``JoSEPi(..., device=...)``).
+            (the model lives on the agent's: ``JoSEPi(..., device=...)``), or a held
+            precoder (``precoder_every`` other than 1).
 
     Example:
         >>> josepi_manifold(rank=3, thompson=False).thompson
@@ -166,6 +166,12 @@ def josepi_manifold(base: ManifoldConfig | None = None, **changes: Any) -> Manif
             f"(device={config.device!r}): pass device={config.device!r} to JoSEPi itself "
             f"(jose train --device), and leave the manifold's at {default.device!r}"
         )
+    if config.precoder_every != 1:
+        raise ValueError(
+            f"JoSEPi's precoder is exact at every state, acting and in its update: "
+            f"precoder_every={config.precoder_every} is the wrappers' opt-in approximation; "
+            "leave it at 1"
+        )
     changed = [name for name in _ONLINE_CADENCE if getattr(config, name) != getattr(default, name)]
     if changed:
         raise ValueError(
@@ -183,6 +189,20 @@ _LR_SCHEDULES = ("linear", "constant")
 _HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 _SDE_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
 """SAC actor kwargs of gSDE, which the manifold actor does not take."""
+
+
+def _polyak_update(params: Iterable[Tensor], targets: Iterable[Tensor], tau: float) -> None:
+    """Stable-Baselines3's ``polyak_update`` (``target = (1 - tau) target + tau param``), the
+    same two operations on all tensors at once (``torch._foreach_*``) instead of a loop: the
+    same values, bitwise (``tests/test_josepi_sac_parity.py``)."""
+    params, targets = list(params), list(targets)
+    if len(params) != len(targets):
+        raise ValueError(f"{len(params)} parameters but {len(targets)} targets")
+    if not targets:
+        return
+    with torch.no_grad():
+        torch._foreach_mul_(targets, 1 - tau)
+        torch._foreach_add_(targets, params, alpha=tau)
 
 
 @contextmanager
@@ -542,6 +562,14 @@ class JoSEPi(SAC):
             ``sqrt(3 m / k)``).
         overlap_dynamics: Run the dynamics backward pass and Adam step in a worker thread
             while SAC updates (same values; faster with a spare core, see :meth:`train`).
+        fused_adam: Step the actor's, the critics' and the dynamics model's Adam with
+            PyTorch's fused kernel (one pass over each parameter tensor) instead of its loop
+            of elementwise operations: about a tenth of a PenTwirl round on one CPU thread
+            (``benchmarks/RESULTS.md``, "Training throughput"). The same update up to float32
+            rounding, not bitwise: ``False`` gives the loop's, which Stable-Baselines3's SAC
+            uses. Learning curves with and without it agree within seed noise (measured in
+            the same section). Where ``policy_kwargs`` name their own optimiser or its
+            kwargs, those are used.
         policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
         **kwargs: Further :class:`stable_baselines3.SAC` kwargs (``seed``, ``device``,
             ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...). ``device``
@@ -594,6 +622,7 @@ class JoSEPi(SAC):
         jitter: float = DEFAULT_JITTER,
         latent_scale: float | None = FROM_MANIFOLD,
         overlap_dynamics: bool = False,
+        fused_adam: bool = True,
         policy_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -635,6 +664,12 @@ class JoSEPi(SAC):
         policy_kwargs.setdefault("thompson", self.manifold.thompson == "step")
         policy_kwargs.setdefault("jitter", jitter)
         policy_kwargs.setdefault("latent_scale", self.manifold.latent_scale)
+        if (
+            fused_adam
+            and policy_kwargs.get("optimizer_class", torch.optim.Adam) is torch.optim.Adam
+        ):
+            policy_kwargs.setdefault("optimizer_kwargs", {"fused": True})
+        self.fused_adam = fused_adam
         self.dynamics_learning_rate = float(self.manifold.lr)
         self.dynamics_lr_schedule = dynamics_lr_schedule
         self.learn_dynamics = self.manifold.learn
@@ -673,7 +708,9 @@ class JoSEPi(SAC):
         if self._auto_target_entropy:  # SAC's "auto" is -m; on the manifold it is -k
             self.target_entropy = -float(self.policy.latent_dim)
         self.dynamics_optimizer = torch.optim.Adam(
-            self.policy.dynamics.parameters(), lr=self.dynamics_learning_rate
+            self.policy.dynamics.parameters(),
+            lr=self.dynamics_learning_rate,
+            **({"fused": True} if getattr(self, "fused_adam", True) else {}),
         )
 
     def _load_pretrained(self, pretrained: ControlAffineDynamics) -> None:
@@ -853,8 +890,8 @@ class JoSEPi(SAC):
             self._guarded_step(self.actor.optimizer, actor_loss)
 
             if gradient_step % self.target_update_interval == 0:
-                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+                _polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                _polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
         self._finish_dynamics()
         self._n_updates += gradient_steps

@@ -106,6 +106,25 @@ class ManifoldConfig:
             this machine lacks is an error when the wrapper is built. Default ``"cpu"``: 10
             updates of a small model every 500 steps gain little from a GPU, and the numbers
             stay the same on every machine (a GPU draws its own dropout masks).
+        precoder_every: Env steps between evaluations of ``theta(s)`` for acting: 1 (exact)
+            computes a fresh precoder at every step; ``N > 1`` (approximate, opt-in): each env
+            computes it at the first step of every episode and then every ``N`` steps, and
+            holds it in between (per env in the vector path, where a sub-env that resets gets
+            a fresh one at its next step), so the manifold lags the state by up to ``N - 1``
+            steps. A held step skips all the precoder work (the network pass, the MC-dropout
+            masks, the guard, the basis and the top-``k`` subspace); only the map
+            ``tanh(scale * theta z)`` remains. With ``thompson="step"`` each refresh is a
+            fresh MC-dropout sample and a held precoder is not resampled. Online learning
+            keeps the schedule: a training round (or ``refresh()``) reaches acting at each
+            env's next refresh, at most ``N - 1`` steps later. Default 1: exact, and issue 9
+            admits approximate modes only opt-in. Measured on PenTwirl with the shipped
+            manifold (``benchmarks/RESULTS.md``, "Held precoder (opt-in)"): the distance of
+            the acting manifold to the simulator's per-state input matrix rises from 0.291
+            (exact) to 0.307, 0.341 and 0.395 at ``N`` = 2, 4 and 8 (the best static subspace:
+            0.449), while the frozen overhead over a raw step falls from +59 % to +35 % and
+            +26 % at ``N`` = 4 and 8 for one env, and from +28 % to +21 % and +18 % batched
+            over 8 envs: most of the precoder's cost goes, but no ``N`` meets issue 9's +10 %
+            and +5 %, since the rest of the wrapper's step costs about +16 % by itself there.
     """
 
     rank: int | Literal["auto"] | None = TABLE_II.rank
@@ -123,6 +142,7 @@ class ManifoldConfig:
     lr: float = 1e-3
     seed: int | None = None
     device: str = "cpu"
+    precoder_every: int = 1
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -153,6 +173,7 @@ class ManifoldConfig:
         if self.seed is not None:
             set_(self, "seed", _int_at_least("seed", self.seed, 0))
         set_(self, "device", device_name(self.device))  # the name: the machine is checked later
+        set_(self, "precoder_every", _int_at_least("precoder_every", self.precoder_every, 1))
 
     @classmethod
     def names(cls) -> tuple[str, ...]:

@@ -7,7 +7,9 @@ model (new, loaded or given; :func:`build_dynamics_model`), its online learner
 (:class:`~jose_gym.manifold.action_map.LatentActionMap`), the precoder guard
 (:class:`~jose_gym.manifold.guard.PrecoderGuard`) and the MC-dropout Thompson sampling of the
 precoder (per step, per episode or off), all set by one
-:class:`~jose_gym.manifold.config.ManifoldConfig`.
+:class:`~jose_gym.manifold.config.ManifoldConfig`. With ``precoder_every=N > 1`` (approximate,
+opt-in) acting holds each env's precoder for ``N`` steps from the start of its episode
+(:meth:`LatentManifold.act`).
 
 Example:
     >>> import numpy as np
@@ -188,6 +190,9 @@ class LatentManifold:
         config: The settings.
         dynamics: The model. ``online``: its learner. ``action_map``, ``guard``: see above.
         latent_dim: ``k``.
+        acting_precoders: The precoders ``(batch, m, k)`` the last :meth:`act` sent latents
+            through (``None`` before the first); with ``precoder_every > 1``, the held ones.
+            Treat it as read-only.
     """
 
     def __init__(
@@ -225,6 +230,18 @@ class LatentManifold:
         )
         self._rng = np.random.default_rng(config.seed)
         self._masks: list[np.ndarray | None] | None = None
+        # The held precoder (precoder_every > 1), on the count of acts so far: per env, the
+        # act of its last refresh (-every: due, as at an episode start) and that of the
+        # precoder it last acted through; the first act at which any env is due (a held step
+        # compares two ints and does nothing else); the guarded precoders before the basis
+        # (what the guard holds as each env's last healthy one).
+        self._every = config.precoder_every
+        self._acts = 0
+        self._refreshed = np.full(batch, -self._every, np.int64)
+        self._source = np.zeros(batch, np.int64)
+        self._next_due = 0
+        self._held_raw: np.ndarray | None = None
+        self.acting_precoders: np.ndarray | None = None
 
     @property
     def thompson(self) -> ThompsonMode:
@@ -237,8 +254,12 @@ class LatentManifold:
         self.online.seed(seed)
 
     def new_episode(self, rows: np.ndarray | None = None) -> None:
-        """Mark envs (all when ``rows`` is None) as starting an episode: with
-        ``thompson="episode"`` they draw a new manifold sample at their next step."""
+        """Mark envs (all when ``rows`` is None; else indices or a bool mask) as starting an
+        episode: with ``thompson="episode"`` they draw a new manifold sample at their next
+        step, and with ``precoder_every > 1`` they compute a fresh precoder there."""
+        if self._every > 1:
+            self._refreshed[slice(None) if rows is None else rows] = -self._every
+            self._next_due = self._acts
         if rows is None or self._masks is None:
             self._masks = None
             return
@@ -247,12 +268,17 @@ class LatentManifold:
             if mask is not None:
                 mask[rows] = new[rows]
 
-    def _draw_masks(self) -> list[np.ndarray | None] | None:
+    def _draw_masks(self, rows: np.ndarray | None = None) -> list[np.ndarray | None] | None:
+        """The dropout masks of a pass over all envs, or over the envs ``rows`` (indices)."""
         if self.thompson == "off":
             return None
+        if rows is not None and self.thompson == "step":  # a fresh sample for these envs only
+            return self.online.snapshot.sample_masks(len(rows), self._rng)
         if self.thompson == "step" or self._masks is None:
             self._masks = self.online.snapshot.sample_masks(self.batch, self._rng)
-        return self._masks
+        if rows is None:
+            return self._masks
+        return [None if mask is None else mask[rows] for mask in self._masks]
 
     def check_latents(self, latents: Any, shape: tuple[int, ...]) -> np.ndarray:
         """Validate latent actions of the given shape; returns them clipped to the box, float32.
@@ -273,16 +299,80 @@ class LatentManifold:
 
     def precoders(self, states: np.ndarray, *, sample: bool = True) -> np.ndarray:
         """The latent bases ``(batch, m, k)`` at ``states``: guarded, then in the configured
-        basis (:mod:`~jose_gym.manifold.basis`); ``sample=False``: no dropout."""
+        basis (:mod:`~jose_gym.manifold.basis`); ``sample=False``: no dropout.
+
+        Always computed at ``states``, whatever ``precoder_every`` (acting's held precoders
+        are :attr:`acting_precoders`).
+        """
         masks = self._draw_masks() if sample else None
-        snapshot = self.online.snapshot
-        theta = self.guard(snapshot(states, masks))
+        return self._in_basis(self.guard(self.online.snapshot(states, masks)))
+
+    def _in_basis(self, theta: np.ndarray) -> np.ndarray:
         # a full-rank model's top-k manifold is orthonormal already: no basis to choose
-        return theta if snapshot.orthonormal else apply_basis(theta, self.config.basis)
+        return theta if self.online.snapshot.orthonormal else apply_basis(theta, self.config.basis)
 
     def act(self, latents: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Inner and unit actions ``(batch, ...)`` for float32 latents ``(batch, k)``."""
-        return self.action_map.to_inner(latents, self.precoders(states))
+        """Inner and unit actions ``(batch, ...)`` for float32 latents ``(batch, k)``.
+
+        With ``precoder_every=1`` (the default) the precoders are :meth:`precoders` at
+        ``states``. With ``N > 1`` an env whose precoder is due (the first step of its
+        episode, or ``N`` acts since its last refresh) gets a fresh one at its state, guarded
+        and in the basis as above (with ``thompson="step"``, from a fresh dropout sample);
+        the others keep theirs, with no precoder work at all. Where only some envs of the
+        vector path are due, the network pass, the masks and the basis run on those alone;
+        the guard tests the whole batch (the held rows pass unchanged, uncounted).
+
+        Example:
+            >>> from gymnasium import spaces
+            >>> from jose_gym.body.mujoco_access import BodyLayout
+            >>> layout = BodyLayout((0, 1, 2), (0,), state_dim=4, target_dim=1, action_dim=3)
+            >>> config = ManifoldConfig(rank=1, hidden_sizes=(8,), dropout=(0.1,), precoder_every=3)
+            >>> manifold = LatentManifold(layout, spaces.Box(0.0, 1.0, (3,)), config=config)
+            >>> z, states = np.ones((1, 1), np.float32), np.zeros((1, 4), np.float32)
+            >>> ages = []
+            >>> for _ in range(4):
+            ...     _ = manifold.act(z, states)
+            ...     ages.append(int(manifold.precoder_age[0]))
+            >>> ages
+            [0, 1, 2, 0]
+        """
+        if self._every == 1:
+            precoders = self.precoders(states)
+        else:
+            precoders = self._held_precoders(states)
+        self.acting_precoders = precoders
+        return self.action_map.to_inner(latents, precoders)
+
+    @property
+    def precoder_age(self) -> np.ndarray:
+        """Per env, the steps between the last :meth:`act` and the refresh of the precoder it
+        used (0: computed for it; always 0 with ``precoder_every=1``), int64 ``(batch,)``."""
+        if self._every == 1:
+            return np.zeros(self.batch, np.int64)
+        return np.maximum(self._acts - 1 - self._source, 0)
+
+    def _held_precoders(self, states: np.ndarray) -> np.ndarray:
+        """Acting's precoders with ``precoder_every > 1``: refresh the due envs, hold the rest."""
+        act = self._acts
+        self._acts = act + 1
+        if act < self._next_due:  # no env is due: hold them all
+            return self.acting_precoders
+        due = self._refreshed + self._every <= act
+        if due.all():  # one env, or a vector whose envs are in step: one pass as in precoders
+            self._held_raw = self.guard(self.online.snapshot(states, self._draw_masks()))
+            held = self._in_basis(self._held_raw)
+        else:
+            rows = np.flatnonzero(due)
+            raw = self._held_raw.copy()
+            raw[rows] = self.online.snapshot(states[rows], self._draw_masks(rows))
+            # The held rows are the guard's last healthy precoders of their envs: they pass.
+            self._held_raw = self.guard(raw)
+            held = self.acting_precoders.copy()
+            held[rows] = self._in_basis(self._held_raw[rows])
+        self._refreshed[due] = act
+        self._source[due] = act
+        self._next_due = int(self._refreshed.min()) + self._every
+        return held
 
     def diagnostics(self) -> dict[str, Any]:
         """Counters of the manifold: fallbacks, model loss, updates, stored/dropped transitions."""

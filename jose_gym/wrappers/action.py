@@ -47,6 +47,12 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     typed and finite from the first step
     (:meth:`~jose_gym.manifold.LatentManifold.step_info`).
 
+    ``precoder_every=N > 1`` (approximate, opt-in) computes ``theta(s)`` at the first step of
+    each episode and every ``N`` steps after, and holds it in between: a held step costs only
+    the map. :meth:`precoder` is still ``theta`` at the current state; the precoder the last
+    step acted through is ``manifold.acting_precoders[0]``, computed
+    ``manifold.precoder_age[0]`` steps earlier.
+
     Args:
         env: A MuJoCo-based env whose action entry ``i`` drives actuator ``i``.
         config: The manifold's settings, a :class:`~jose_gym.manifold.ManifoldConfig`
@@ -64,7 +70,8 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             (``"step"``, ``"episode"`` or ``"off"``), ``latent_scale``, ``hidden_sizes``,
             ``dropout``, ``buffer_size``, ``learning_starts``, ``train_every``,
             ``gradient_steps``, ``batch_size``, ``lr``, ``device`` (where the online model
-            trains; acting reads a CPU copy) and ``seed`` (a new model's weights,
+            trains; acting reads a CPU copy), ``precoder_every`` (steps a precoder is held;
+            1, the default, is exact) and ``seed`` (a new model's weights,
             the fallback basis, the dropout samples and the batch draws;
             ``reset(seed=...)`` reseeds the latter two).
 

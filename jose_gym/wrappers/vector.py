@@ -87,7 +87,11 @@ class JoSEVectorActionWrapper(VectorWrapper):
     ``dynamics``; the online-learning cadence counts env steps of all sub-envs together), with
     one model shared by every sub-env.
     Transitions across an autoreset are not recorded (the vector env ignores the action of
-    that step). ``info["jose"]`` holds the batched ``muscle_action`` and the counters.
+    that step). ``info["jose"]`` holds the batched ``muscle_action`` and the counters. With
+    ``precoder_every=N > 1`` each sub-env holds its own precoder for ``N`` steps from the
+    start of its episode: a sub-env that resets gets a fresh one at its next step, and the
+    pass runs on the due sub-envs alone (``manifold.acting_precoders`` and
+    ``manifold.precoder_age`` per sub-env).
 
     Args:
         env: A vector env (``"next_step"`` autoreset) of raw envs wrapped in
