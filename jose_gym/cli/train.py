@@ -201,6 +201,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="run the dynamics backward pass and Adam step in a worker thread during SAC's "
         "update (same values; faster with a spare core)",
     )
+    jose.add_argument(
+        "--no-fused-adam",
+        action="store_true",
+        help="step Adam by PyTorch's loop of elementwise operations, as Stable-Baselines3 does, "
+        "instead of its fused kernel (the same update up to float32 rounding; slower)",
+    )
     synergy = parser.add_argument_group("SAR and SD-SAR (paper appendix F-C)")
     synergy.add_argument("--play-steps", type=positive_int, default=20_000)
     synergy.add_argument("--play", default=None, help="a jose play .npz to fit synergies on")
@@ -235,6 +241,8 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             dynamics_lr_schedule=args.dynamics_lr_schedule,
             overlap_dynamics=args.overlap_dynamics,
         )
+        if args.no_fused_adam:  # only then: older run.json files have no such key
+            kwargs["fused_adam"] = False
         if args.dynamics is not None:
             kwargs["dynamics"] = _checkpoint(args.dynamics, args.task)
     return kwargs

@@ -106,8 +106,11 @@ def nll_step(
         return NLLUpdate(value, False, forward.params)
     optimizer.zero_grad(set_to_none=True)
     forward.loss.backward()
-    max_norm = math.inf if max_grad_norm is None else max_grad_norm
-    grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_norm)
+    if max_grad_norm is None:  # the norm alone: clipping at inf would rescale every gradient by 1
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        grad_norm = torch.nn.utils.get_total_norm(grads)
+    else:
+        grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), max_grad_norm)
     if not torch.isfinite(grad_norm):
         optimizer.zero_grad(set_to_none=True)
         return NLLUpdate(value, False, forward.params)
