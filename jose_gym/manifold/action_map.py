@@ -61,8 +61,9 @@ def box_action(
         [1.0, -0.5]
     """
     x = np.asarray(action)
-    kinds = (np.floating, np.integer) if integers else (np.floating,)
-    if not any(np.issubdtype(x.dtype, kind) for kind in kinds):
+    # dtype kinds: "f" is np.floating, "i" and "u" np.integer (bool is "b"); read per step,
+    # where np.issubdtype took a third of the wrappers' own time
+    if not (x.dtype.kind == "f" or (integers and x.dtype.kind in "iu")):
         kind = "real" if integers else "float"
         raise TypeError(f"{what} must be a {kind} array of shape {shape}, got dtype {x.dtype}")
     if x.shape != shape:
