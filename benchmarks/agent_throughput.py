@@ -222,13 +222,17 @@ def main() -> None:
         print(f"sbx {sbx.__version__}, jax {jax.__version__} on CPU: {jax_threads}")
     for algo, value in median.items():
         print(f"median {algo:14s} {value:6.1f} env steps/s")
-    for algo in median:
-        if algo != "sac":
-            print(f"ratio {algo} / sac = {median[algo] / median['sac']:.3f}")
+    pairs = [(algo, "sac") for algo in median if algo != "sac"]
     if SBX in median:
-        for algo in median:
-            if algo.startswith("josepi"):
-                print(f"ratio {algo} / {SBX} = {median[algo] / median[SBX]:.3f}")
+        pairs += [(algo, SBX) for algo in median if algo.startswith("josepi")]
+    print("ratios: of the medians; then the median and range of the per-round ratios (each")
+    print("round's agents run back to back, so a ratio within a round sees one machine load)")
+    for algo, base in pairs:
+        per_round = [a / b for a, b in zip(rates[algo], rates[base], strict=True)]
+        print(
+            f"ratio {algo} / {base} = {median[algo] / median[base]:.3f}; per round "
+            f"{statistics.median(per_round):.3f} ({min(per_round):.3f}..{max(per_round):.3f})"
+        )
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ make_vec_env` and :func:`~jose_gym.experiments.factory.build_agent`, Table I's s
   (frozen) manifold, with the default cadence for N envs: one vector step a round and N
   gradient steps, Table I's one gradient step per env step, so the gradient steps grow with N
   (``--sac-gradient-steps 1`` fixes them at one a round instead, Stable-Baselines3's default);
+- ``josepi``: JoSEPi on the raw muscles ``JoSE-<task>-Muscles-v0`` (its dynamics model of the
+  task's rank), with the same cadence as ``sac-latent``;
 - ``ppo-raw``: PPO on the raw muscles ``JoSE-<task>-Muscles-v0`` (Stable-Baselines3's
   defaults: rollouts of 2048 steps per env).
 
@@ -31,7 +33,7 @@ import torch
 
 from jose_gym.experiments.factory import build_agent, make_vec_env
 
-CONFIGS = {"sac-latent": ("sac", True), "ppo-raw": ("ppo", False)}
+CONFIGS = {"sac-latent": ("sac", True), "josepi": ("josepi", False), "ppo-raw": ("ppo", False)}
 
 
 def _throughput(agent, seconds: float, chunk: int) -> float:
@@ -52,7 +54,7 @@ def measure(config: str, task: str, n_envs: int, args: argparse.Namespace) -> tu
         task_id, algo, seed=0, n_envs=n_envs, manifold={"pretrained": True} if latent else None
     )
     try:
-        if algo == "sac":
+        if algo in ("sac", "josepi"):
             extra = {"learning_starts": args.learning_starts}
             if args.sac_gradient_steps is not None:
                 extra["gradient_steps"] = args.sac_gradient_steps
