@@ -564,8 +564,8 @@ class JoSEPi(SAC):
             while SAC updates (same values; faster with a spare core, see :meth:`train`).
         fused_adam: Step the actor's, the critics' and the dynamics model's Adam with
             PyTorch's fused kernel (one pass over each parameter tensor) instead of its loop
-            of elementwise operations: about a tenth of a PenTwirl round on one CPU thread
-            (``benchmarks/RESULTS.md``, "Training throughput"). The same update up to float32
+            of elementwise operations: 2 ms (4 %) of a PenTwirl round on one CPU thread
+            (``benchmarks/RESULTS.md``, "JoSEPi throughput"). The same update up to float32
             rounding, not bitwise: ``False`` gives the loop's, which Stable-Baselines3's SAC
             uses. Learning curves with and without it agree within seed noise (measured in
             the same section). Where ``policy_kwargs`` name their own optimiser or its
