@@ -1016,6 +1016,15 @@ def held_precoders(
     return np.stack(out)
 
 
+def scores(bases: np.ndarray, reference: np.ndarray, gains: np.ndarray) -> dict[str, list]:
+    """Per state: the distance of ``bases`` to the reference subspace and the energy of the LS
+    input matrix ``gains`` they keep (JSON lists)."""
+    return {
+        "dist": distances(bases, reference).tolist(),
+        "energy": energy_kept(gains, bases).tolist(),
+    }
+
+
 def run_held(body: str, args, command: str) -> dict:
     """The held-precoder figures of ``body`` (module docstring, 6.)."""
     start = time.perf_counter()
@@ -1063,12 +1072,11 @@ def run_held(body: str, args, command: str) -> dict:
             exact = bases
         if exact is not None:
             assert np.array_equal(bases, exact[source]), "held precoders off the schedule"
-        held_oracle = reference[source]
+        oracle = scores(reference[source], reference, gains)
         rows[str(every)] = {
-            "dist": distances(bases, reference).tolist(),
-            "energy": energy_kept(gains, bases).tolist(),
-            "oracle_dist": distances(held_oracle, reference).tolist(),
-            "oracle_energy": energy_kept(gains, held_oracle).tolist(),
+            **scores(bases, reference, gains),
+            "oracle_dist": oracle["dist"],
+            "oracle_energy": oracle["energy"],
             "age": (steps - steps[source]).tolist(),
         }
     static = np.stack(
@@ -1079,18 +1087,10 @@ def run_held(body: str, args, command: str) -> dict:
     )[episodes]
     random_span = np.linalg.qr(np.random.default_rng(args.seed + 7).standard_normal((n, m, k)))[0]
     context = {
-        "static": {
-            "dist": distances(static, reference).tolist(),
-            "energy": energy_kept(gains, static).tolist(),
-        },
-        "random": {
-            "dist": distances(random_span, reference).tolist(),
-            "energy": energy_kept(gains, random_span).tolist(),
-        },
-        "refit": {  # the first rollout's states: the LS reference against its own refit
-            "dist": distances(refit, reference[: len(refit)]).tolist(),
-            "energy": energy_kept(gains[: len(refit)], refit).tolist(),
-        },
+        "static": scores(static, reference, gains),
+        "random": scores(random_span, reference, gains),
+        # the first rollout's states: the LS reference against its own refit
+        "refit": scores(refit, reference[: len(refit)], gains[: len(refit)]),
     }
     return {
         "body": body,

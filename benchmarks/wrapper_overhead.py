@@ -200,21 +200,24 @@ def main() -> None:
         ("online over frozen, one env", online, 0.30),
         (f"online over frozen, batched x{n}", batched_online, 0.30),
     ]
-    print("\ntarget check (median over rounds):")
+    print_checks("target check (median over rounds):", checks)
+    if held:
+        print_checks(
+            "target check, approximate (opt-in): the held precoder (median over rounds):",
+            [(name, ratios(name, baseline), target) for name, baseline, target in held],
+        )
+
+
+def print_checks(title: str, checks: list[tuple[str, np.ndarray, float]]) -> None:
+    """Each ``(label, per-round ratios, target)``: the median overhead against its target."""
+    print(f"\n{title}")
+    width = max(38, *(len(label) for label, _, _ in checks))
     for label, r, target in checks:
         over = np.median(r) - 1.0
         verdict = "met" if over <= target else "NOT met"
-        print(f"  {label:38s} {100 * over:+7.1f} %  (target <= +{100 * target:.0f} %): {verdict}")
-    if held:
-        print("\ntarget check, approximate (opt-in): the held precoder (median over rounds):")
-        label_width = max(len(name) for name, _, _ in held)
-        for name, baseline, target in held:
-            over = np.median(ratios(name, baseline)) - 1.0
-            verdict = "met" if over <= target else "NOT met"
-            print(
-                f"  {name:{label_width}s} {100 * over:+7.1f} %  "
-                f"(target <= +{100 * target:.0f} %): {verdict}"
-            )
+        print(
+            f"  {label:{width}s} {100 * over:+7.1f} %  (target <= +{100 * target:.0f} %): {verdict}"
+        )
 
 
 if __name__ == "__main__":

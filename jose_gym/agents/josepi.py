@@ -710,7 +710,7 @@ class JoSEPi(SAC):
         self.dynamics_optimizer = torch.optim.Adam(
             self.policy.dynamics.parameters(),
             lr=self.dynamics_learning_rate,
-            **({"fused": True} if getattr(self, "fused_adam", True) else {}),
+            **({"fused": True} if self.fused_adam else {}),
         )
 
     def _load_pretrained(self, pretrained: ControlAffineDynamics) -> None:
