@@ -12,9 +12,10 @@ mean ± s.e.m. of the final evaluations) and prints the table. It needs the swee
 requirements (``make test`` installs them; ``pip install --no-deps -r
 requirements/sweep.txt``).
 
-Configurations are ``label=algo[:option=value,...]`` with ``jose train`` options, e.g.
+Configurations are ``label=algo[@TASK][:option=value,...]`` with ``jose train`` options, e.g.
 ``josepi-lr1e-3=josepi:dynamics-lr=1e-3`` (a product of algorithms and overrides is
-``jose sweep``'s own command line).
+``jose sweep``'s own command line); ``@TASK`` trains that configuration on another id than
+``--task``, e.g. the raw twin of a latent id: ``raw=sac@JoSE-KeyTurnFixed-Muscles-v0``.
 
 Small scale (2 cores; the figures in RESULTS.md):
     ``python benchmarks/learning_comparison.py --task HandReach --steps 20000 --seeds 0 1 2
@@ -29,20 +30,24 @@ Paper scale (a 20-core machine; Reorient8, 1M steps, 5 seeds):
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
 
-def _parse_config(text: str) -> tuple[str, str, list[str]]:
+def _parse_config(text: str) -> tuple[str, str, str | None, list[str]]:
     label, _, rest = text.partition("=")
-    algo, _, options = rest.partition(":")
+    algo_task, _, options = rest.partition(":")
+    algo, _, task = algo_task.partition("@")
     if not label or not algo:
-        raise argparse.ArgumentTypeError(f"expected label=algo[:opt=value,...], got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected label=algo[@TASK][:opt=value,...], got {text!r}"
+        )
     extra: list[str] = []
     for option in filter(None, options.split(",")):
         name, _, value = option.partition("=")
         extra += [f"--{name}"] + ([value] if value else [])
-    return label, algo, extra
+    return label, algo, task or None, extra
 
 
 def trials(args: argparse.Namespace) -> list:
@@ -50,11 +55,11 @@ def trials(args: argparse.Namespace) -> list:
     from jose_gym.experiments.sweep import Trial
 
     common = ["--eval-freq", str(args.eval_freq), "--eval-episodes", str(args.eval_episodes)]
-    common += ["--checkpoint-freq", str(args.eval_freq)]
+    common += ["--checkpoint-freq", str(args.eval_freq), *shlex.split(args.train_options)]
     return [
         Trial(
             name=f"{label}-s{seed}",
-            task=args.task,
+            task=task or args.task,
             algo=algo,
             seed=seed,
             steps=args.steps,
@@ -62,7 +67,7 @@ def trials(args: argparse.Namespace) -> list:
             options=(*common, *extra),
         )
         for seed in args.seeds  # seed-major: every configuration gets its first seed early
-        for label, algo, extra in args.configs
+        for label, algo, task, extra in args.configs
     ]
 
 
@@ -76,6 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--eval-freq", type=int, default=2_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument(
+        "--train-options",
+        default="",
+        help='jose train options of every configuration, e.g. "--hidden 256,256 --train-freq 4"',
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--address", default=None, help="a Ray cluster (default: local)")
     parser.add_argument("--root", type=Path, default=Path("benchmarks/runs/handreach"))

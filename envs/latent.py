@@ -13,17 +13,33 @@ from gymnasium.envs.registration import EnvSpec, load_env_creator
 from jose_gym.envs.keywords import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
-__all__ = ["make_latent_env", "pretrained_settings"]
+__all__ = ["SUBSPACES", "make_latent_env", "pretrained_settings"]
+
+
+SUBSPACES = ("state", "frechet", "pca")
+"""What a latent id's ``subspace=`` acts on: ``"state"`` (default), the state-dependent JoSE
+manifold ``theta(s)``; ``"frechet"`` and ``"pca"``, a static subspace shipped beside the body's
+manifold (:data:`jose_gym.pretrained.STATIC_SUBSPACES`) through the same latent map, the
+controls of the learning comparison."""
 
 
 def make_latent_env(
-    raw_id: str, pretrained_name: str | None = None, *, pretrained: bool = False, **kwargs: Any
+    raw_id: str,
+    pretrained_name: str | None = None,
+    *,
+    pretrained: bool = False,
+    subspace: str = "state",
+    **kwargs: Any,
 ) -> gym.Env:
     """Make the raw task ``raw_id`` and wrap it in :class:`jose_gym.JoSEActionWrapper`.
 
     ``pretrained=True`` acts on the manifold that ships for the task's body
     (``pretrained_name``, set by the registration; :mod:`jose_gym.pretrained`), frozen and
-    deterministic: ``learn=False`` and ``thompson="off"`` unless given.
+    deterministic: ``learn=False`` and ``thompson="off"`` unless given. ``subspace="frechet"``
+    (or ``"pca"``) acts instead on one fixed subspace shipped beside that manifold (its
+    Fréchet mean over play states, or the play's principal directions) through the same map
+    (:class:`~jose_gym.baselines.static_subspace.StaticSubspaceActionWrapper`): the same
+    latent box and squash, without the state dependence.
 
     Keyword arguments that :class:`~jose_gym.JoSEActionWrapper` accepts (the fields of
     :class:`~jose_gym.manifold.ManifoldConfig` such as ``rank``, ``learn``, ``thompson``, and
@@ -35,13 +51,16 @@ def make_latent_env(
         raw_id: A raw id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``.
         pretrained_name: The shipped checkpoint of the task's body (from the registration).
         pretrained: Act on that checkpoint.
+        subspace: ``"state"`` (the manifold ``theta(s)``), ``"frechet"`` or ``"pca"``
+            (:data:`SUBSPACES`).
         **kwargs: Wrapper and env keyword arguments, as given to ``gymnasium.make``.
 
     Returns:
         The latent env.
 
     Raises:
-        ValueError: If ``pretrained=True`` but no manifold ships for the task.
+        ValueError: If ``pretrained=True`` (or a static ``subspace``) but no manifold ships
+            for the task, or ``subspace`` is unknown.
         DynamicsCheckpointError: If the ``dynamics`` checkpoint is unreadable, damaged or
             made for another body: its metadata names a task outside
             :func:`~jose_gym.envs.registration.same_body_ids` of ``raw_id`` (to transfer a
@@ -62,6 +81,10 @@ def make_latent_env(
     from jose_gym.manifold import ManifoldConfig
     from jose_gym.wrappers.action import JoSEActionWrapper
 
+    if subspace not in SUBSPACES:
+        raise ValueError(f"unknown subspace {subspace!r}; use one of {', '.join(SUBSPACES)}")
+    if subspace != "state":
+        return _static_subspace_env(raw_id, pretrained_name, subspace, kwargs)
     if pretrained:
         kwargs = pretrained_settings(raw_id, pretrained_name, kwargs)
 
@@ -97,6 +120,42 @@ def make_latent_env(
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
     return JoSEActionWrapper(env, **wrapper_kwargs)
+
+
+def _static_subspace_env(
+    raw_id: str, pretrained_name: str | None, subspace: str, kwargs: dict[str, Any]
+) -> gym.Env:
+    """The raw task on the static ``subspace`` shipped beside its body's manifold."""
+    from jose_gym.baselines.static_subspace import StaticSubspaceActionWrapper
+    from jose_gym.pretrained import load_static_basis
+
+    if pretrained_name is None:
+        raise ValueError(
+            f"no pretrained manifold, and so no {subspace} subspace, ships for {raw_id}"
+        )
+    if kwargs.get("dynamics") is not None:
+        raise TypeError(f"subspace={subspace!r} acts on a shipped basis: drop dynamics=")
+    kwargs = {k: v for k, v in kwargs.items() if k not in ("learn", "thompson")}
+    basis = load_static_basis(pretrained_name, subspace)
+    rank = kwargs.pop("rank", basis.shape[1])
+    if rank != basis.shape[1]:
+        raise ValueError(
+            f"the shipped {subspace} subspace of {pretrained_name} has k = {basis.shape[1]}, "
+            f"not rank={rank}"
+        )
+    scale = kwargs.pop("latent_scale", None)
+    env_accepts = _env_keywords(gym.spec(raw_id))
+    if env_accepts is not None:
+        check_keywords(
+            kwargs,
+            env_accepts,
+            _latent_id(raw_id),
+            hints=_hints({"rank", "latent_scale"}),
+            takes=f"with subspace={subspace!r} it takes rank, latent_scale and {raw_id}'s keywords",
+        )
+    spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
+    env = gym.make(spec, disable_env_checker=True, **kwargs)
+    return StaticSubspaceActionWrapper(env, basis, latent_scale=scale)
 
 
 def pretrained_settings(

@@ -2,8 +2,9 @@
 
 :data:`MYOHAND_TASKS` lists the paper's MyoHand tasks, :data:`CUSTOM_TASKS` jose_gym's own
 muscle-driven envs, :data:`SMALL_BUDGET_TASKS` a MyoSuite task that shows learning on a small
-CPU budget and :data:`ADROIT_TASKS` Gymnasium-Robotics' Adroit hand tasks (name, entry point,
-episode length, kwargs). :func:`register_jose_envs` registers each task twice:
+CPU budget, :data:`FIXED_MANIPULATION_TASKS` MyoSuite's fixed-start manipulation tasks and
+:data:`ADROIT_TASKS` Gymnasium-Robotics' Adroit hand tasks (name, entry point, episode length,
+kwargs). :func:`register_jose_envs` registers each task twice:
 ``JoSE-<name>-Muscles-v0`` on the raw action of the body's actuators, and ``JoSE-<name>-v0``
 on the k-dimensional latent action of :class:`jose_gym.JoSEActionWrapper` around it, whose
 keyword arguments pass through ``gymnasium.make`` (see
@@ -15,6 +16,7 @@ MyoSuite's own ids, each MyoHand id ends in MyoSuite's ``MjInstabilityTerminatio
 | tasks | body and raw action | latent id's wrapper | episode |
 |---|---|---|---|
 | :data:`MYOHAND_TASKS`, HandReach(Fixed) | MyoHand, 39 muscles | rank 15 (the paper's) | 50-200 |
+| :data:`FIXED_MANIPULATION_TASKS` | MyoHand, 39 muscles | rank 15 | 50-200 |
 | ``MuscleFinger`` | 3-joint finger, 7 muscles | rank 3 | 100 |
 | ``AdroitPen`` | Adroit hand, 24 position servos | ``actuators="all"``, rank 23 | 200 |
 | ``AdroitDoor`` | Adroit arm and hand, 28 servos | ``actuators="all"``, rank 25 | 200 |
@@ -58,6 +60,7 @@ from gymnasium.envs.registration import EnvSpec, WrapperSpec
 __all__ = [
     "ADROIT_TASKS",
     "CUSTOM_TASKS",
+    "FIXED_MANIPULATION_TASKS",
     "INSTABILITY_WRAPPER",
     "MYOHAND_TASKS",
     "SMALL_BUDGET_TASKS",
@@ -190,6 +193,31 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
 )
 """MyoSuite tasks outside the paper where learning shows within a 2-core CPU budget."""
 
+_FIXED = "jose_gym.envs.myohand_fixed"
+
+FIXED_MANIPULATION_TASKS: tuple[MyoHandTask, ...] = (
+    MyoHandTask(
+        "KeyTurnFixed",
+        f"{_FIXED}:JoSEKeyTurnFixedEnv",
+        200,
+        MappingProxyType({}),
+        "myoHandKeyTurnFixed-v0",
+        wrappers=(INSTABILITY_WRAPPER,),
+        pretrained="keyturn_rank15",  # KeyTurn's body and state layout
+    ),
+    MyoHandTask(
+        "PenTwirlFixed",
+        f"{_FIXED}:JoSEPenTwirlFixedEnv",
+        50,
+        MappingProxyType({}),
+        "myoHandPenTwirlFixed-v0",
+        wrappers=(INSTABILITY_WRAPPER,),
+        pretrained="pentwirl_rank15",  # PenTwirl's body and state layout
+    ),
+)
+"""MyoSuite's fixed-start manipulation tasks on their bodies' shipped manifolds
+(:mod:`jose_gym.envs.myohand_fixed`): the learning comparison's tasks."""
+
 
 def _adroit(name: str, base_id: str, rank: int) -> MyoHandTask:
     return MyoHandTask(
@@ -226,7 +254,7 @@ def _robotics_available() -> bool:
 def _tasks() -> tuple[MyoHandTask, ...]:
     """Every task to register here: the Adroit ones only with gymnasium-robotics."""
     adroit = ADROIT_TASKS if _robotics_available() else ()
-    return MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS + adroit
+    return MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS + adroit
 
 
 _LATENT_ENTRY_POINT = "jose_gym.envs.latent:make_latent_env"

@@ -46,6 +46,7 @@ from jose_gym.dynamics import (
     load_dynamics,
     resolve_device,
 )
+from jose_gym.envs.latent import SUBSPACES
 from jose_gym.envs.registration import same_body_ids
 from jose_gym.experiments.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.experiments.checkpoint import CheckpointError
@@ -161,6 +162,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         action="store_true",
         help="act on the task's shipped manifold (the default when no --dynamics is given)",
     )
+    latent.add_argument(
+        "--subspace",
+        choices=SUBSPACES,
+        default="state",
+        help="state: the state-dependent manifold; frechet, pca: the static subspace shipped "
+        "beside it (its Frechet mean over play states, the play's principal directions), "
+        "through the same latent map",
+    )
     jose = parser.add_argument_group("JoSEPi (paper Table II)")
     jose.add_argument(
         "--rank",
@@ -262,14 +271,18 @@ def _checkpoint(path: Path, task: str) -> str:
 def _manifold(args: argparse.Namespace) -> dict[str, Any]:
     """The latent env's settings of a run that acts on a latent id (else empty)."""
     if latent_task(args.task, args.algo) is None:
-        if args.pretrained:
+        if args.pretrained or args.subspace != "state":
             raise UsageError(
-                f"--pretrained applies to sac, lattice, td3 or ppo on a latent id "
+                f"--pretrained and --subspace apply to sac, lattice, td3 or ppo on a latent id "
                 f"(JoSE-<task>-v0), not to {args.algo} on {args.task}"
             )
         return {}
     if args.pretrained and args.dynamics is not None:
         raise UsageError("give --pretrained or --dynamics PATH, not both")
+    if args.subspace != "state":
+        if args.dynamics is not None:
+            raise UsageError(f"--subspace {args.subspace} acts on a shipped basis: drop --dynamics")
+        return {"pretrained": True, "subspace": args.subspace}
     manifold: dict[str, Any] = (
         {"pretrained": True}
         if args.dynamics is None

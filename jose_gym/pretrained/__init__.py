@@ -22,10 +22,25 @@ from __future__ import annotations
 import difflib
 from pathlib import Path
 
-__all__ = ["available", "pretrained_path"]
+import numpy as np
+
+__all__ = [
+    "STATIC_SUBSPACES",
+    "available",
+    "load_static_basis",
+    "pretrained_path",
+    "static_basis_path",
+]
 
 _FOLDER = Path(__file__).resolve().parent
 _SUFFIX = ".pt"
+
+STATIC_SUBSPACES = ("frechet", "pca")
+"""The static subspaces shipped beside a manifold, ``<name>_<kind>.npy`` (``m x k``, orthonormal):
+``"frechet"``, the manifold frozen at its chordal Fréchet mean over play states of its body
+(the one fixed subspace nearest the manifold); ``"pca"``, the top-``k`` principal directions of
+those play commands. ``benchmarks/ship_static_bases.py`` makes them; ``<name>_<kind>.json``
+beside each records the play, the states and the command."""
 
 
 def available() -> tuple[str, ...]:
@@ -72,3 +87,43 @@ def pretrained_path(name: str) -> Path:
         f"no pretrained checkpoint named {name!r}; {hint}available: {listing} "
         "(see jose_gym.pretrained.available())"
     )
+
+
+def static_basis_path(name: str, kind: str) -> Path:
+    """Path of the static subspace ``kind`` shipped beside the manifold ``name``.
+
+    Args:
+        name: A name from :func:`available`, e.g. ``"keyturn_rank15"``.
+        kind: One of :data:`STATIC_SUBSPACES`.
+
+    Returns:
+        The absolute path of ``<name>_<kind>.npy`` in this package.
+
+    Raises:
+        ValueError: On an unknown manifold or kind, or when no such basis ships.
+
+    Example:
+        >>> static_basis_path("keyturn_rank15", "frechet").name
+        'keyturn_rank15_frechet.npy'
+    """
+    pretrained_path(name)  # validates the name
+    if kind not in STATIC_SUBSPACES:
+        raise ValueError(f"unknown static subspace {kind!r}; use one of {STATIC_SUBSPACES}")
+    path = _FOLDER / f"{name}_{kind}.npy"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in _FOLDER.glob("*.npy"))
+        raise ValueError(
+            f"no {kind} subspace ships for {name!r} (shipped: {', '.join(shipped) or 'none'}); "
+            f"make one with benchmarks/ship_static_bases.py --manifold {name}"
+        )
+    return path
+
+
+def load_static_basis(name: str, kind: str) -> np.ndarray:
+    """The static subspace ``kind`` of the manifold ``name``: an orthonormal ``(m, k)`` array.
+
+    Example:
+        >>> load_static_basis("keyturn_rank15", "frechet").shape
+        (39, 15)
+    """
+    return np.load(static_basis_path(name, kind), allow_pickle=False)
