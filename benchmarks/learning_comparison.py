@@ -86,6 +86,15 @@ def main(argv: list[str] | None = None) -> int:
         default="",
         help='jose train options of every configuration, e.g. "--hidden 256,256 --train-freq 4"',
     )
+    parser.add_argument(
+        "--reference",
+        default=None,
+        help="a configuration's label: its probability of improvement over each other one "
+        "(final and area-under-curve return and solved), into --root/comparison.*",
+    )
+    parser.add_argument(
+        "--aggregate-only", action="store_true", help="aggregate the finished runs, run nothing"
+    )
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--address", default=None, help="a Ray cluster (default: local)")
     parser.add_argument("--root", type=Path, default=Path("benchmarks/runs/handreach"))
@@ -98,15 +107,28 @@ def main(argv: list[str] | None = None) -> int:
         validate_trials(todo)
     except SweepError as error:
         parser.error(str(error))
-    report = run_sweep(todo, args.root, address=args.address, jobs=args.jobs)
+    complete = True
+    if not args.aggregate_only:
+        complete = run_sweep(todo, args.root, address=args.address, jobs=args.jobs).complete
+    title = f"{args.task}, {args.steps} steps"
     try:
-        summary = aggregate_sweep(args.root, todo, title=f"{args.task}, {args.steps} steps")
+        summary = aggregate_sweep(args.root, todo, title=title)
     except SweepError as error:
         print(error, file=sys.stderr)
         return 1
     print(summary.markdown)
     print(f"plot: {args.root / 'learning_curves.png'}")
-    return 0 if report.complete else 1
+    if args.reference is not None:
+        from jose_gym.experiments.comparison import compare_runs
+        from jose_gym.experiments.results import load_run
+
+        records = [
+            load_run(args.root / row["name"]) for cell in summary.rows for row in cell["runs"]
+        ]
+        comparison = compare_runs(records, args.root, reference=args.reference, title=title)
+        print(comparison.markdown)
+        print(f"plot: {args.root / 'comparison.png'}")
+    return 0 if complete else 1
 
 
 if __name__ == "__main__":

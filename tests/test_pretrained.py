@@ -158,9 +158,14 @@ def test_pretrain_accepts_jose_ids_and_maps_latent_ids_to_raw(tmp_path, capsys):
 
 
 def _pretrained_tasks():
-    from jose_gym.envs.registration import CUSTOM_TASKS, MYOHAND_TASKS, SMALL_BUDGET_TASKS
+    from jose_gym.envs.registration import (
+        CUSTOM_TASKS,
+        FIXED_MANIPULATION_TASKS,
+        MYOHAND_TASKS,
+        SMALL_BUDGET_TASKS,
+    )
 
-    myohand = MYOHAND_TASKS + SMALL_BUDGET_TASKS
+    myohand = MYOHAND_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS
     assert all(task.pretrained is None for task in CUSTOM_TASKS)
     return myohand
 

@@ -1,4 +1,5 @@
-"""Scores across seeds: IQM with 95 % stratified-bootstrap confidence intervals, mean ± s.e.m.
+"""Scores across seeds: IQM, probability of improvement and performance profiles with 95 %
+stratified-bootstrap confidence intervals, and mean ± s.e.m.
 
 The interquartile mean (IQM: the mean of the middle half of the runs, a 25 % trimmed mean) and
 its percentile bootstrap confidence interval are rliable's (Agarwal et al., *Deep RL at the
@@ -36,18 +37,22 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 __all__ = [
     "CONFIDENCE",
+    "improvement_probability",
     "interval_estimates",
     "iqm",
     "mean_sem",
     "numpy_interval",
+    "performance_profiles",
+    "probability_of_improvement",
     "rliable_version",
 ]
 
@@ -86,14 +91,13 @@ def numpy_interval(scores: np.ndarray, reps: int, seed: int) -> Estimate:
     return iqm(scores), float(low), float(high)
 
 
-def _rliable_intervals(
-    scores: Mapping[str, np.ndarray], reps: int, seed: int, adapt: bool
-) -> dict[str, Estimate]:
-    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task); ``adapt``: with
-    ``StratifiedBootstrap`` given arch >= 8's ``seed`` keyword (module docs)."""
+@contextlib.contextmanager
+def _rliable(seed: int, adapt: bool) -> Iterator[Any]:
+    """rliable's ``library``, its global generator seeded ``seed`` (restored afterwards) and,
+    with ``adapt``, its ``StratifiedBootstrap`` given arch >= 8's ``seed`` keyword (module
+    docs)."""
     import arch.bootstrap as arch_bs
     from rliable import library as rly
-    from rliable import metrics
 
     original = rly.StratifiedBootstrap
 
@@ -106,25 +110,73 @@ def _rliable_intervals(
             self._task_bootstrap = task_bootstrap
             self._strata_indices = self._get_strata_indices()
 
-    def aggregate(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_iqm(x)])
+    independent = rly.StratifiedIndependentBootstrap  # two variants' runs (a pair of arrays)
+
+    class AdaptedIndependent(independent):
+        def __init__(self, *args: Any, random_state: Any = None, **kwargs: Any):
+            arch_bs.IndependentSamplesBootstrap.__init__(self, *args, seed=random_state, **kwargs)
+            self._args_shapes = [arg.shape for arg in args]
+            self._kwargs_shapes = {key: val.shape for key, val in self._kwargs.items()}
+            self._args_strata_indices = [self._get_strata_indices(s) for s in self._args_shapes]
+            self._kwargs_strata_indices = {
+                key: self._get_strata_indices(s) for key, s in self._kwargs_shapes.items()
+            }
 
     state = np.random.get_state()  # noqa: NPY002 - rliable resamples with the global one
     np.random.seed(seed)  # noqa: NPY002
     if adapt:
         rly.StratifiedBootstrap = Adapted
+        rly.StratifiedIndependentBootstrap = AdaptedIndependent
     try:
+        yield rly
+    finally:
+        rly.StratifiedBootstrap = original
+        rly.StratifiedIndependentBootstrap = independent
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def _column(scores: Any) -> np.ndarray:
+    """One score per run as rliable's ``runs x 1 task`` matrix."""
+    return np.asarray(scores, np.float64).reshape(-1)[:, None]
+
+
+def _rliable_intervals(
+    scores: Mapping[str, np.ndarray], reps: int, seed: int, adapt: bool
+) -> dict[str, Estimate]:
+    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task)."""
+    from rliable import metrics
+
+    def aggregate(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x)])
+
+    with _rliable(seed, adapt) as rly:
         points, intervals = rly.get_interval_estimates(
-            {key: np.asarray(s, np.float64).reshape(-1)[:, None] for key, s in scores.items()},
+            {key: _column(s) for key, s in scores.items()},
             aggregate,
             reps=reps,
             confidence_interval_size=CONFIDENCE,
             random_state=np.random.RandomState(seed),
         )
-    finally:
-        rly.StratifiedBootstrap = original
-        np.random.set_state(state)  # noqa: NPY002
     return {key: (float(points[key][0]), *map(float, intervals[key][:, 0])) for key in scores}
+
+
+def _with_rliable(
+    compute: Callable[[bool], Any], fallback: Callable[[], Any], what: str
+) -> tuple[Any, str]:
+    """``compute(adapt=False)``, else ``compute(adapt=True)``, else ``fallback()``, with the
+    backend's description (module docs)."""
+    version = rliable_version()
+    try:
+        return compute(False), f"rliable {version}"
+    except Exception as error:  # rliable missing, or incompatible with its arch
+        first = _first_line(error)
+    try:
+        return compute(
+            True
+        ), f"rliable {version}, StratifiedBootstrap adapted to arch >= 8 ({first})"
+    except Exception as error:
+        reason = _first_line(error)
+    return fallback(), f"numpy ({what}; rliable failed: {reason})"
 
 
 def _first_line(error: BaseException) -> str:
@@ -147,18 +199,121 @@ def interval_estimates(
         (rliable and its version, adapted or not, or numpy and why; module docs).
     """
     scores = {key: np.asarray(value, np.float64).reshape(-1) for key, value in scores.items()}
-    version = rliable_version()
-    try:
-        return _rliable_intervals(scores, reps, seed, adapt=False), f"rliable {version}"
-    except Exception as error:  # rliable missing, or incompatible with its arch
-        first = _first_line(error)
-    try:
-        out = _rliable_intervals(scores, reps, seed, adapt=True)
-        return out, f"rliable {version}, StratifiedBootstrap adapted to arch >= 8 ({first})"
-    except Exception as error:
-        reason = _first_line(error)
-    out = {key: numpy_interval(s, reps, seed) for key, s in scores.items()}
-    return out, f"numpy (same IQM and percentile bootstrap over seeds; rliable failed: {reason})"
+    return _with_rliable(
+        lambda adapt: _rliable_intervals(scores, reps, seed, adapt),
+        lambda: {key: numpy_interval(s, reps, seed) for key, s in scores.items()},
+        "same IQM and percentile bootstrap over seeds",
+    )
+
+
+def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
+    """``P(X > Y) + P(X = Y) / 2`` over every pair of runs (the Mann-Whitney U statistic over
+    ``n m``): rliable's probability of improvement on one task."""
+    x = np.asarray(x, np.float64).reshape(-1, 1)
+    y = np.asarray(y, np.float64).reshape(1, -1)
+    return float(((x > y) + 0.5 * (x == y)).mean())
+
+
+def probability_of_improvement(
+    x: Sequence[float] | np.ndarray,
+    y: Sequence[float] | np.ndarray,
+    reps: int = 10_000,
+    seed: int = 0,
+) -> tuple[Estimate, str]:
+    """The probability that a run of ``x`` scores above a run of ``y``, with its 95 % CI.
+
+    rliable's ``metrics.probability_of_improvement`` (ties count one half) and its stratified
+    bootstrap, which resamples the runs of ``x`` and of ``y`` independently; a CI above 0.5
+    says ``x`` improves on ``y`` (Agarwal et al. 2021, section 4).
+
+    Args:
+        x: One score per run of the first variant.
+        y: One score per run of the other.
+        reps: Bootstrap resamples.
+        seed: Seed of the resampling.
+
+    Returns:
+        ``((P, low, high), backend)``.
+
+    Example:
+        >>> (point, low, high), _ = probability_of_improvement([3, 4, 5], [0, 1, 2], reps=200)
+        >>> point, low, high
+        (1.0, 1.0, 1.0)
+    """
+    x = np.asarray(x, np.float64).reshape(-1)
+    y = np.asarray(y, np.float64).reshape(-1)
+
+    def with_rliable(adapt: bool) -> Estimate:
+        from rliable import metrics
+
+        def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+            return np.array([metrics.probability_of_improvement(a, b)])
+
+        with _rliable(seed, adapt) as rly:
+            points, intervals = rly.get_interval_estimates(
+                {"pair": [_column(x), _column(y)]},
+                pair,
+                reps=reps,
+                confidence_interval_size=CONFIDENCE,
+                random_state=np.random.RandomState(seed),
+            )
+        return float(points["pair"][0]), *map(float, intervals["pair"][:, 0])
+
+    def with_numpy() -> Estimate:
+        rng = np.random.default_rng(seed)
+        boot = [
+            improvement_probability(
+                x[rng.integers(0, x.size, x.size)], y[rng.integers(0, y.size, y.size)]
+            )
+            for _ in range(reps)
+        ]
+        low, high = np.percentile(boot, [2.5, 97.5])
+        return improvement_probability(x, y), float(low), float(high)
+
+    return _with_rliable(with_rliable, with_numpy, "the same statistic and bootstrap")
+
+
+def performance_profiles(
+    scores: Mapping[str, Sequence[float] | np.ndarray],
+    taus: Sequence[float] | np.ndarray,
+    reps: int = 2_000,
+    seed: int = 0,
+) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]], str]:
+    """Performance profiles: the fraction of runs scoring above each threshold, with 95 % CIs.
+
+    rliable's ``library.create_performance_profile`` (score distributions, stratified
+    bootstrap over runs).
+
+    Returns:
+        ``({name: (profile, low, high)}, backend)``, each array of ``len(taus)``.
+
+    Example:
+        >>> found, _ = performance_profiles({"a": [0.0, 1.0, 2.0, 3.0]}, [0.5, 2.5], reps=200)
+        >>> found["a"][0].tolist()
+        [0.75, 0.25]
+    """
+    scores = {key: np.asarray(value, np.float64).reshape(-1) for key, value in scores.items()}
+    taus = np.asarray(taus, np.float64)
+
+    def with_rliable(adapt: bool) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        with _rliable(seed, adapt) as rly:
+            points, intervals = rly.create_performance_profile(
+                {key: _column(s) for key, s in scores.items()}, taus, reps=reps
+            )
+        return {key: (points[key], intervals[key][0], intervals[key][1]) for key in scores}
+
+    def with_numpy() -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        rng = np.random.default_rng(seed)
+        out = {}
+        for key, s in scores.items():
+            boot = np.array(
+                [(s[rng.integers(0, s.size, s.size)][:, None] > taus).mean(0) for _ in range(reps)]
+            )
+            low, high = np.percentile(boot, [2.5, 97.5], axis=0)
+            out[key] = ((s[:, None] > taus).mean(0), low, high)
+        return out
+
+    return _with_rliable(with_rliable, with_numpy, "the same score distributions and bootstrap")
 
 
 def rliable_version() -> str:

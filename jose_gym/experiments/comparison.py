@@ -1,0 +1,286 @@
+"""One variant against the others: final and area-under-curve scores, probability of improvement.
+
+The statistics rliable recommends for a few seeds (Agarwal et al. 2021), on runs of one task
+family that differ in the action the agent acts in (``benchmarks/learning_comparison.py``'s
+cells: raw muscles, JoSE manifold, a static subspace, ...). Every run gives four scores
+(:data:`SCORES`): its final deterministic evaluation and its area under the evaluation curve
+(the mean of its evaluations, i.e. the area over the step span), of the return and of the
+fraction solved. For each label (a cell: its seeds) :func:`compare_runs` reports the IQM of
+each score with its 95 % stratified-bootstrap CI, and for the ``reference`` label the
+probability of improvement over every other label, with its CI
+(:func:`~jose_gym.experiments.statistics.probability_of_improvement`: a CI above 0.5 says the
+reference improves on it). It writes ``comparison.md`` and ``comparison.json``, and
+``comparison.png``: learning curves (mean ± s.e.m. over seeds) and performance profiles
+(:func:`~jose_gym.experiments.statistics.performance_profiles`) of the final and
+area-under-curve return.
+
+The area under the curve is the score that ranks heavy-tailed tasks: on
+``JoSE-KeyTurnFixed-v0`` one evaluation's return swings by more than a thousand between
+neighbouring evaluations, so a single final evaluation ranks little.
+
+Example:
+    >>> import numpy as np
+    >>> from jose_gym.experiments.comparison import run_scores
+    >>> from jose_gym.experiments.results import Evaluations
+    >>> ev = Evaluations(*(np.array(v, float) for v in (
+    ...     [1, 2, 3], [0, 2, 4], [0, 0, 0], [0, 0.5, 1], [0, 0, 0], [1, 1, 1])))
+    >>> run_scores(ev)
+    {'return_final': 4.0, 'return_auc': 2.0, 'solved_final': 1.0, 'solved_auc': 0.5}
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jose_gym.atomic import atomic_write
+from jose_gym.experiments.results import Evaluations, RunRecord
+from jose_gym.experiments.statistics import (
+    CONFIDENCE,
+    interval_estimates,
+    mean_sem,
+    performance_profiles,
+    probability_of_improvement,
+)
+
+__all__ = ["SCORES", "Comparison", "compare_runs", "run_scores"]
+
+SCORES = ("return_final", "return_auc", "solved_final", "solved_auc")
+"""The scores of a run: final evaluation and area under the curve, of return and solved."""
+
+FILES = ("comparison.md", "comparison.json", "comparison.png")
+"""What :func:`compare_runs` writes into its folder."""
+
+
+def run_scores(evaluations: Evaluations) -> dict[str, float]:
+    """A run's :data:`SCORES` from its evaluations (area: the mean over its evaluations, which
+    are equally spaced; the final: the last row at its largest step)."""
+    steps = evaluations.timesteps
+    if len(steps) == 0:
+        raise ValueError("a run without evaluations has no scores")
+    last = len(steps) - 1 - int(steps[::-1].argmax())
+    out = {}
+    for metric in ("return", "solved"):
+        values = evaluations.metric(metric)
+        out[f"{metric}_final"] = float(values[last])
+        out[f"{metric}_auc"] = float(np.mean(values))
+    return out
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The result of :func:`compare_runs`.
+
+    Attributes:
+        cells: Per label, in order: ``seeds``, and per score of :data:`SCORES` the IQM, its CI
+            and the mean ± s.e.m. (``<score>_iqm``, ``_ci_low``, ``_ci_high``, ``_mean``,
+            ``_sem``).
+        improvement: Per other label and score, the reference's probability of improvement
+            ``(P, low, high)``.
+        reference: The reference label.
+        backend: What computed the intervals.
+        markdown: The tables as written to ``comparison.md``.
+        paths: The files written.
+    """
+
+    cells: dict[str, dict[str, Any]]
+    improvement: dict[str, dict[str, tuple[float, float, float]]]
+    reference: str
+    backend: str
+    markdown: str
+    paths: list[Path]
+
+
+def _labelled(records: Sequence[RunRecord]) -> dict[str, list[RunRecord]]:
+    cells: dict[str, list[RunRecord]] = {}
+    for record in records:
+        cells.setdefault(record.label, []).append(record)
+    return cells
+
+
+def compare_runs(
+    records: Sequence[RunRecord],
+    out: str | os.PathLike[str],
+    *,
+    reference: str,
+    reps: int = 10_000,
+    seed: int = 0,
+    title: str | None = None,
+) -> Comparison:
+    """Compare the finished runs by label against ``reference`` (module docs).
+
+    Args:
+        records: Finished runs (:func:`jose_gym.experiments.results.load_run`), grouped by
+            their label.
+        out: Folder for :data:`FILES`.
+        reference: The label whose probability of improvement over the others is reported.
+        reps: Bootstrap resamples.
+        seed: Seed of every bootstrap (each interval on its own: the same scores give the same
+            interval whatever else is compared).
+        title: Figure title.
+
+    Raises:
+        ValueError: No run has the ``reference`` label.
+    """
+    cells = _labelled(records)
+    if reference not in cells:
+        raise ValueError(
+            f"no finished run is labelled {reference!r}; labels: {', '.join(cells) or 'none'}"
+        )
+    scores = {
+        label: {name: np.array([run_scores(r.evaluations)[name] for r in runs]) for name in SCORES}
+        for label, runs in cells.items()
+    }
+    backend = ""
+    table: dict[str, dict[str, Any]] = {}
+    for label, by_score in scores.items():
+        row: dict[str, Any] = {"seeds": sorted(r.seed for r in cells[label])}
+        for name, values in by_score.items():
+            (point, low, high), backend = _one(interval_estimates({"c": values}, reps, seed))
+            mean, sem = mean_sem(values)
+            row.update(
+                {
+                    f"{name}_iqm": point,
+                    f"{name}_ci_low": low,
+                    f"{name}_ci_high": high,
+                    f"{name}_mean": mean,
+                    f"{name}_sem": sem,
+                }
+            )
+        table[label] = row
+    improvement = {
+        label: {
+            name: probability_of_improvement(scores[reference][name], by_score[name], reps, seed)[0]
+            for name in SCORES
+        }
+        for label, by_score in scores.items()
+        if label != reference
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    markdown = _markdown(table, improvement, reference, backend, reps)
+    data = {
+        "reference": reference,
+        "backend": backend,
+        "reps": reps,
+        "seed": seed,
+        "confidence": CONFIDENCE,
+        "scores": "final: each run's last deterministic evaluation; auc: the mean of its "
+        "evaluations",
+        "cells": table,
+        "improvement": {k: {n: list(v) for n, v in d.items()} for k, d in improvement.items()},
+        "runs": {
+            label: [
+                {"name": r.path.name, "seed": r.seed, **run_scores(r.evaluations)} for r in runs
+            ]
+            for label, runs in cells.items()
+        },
+    }
+    text = json.dumps(data, indent=2, allow_nan=True)
+    paths = [
+        atomic_write(out / FILES[0], lambda f: f.write(markdown.encode())),
+        atomic_write(out / FILES[1], lambda f: f.write(text.encode())),
+        _figure(cells, scores, out / FILES[2], title, reps, seed),
+    ]
+    return Comparison(table, improvement, reference, backend, markdown, paths)
+
+
+def _one(found: tuple[dict[str, Any], str]) -> tuple[tuple[float, float, float], str]:
+    estimates, backend = found
+    return estimates["c"], backend
+
+
+def _fmt(value: float, digits: int) -> str:
+    return "–" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _markdown(
+    table: Mapping[str, Mapping[str, Any]],
+    improvement: Mapping[str, Mapping[str, tuple[float, float, float]]],
+    reference: str,
+    backend: str,
+    reps: int,
+) -> str:
+    digits = {"return_final": 0, "return_auc": 0, "solved_final": 3, "solved_auc": 3}
+    head = "| cell | seeds | " + " | ".join(f"{n} IQM [95 % CI]" for n in SCORES) + " |"
+    lines = [head, "|---|---:|" + "---|" * len(SCORES)]
+    for label, row in table.items():
+        cells = [
+            f"{_fmt(row[f'{n}_iqm'], digits[n])} [{_fmt(row[f'{n}_ci_low'], digits[n])}, "
+            f"{_fmt(row[f'{n}_ci_high'], digits[n])}]"
+            for n in SCORES
+        ]
+        lines.append(f"| {label} | {len(row['seeds'])} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"Probability of improvement of **{reference}** over each cell (95 % CI; above 0.5 "
+        "with the CI: an improvement):",
+        "",
+        "| over | " + " | ".join(SCORES) + " |",
+        "|---|" + "---|" * len(SCORES),
+    ]
+    for label, by_score in improvement.items():
+        cells = [f"{p:.2f} [{low:.2f}, {high:.2f}]" for p, low, high in by_score.values()]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines += ["", f"Intervals: {backend}, {reps} resamples."]
+    return "\n".join(lines) + "\n"
+
+
+def _figure(
+    cells: Mapping[str, Sequence[RunRecord]],
+    scores: Mapping[str, Mapping[str, np.ndarray]],
+    path: Path,
+    title: str | None,
+    reps: int,
+    seed: int,
+) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 4, figsize=(18, 4.2))
+    for index, (label, runs) in enumerate(cells.items()):
+        colour = f"C{index}"
+        for axis, metric in zip(axes[:2], ("return", "solved"), strict=True):
+            steps = min((r.evaluations.timesteps for r in runs), key=len)
+            values = np.array([r.evaluations.metric(metric)[: len(steps)] for r in runs])
+            mean = values.mean(0)
+            sem = values.std(0, ddof=1) / math.sqrt(len(runs)) if len(runs) > 1 else 0 * mean
+            axis.plot(steps, mean, color=colour, label=f"{label} ({len(runs)})")
+            axis.fill_between(steps, mean - sem, mean + sem, color=colour, alpha=0.2)
+    for axis, name in zip(axes[2:], ("return_final", "return_auc"), strict=True):
+        pooled = np.concatenate([s[name] for s in scores.values()])
+        taus = np.linspace(pooled.min(), pooled.max(), 60)
+        profiles, _ = performance_profiles(
+            {k: s[name] for k, s in scores.items()}, taus, reps=min(reps, 2000), seed=seed
+        )
+        for index, (label, (profile, low, high)) in enumerate(profiles.items()):
+            axis.plot(taus, profile, color=f"C{index}", label=label)
+            axis.fill_between(taus, low, high, color=f"C{index}", alpha=0.15)
+        axis.set(
+            xlabel=f"{name.replace('_', ' ')} threshold",
+            ylabel="fraction of runs above",
+            title=f"performance profile: {name.replace('_', ' ')}",
+        )
+    axes[0].set(xlabel="env steps", ylabel="evaluation return", title="return (mean ± s.e.m.)")
+    axes[1].set(xlabel="env steps", ylabel="fraction solved", title="fraction solved")
+    axes[0].legend(fontsize=8)
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+
+    def save(file: Any) -> None:
+        figure.savefig(file, format="png", dpi=110)
+
+    try:
+        return atomic_write(path, save)
+    finally:
+        plt.close(figure)

@@ -1,0 +1,111 @@
+"""Probability of improvement, performance profiles and the comparison against a reference."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from jose_gym.experiments.comparison import SCORES, compare_runs, run_scores
+from jose_gym.experiments.results import Episodes, Evaluations, RunRecord
+from jose_gym.experiments.statistics import (
+    improvement_probability,
+    performance_profiles,
+    probability_of_improvement,
+    rliable_version,
+)
+
+rng = np.random.default_rng(0)
+
+
+def _brute_force_improvement(x, y):
+    """P(X > Y) + P(X = Y) / 2 by counting every pair."""
+    wins = sum(1.0 if a > b else 0.5 if a == b else 0.0 for a, b in itertools.product(x, y))
+    return wins / (len(x) * len(y))
+
+
+@pytest.mark.parametrize("trial", range(5))
+def test_improvement_probability_counts_pairs_ties_as_half(trial):
+    x = rng.integers(0, 4, 5 + trial).astype(float)  # small integers: many ties
+    y = rng.integers(0, 4, 4).astype(float)
+    assert improvement_probability(x, y) == pytest.approx(_brute_force_improvement(x, y))
+    assert improvement_probability(x, y) + improvement_probability(y, x) == pytest.approx(1.0)
+
+
+def test_probability_of_improvement_is_rliables_with_a_bootstrap_interval():
+    x, y = rng.normal(0.5, 1, 7), rng.normal(0.0, 1, 6)
+    (point, low, high), backend = probability_of_improvement(x, y, reps=2000, seed=3)
+    assert backend.startswith("rliable") and rliable_version() in backend
+    assert point == pytest.approx(_brute_force_improvement(x, y))
+    assert 0.0 <= low <= point <= high <= 1.0 and high - low > 0.1
+    again, _ = probability_of_improvement(x, y, reps=2000, seed=3)
+    assert again == (point, low, high)
+
+
+def test_probability_of_improvement_interval_by_monte_carlo():
+    """The bootstrap percentiles against an independent resampling of each side."""
+    x, y = rng.normal(1.0, 1, 10), rng.normal(0.0, 1, 10)
+    (_, low, high), _ = probability_of_improvement(x, y, reps=4000, seed=0)
+    draws = np.random.default_rng(9)
+    boot = [
+        _brute_force_improvement(draws.choice(x, x.size), draws.choice(y, y.size))
+        for _ in range(3000)
+    ]
+    ref_low, ref_high = np.percentile(boot, [2.5, 97.5])
+    assert abs(low - ref_low) < 0.05 and abs(high - ref_high) < 0.05
+
+
+def test_separated_variants_improve_with_certainty():
+    (point, low, high), _ = probability_of_improvement([5, 6, 7], [0, 1, 2], reps=500)
+    assert (point, low, high) == (1.0, 1.0, 1.0)
+
+
+def test_performance_profiles_count_runs_above_each_threshold():
+    scores = {"a": rng.normal(0, 1, 9), "b": rng.normal(1, 1, 9)}
+    taus = np.linspace(-2, 3, 11)
+    found, backend = performance_profiles(scores, taus, reps=500, seed=0)
+    assert backend.startswith("rliable")
+    for key, (profile, low, high) in found.items():
+        np.testing.assert_allclose(profile, [(scores[key] > t).mean() for t in taus])
+        assert np.all(low <= profile + 1e-12) and np.all(profile <= high + 1e-12)
+
+
+def _record(tmp_path, label, seed, returns, solved):
+    steps = np.arange(1, len(returns) + 1) * 1000.0
+    zeros = np.zeros(len(returns))
+    evaluations = Evaluations(
+        steps, np.asarray(returns, float), zeros, np.asarray(solved, float), zeros, zeros + 1
+    )
+    empty = Episodes(*(np.zeros(0) for _ in range(4)))
+    path = tmp_path / f"{label}-s{seed}"
+    return RunRecord(path, "T", "sac", seed, label, int(steps[-1]), evaluations, empty)
+
+
+def test_run_scores_final_and_area(tmp_path):
+    record = _record(tmp_path, "a", 0, [0, 2, 10], [0, 0, 1])
+    assert run_scores(record.evaluations) == {
+        "return_final": 10.0,
+        "return_auc": 4.0,
+        "solved_final": 1.0,
+        "solved_auc": pytest.approx(1 / 3),
+    }
+
+
+def test_compare_runs_writes_tables_and_plot(tmp_path):
+    records = [_record(tmp_path, "jose", s, [s, 10 + s, 20 + s], [0, 0.5, 1]) for s in range(4)] + [
+        _record(tmp_path, "raw", s, [s, s, s], [0, 0, 0]) for s in range(4)
+    ]
+    comparison = compare_runs(records, tmp_path / "out", reference="jose", reps=300)
+    assert list(comparison.cells) == ["jose", "raw"]
+    assert {name: comparison.improvement["raw"][name][0] for name in SCORES} == dict.fromkeys(
+        SCORES, 1.0
+    )
+    assert comparison.cells["jose"]["return_auc_mean"] == pytest.approx(11.5)
+    data = json.loads((tmp_path / "out" / "comparison.json").read_text())
+    assert data["reference"] == "jose" and len(data["runs"]["raw"]) == 4
+    assert (tmp_path / "out" / "comparison.png").stat().st_size > 10_000
+    assert "Probability of improvement of **jose**" in comparison.markdown
+    with pytest.raises(ValueError, match="no finished run is labelled 'josepi'; labels: jose, raw"):
+        compare_runs(records, tmp_path / "out", reference="josepi")
