@@ -47,6 +47,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import importlib
 import importlib.util
@@ -468,16 +469,24 @@ class UnknownTaskError(ValueError):
     """A task name that is not registered; the message lists what exists."""
 
 
-def _register_all() -> None:
-    """Register the JoSE ids, MyoSuite's, and Gymnasium-Robotics' where it is installed."""
+def _register_all(task: str | None = None) -> None:
+    """Register the JoSE ids and MyoSuite's, then Gymnasium-Robotics' where it is installed
+    and ``task`` is still unknown (``None``: always).
+
+    Why only then: importing gymnasium_robotics prints its Adroit reward notice
+    (farama_notifications) on stderr, which headed the output of every ``jose`` command,
+    MyoHand runs included; the JoSE Adroit ids need no import to be registered.
+    """
     register_jose_envs()
-    for module in ("myosuite", "gymnasium_robotics"):
-        try:
-            package = importlib.import_module(module)
-        except ImportError:
-            continue
-        if module == "gymnasium_robotics":
-            gym.register_envs(package)
+    with contextlib.suppress(ImportError):
+        importlib.import_module("myosuite")
+    if task is not None and (task in task_names() or task in gym.registry):
+        return
+    try:
+        package = importlib.import_module("gymnasium_robotics")
+    except ImportError:
+        return
+    gym.register_envs(package)
 
 
 def resolve_task(task: str) -> str:
@@ -497,7 +506,7 @@ def resolve_task(task: str) -> str:
         >>> resolve_task("JoSE-PenTwirl-v0"), resolve_task("KeyTurn")
         ('JoSE-PenTwirl-Muscles-v0', 'JoSE-KeyTurn-Muscles-v0')
     """
-    _register_all()
+    _register_all(task)
     names = task_names()
     if task in names:
         return raw_env_id(task)

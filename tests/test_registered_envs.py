@@ -112,3 +112,19 @@ def test_unmodified_sb3_trains_on_a_latent_env(algo):
     model.learn(96)
     action, _ = model.predict(venv.reset(), deterministic=True)
     assert action.shape == (2, 3)
+
+
+def test_resolving_a_myohand_task_leaves_gymnasium_robotics_and_its_notice_out():
+    """Importing gymnasium_robotics prints its Adroit reward notice on stderr; a run that never
+    touches Adroit must not start with it (it headed every jose command's output)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from jose_gym.envs.registration import resolve_task; "
+        "print(resolve_task('PenTwirl'), resolve_task('myoHandKeyTurnFixed-v0')); "
+        "print('gymnasium_robotics' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["JoSE-PenTwirl-Muscles-v0", "myoHandKeyTurnFixed-v0", "False"]
+    assert "reward functions were updated" not in done.stderr

@@ -34,11 +34,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from jose_gym.dynamics import ControlAffineDynamics
 from jose_gym.math.grassmann import frechet_variance
 from jose_gym.math.precoding import symmetric_orthonormal_basis
+from jose_gym.progress import progress_bar
 
 __all__ = [
     "PAPER_SAMPLES",
@@ -127,7 +127,7 @@ def predictive_stats(
     error, epistemic, aleatoric = [], [], []
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        for start in tqdm(
+        for start in progress_bar(
             range(0, s.shape[0], batch_size), desc="MC dropout", unit="batch", disable=not progress
         ):
             rows = slice(start, start + batch_size)
@@ -222,7 +222,7 @@ def subspace_uncertainty(
     out = []
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        for start in tqdm(
+        for start in progress_bar(
             range(0, s.shape[0], batch_size), desc="subspaces", unit="batch", disable=not progress
         ):
             spans = _bases(model, s[start : start + batch_size], rank, n_samples=n_samples)

@@ -38,12 +38,12 @@ from typing import Any, Literal
 import gymnasium as gym
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
 from jose_gym.analysis.contacts import ContactReader, contact_switches
 from jose_gym.body.mujoco_access import BodyLayout, dof_names, find_mujoco, physics_state
 from jose_gym.body.play import DEFAULT_HORIZON, PINK_STD, collect_play_data, colored_noise
 from jose_gym.dynamics import ControlAffineDynamics
+from jose_gym.progress import progress_bar
 
 __all__ = ["POLICIES", "Policy", "Rollouts", "collect_rollouts", "muscle_names"]
 
@@ -253,7 +253,9 @@ def _latent_steps(
     dropped = 0
     latent.reset(seed=seed)
     noise, position = colored_noise(horizon, latent.latent_dim, rng), 0
-    with tqdm(total=n_steps, desc="latent rollouts", unit="step", disable=not progress) as bar:
+    with progress_bar(
+        total=n_steps, desc="latent rollouts", unit="step", disable=not progress
+    ) as bar:
         while len(kept) < n_steps:
             if position == horizon:
                 noise, position = colored_noise(horizon, latent.latent_dim, rng), 0

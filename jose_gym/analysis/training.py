@@ -163,7 +163,7 @@ def analyze_training(
     Returns:
         The report (``training.png``, ``training.md``, ``training.json``).
     """
-    from tqdm import tqdm
+    from jose_gym.progress import progress_bar
 
     if not runs:
         raise ValueError("give at least one run directory")
@@ -172,7 +172,7 @@ def analyze_training(
     listed = [(Path(run), find_snapshots(run)) for run in runs]
     total = sum(len(snaps) for _, snaps in listed)
     out_runs = []
-    with tqdm(total=total, desc="snapshots", unit="model", disable=not progress) as bar:
+    with progress_bar(total=total, desc="snapshots", unit="model", disable=not progress) as bar:
         for run, snaps in listed:
             points = []
             for step, path in snaps:

@@ -957,7 +957,7 @@ def record_video(
         >>> summary.frames, out.is_file()
         (4, True)
     """
-    from tqdm import tqdm
+    from jose_gym.progress import progress_bar
 
     path = Path(path)
     fmt = video_format(path)
@@ -970,7 +970,9 @@ def record_video(
     solved_fractions: list[float] = []
     with FrameRenderer(env, width=width, height=height, camera=camera, shadows=shadows) as view:
         writer = _VideoWriter(path, fps)
-        bar = tqdm(total=episodes * (horizon + 1), desc="video", unit="frame", disable=not progress)
+        bar = progress_bar(
+            total=episodes * (horizon + 1), desc="video", unit="frame", disable=not progress
+        )
         kept = False
 
         def emit(episode: int, step: int, solved: int, shown: np.ndarray, now: Any) -> None:

@@ -20,7 +20,8 @@ from collections.abc import Sequence
 
 import torch
 from torch import Tensor, nn
-from tqdm import tqdm
+
+from jose_gym.progress import progress_bar
 
 __all__ = [
     "StateDependentDecoder",
@@ -119,7 +120,7 @@ def fit_state_dependent_decoder(
         )
     optimizer = torch.optim.Adam(decoder.parameters(), lr=lr)
     losses = []
-    for _ in tqdm(range(n_steps), desc="sd-sar decoder", disable=not progress, leave=False):
+    for _ in progress_bar(range(n_steps), desc="sd-sar decoder", disable=not progress, leave=False):
         index = torch.randint(states.shape[0], (batch_size,), generator=generator)
         loss = reconstruction_loss(decoder(states[index]), data[index])
         optimizer.zero_grad(set_to_none=True)

@@ -22,11 +22,11 @@ from typing import Any, Literal
 
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
 from jose_gym.atomic import atomic_write
 from jose_gym.body.finite_difference import next_qvel
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco, physics_state
+from jose_gym.progress import progress_bar
 
 __all__ = ["PlayData", "collect_play_data", "colored_noise"]
 
@@ -338,7 +338,7 @@ def collect_play_data(
         return model, data, physics_state(model, data, actuators)
 
     model, data, state = reset(seed)
-    with tqdm(total=n_steps, desc="play", unit="step", disable=not progress) as bar:
+    with progress_bar(total=n_steps, desc="play", unit="step", disable=not progress) as bar:
         row = 0
         while row < n_steps:
             command = commands.next()

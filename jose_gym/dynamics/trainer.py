@@ -9,12 +9,12 @@ from typing import NamedTuple
 
 import torch
 from torch import Tensor
-from tqdm import tqdm
 
 from jose_gym.dynamics.buffer import TransitionBuffer
 from jose_gym.dynamics.loss import gaussian_nll
 from jose_gym.dynamics.network import ControlAffineDynamics, DynamicsParams
 from jose_gym.dynamics.table_ii import TABLE_II
+from jose_gym.progress import progress_bar
 
 _SCHEDULES = ("constant", "linear")
 
@@ -286,7 +286,7 @@ class DynamicsTrainer:
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 0:
             raise ValueError(f"n_steps must be a non-negative int, got {n_steps!r}")
         losses: list[float] = []
-        bar = tqdm(total=n_steps, desc="dynamics", disable=not progress, leave=False)
+        bar = progress_bar(total=n_steps, desc="dynamics", disable=not progress, leave=False)
         try:
             for i in range(n_steps):
                 losses.append(self.step(*buffer.sample(self.batch_size, generator)))

@@ -111,6 +111,7 @@ from jose_gym.experiments.run_directory import (
     progress_file_name,
     write_json,
 )
+from jose_gym.progress import progress_bar
 
 __all__ = [
     "FALLBACK_WARNING_SHARE",
@@ -498,7 +499,7 @@ class _Session:
         self._round_start = agent.num_timesteps
         self.round_steps: int | None = None  # env steps of the last rollout (a round)
         start = agent.num_timesteps
-        self.bar = tqdm(
+        self.bar = progress_bar(
             total=spec.total_timesteps,
             initial=start,
             desc=f"{spec.label} {spec.env_id} seed {spec.seed}",

@@ -712,10 +712,10 @@ class _Display:
     """Progress of a sweep: a bar (trials done/total, failures, retries) and event lines."""
 
     def __init__(self, total: int, done: int, *, bar: bool, stream: TextIO) -> None:
-        from tqdm import tqdm
+        from jose_gym.progress import progress_bar
 
         self.stream = stream
-        self.bar = tqdm(
+        self.bar = progress_bar(
             total=total,
             initial=done,
             desc="sweep",
