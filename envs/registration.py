@@ -168,6 +168,7 @@ CUSTOM_TASKS: tuple[MyoHandTask, ...] = (
         MappingProxyType({}),
         None,
         latent_kwargs=MappingProxyType({"rank": 3}),
+        pretrained="musclefinger_rank3",
     ),
 )
 """jose_gym's own muscle-driven envs (a 3-joint, 7-muscle finger: manifold rank at most 3)."""

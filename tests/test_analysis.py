@@ -438,9 +438,10 @@ def test_resolve_checkpoint_by_task_name_and_path(tmp_path):
     assert resolve_checkpoint("keyturn_rank15", "KeyTurn").name == "keyturn_rank15.pt"
     path = save_dynamics(_model(), tmp_path / "m.pt")
     assert resolve_checkpoint(path, "MuscleFinger") == path
-    assert shipped_checkpoint("MuscleFinger") is None
+    assert shipped_checkpoint("MuscleFinger") == "musclefinger_rank3"
+    assert shipped_checkpoint("AdroitPen") is None  # the Adroit hand ships none
     with pytest.raises(ValueError, match="no pretrained manifold ships"):
-        resolve_checkpoint(None, "MuscleFinger")
+        resolve_checkpoint(None, "AdroitPen")
     with pytest.raises(ValueError, match="no such file, and no shipped checkpoint"):
         resolve_checkpoint("pentwirl", "PenTwirl")
     assert analysis_rank(_model(rank=None), None, 3) == 3
@@ -524,8 +525,8 @@ def test_every_subcommand_writes_png_md_and_json(
 
 def test_analyze_usage_errors_exit_2(finger_checkpoint, tmp_path):
     checkpoint, _ = finger_checkpoint
-    code, _, err = _analyze(["contact", "MuscleFinger", "--out", str(tmp_path)])
-    assert code == 2 and "no pretrained manifold ships" in err
+    code, _, err = _analyze(["contact", "AdroitPen", "--out", str(tmp_path)])
+    assert code == 2 and 'pass actuators="all"' in err  # servos, no muscles, no manifold
     code, _, err = _analyze(
         ["contact", "PenTwirl", "--dynamics", str(checkpoint), "--out", str(tmp_path)]
     )

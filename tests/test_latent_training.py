@@ -108,6 +108,26 @@ def test_latent_run_settings_are_checked(finger_manifold):
 
 
 def test_a_task_without_a_shipped_manifold_names_the_fix(tmp_path):
+    spec = RunSpec("JoSE-AdroitPen-v0", "sac", agent_kwargs=SAC_TINY)  # the Adroit hand: none
     with pytest.raises(RunError, match="no pretrained manifold ships"):
-        start_run(tmp_path / "run", RunSpec(LATENT, "sac", agent_kwargs=SAC_TINY), progress=False)
+        start_run(tmp_path / "run", spec, progress=False)
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_the_readme_demo_body_trains_from_the_cli_with_every_standard_algorithm(tmp_path, algo):
+    """``jose train JoSE-MuscleFinger-v0 --algo ALGO`` acts on the finger's shipped manifold
+    (it failed with "no pretrained manifold ships" before one shipped)."""
+    from jose_gym.cli import main
+    from jose_gym.experiments.results import load_run
+
+    out = tmp_path / algo
+    options = ["--learning-starts", "32", "--batch-size", "16"] if algo != "ppo" else []
+    code = main(
+        ["train", LATENT, "--algo", algo, "--steps", "64", "--hidden", "16", "--eval-freq", "0",
+         "--eval-episodes", "1", "--out", str(out), "--no-progress", *options]
+    )  # fmt: skip
+    assert code == 0
+    record = load_run(out)
+    assert record.config["spec"]["manifold"] == {"pretrained": True}
+    assert record.config["env_id"] == LATENT and len(record.evaluations) == 1

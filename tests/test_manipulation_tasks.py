@@ -126,7 +126,7 @@ def test_subspace_bad_inputs_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match="unknown subspace 'frechett'"):
         gym.make("JoSE-KeyTurnFixed-v0", subspace="frechett")
     with pytest.raises(ValueError, match="no pretrained manifold, and so no frechet subspace"):
-        gym.make("JoSE-MuscleFinger-v0", subspace="frechet")
+        gym.make("JoSE-AdroitPen-v0", subspace="frechet")
     with pytest.raises(ValueError, match="has k = 15, not rank=9"):
         gym.make("JoSE-KeyTurnFixed-v0", subspace="pca", rank=9)
     with pytest.raises(TypeError, match="drop dynamics="):

@@ -165,9 +165,7 @@ def _pretrained_tasks():
         SMALL_BUDGET_TASKS,
     )
 
-    myohand = MYOHAND_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS
-    assert all(task.pretrained is None for task in CUSTOM_TASKS)
-    return myohand
+    return MYOHAND_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS + CUSTOM_TASKS
 
 
 @pytest.mark.parametrize("task", _pretrained_tasks(), ids=lambda task: task.name)
@@ -189,4 +187,4 @@ def test_pretrained_conflicts_and_absence_are_clear_errors(tmp_path):
     with pytest.raises(TypeError, match="pretrained=True or dynamics=PATH, not both"):
         gym.make("JoSE-PenTwirl-v0", pretrained=True, dynamics=str(tmp_path / "x.pt"))
     with pytest.raises(ValueError, match="no pretrained manifold ships for"):
-        gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+        gym.make("JoSE-AdroitPen-v0", pretrained=True)

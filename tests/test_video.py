@@ -109,7 +109,7 @@ def test_a_run_directory_renders_the_episodes_jose_eval_runs(sac_run, tmp_path):
         (["JoSE-MuscleFinger-Muscles-v0", "--camera", "top"], "has no camera 'top'"),
         (["JoSE-MuscleFinger-Muscles-v0", "--camera", "1,2"], "AZIMUTH,ELEVATION,DISTANCE"),
         (["JoSE-MuscleFinger-Muscles-v0", "--pretrained"], "needs a latent task"),
-        (["JoSE-MuscleFinger-v0", "--pretrained"], "no pretrained manifold ships"),
+        (["JoSE-AdroitPen-v0", "--pretrained"], "no pretrained manifold ships"),
     ],
     ids=["bad-path", "unknown-task", "unwritable", "suffix", "odd-mp4", "camera", "angles",
          "pretrained-raw", "pretrained-none"],

@@ -16,10 +16,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import gymnasium as gym
-
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.envs.registration import resolve_task
+from jose_gym.envs.registration import pretrained_name, resolve_task
 from jose_gym.pretrained import available, pretrained_path
 
 __all__ = ["analysis_rank", "resolve_checkpoint", "shipped_checkpoint"]
@@ -30,13 +28,9 @@ def shipped_checkpoint(task: str) -> str | None:
 
     Example:
         >>> shipped_checkpoint("JoSE-Reorient100-v0"), shipped_checkpoint("MuscleFinger")
-        ('reorient_rank15', None)
+        ('reorient_rank15', 'musclefinger_rank3')
     """
-    raw = resolve_task(task)
-    for spec in gym.registry.values():
-        if spec.kwargs.get("raw_id") == raw and "pretrained_name" in spec.kwargs:
-            return spec.kwargs["pretrained_name"]
-    return None
+    return pretrained_name(resolve_task(task))
 
 
 def resolve_checkpoint(dynamics: str | os.PathLike[str] | None, task: str) -> Path:
