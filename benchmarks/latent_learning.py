@@ -63,7 +63,11 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent / "runs" / "latent_learning"
-CACHE = Path(os.environ.get("JOSE_LEARNING_CACHE", "/work/cache_learning"))
+CACHE = Path(
+    os.environ.get("JOSE_LEARNING_CACHE", Path.home() / ".cache" / "jose_gym" / "latent_learning")
+)
+"""Play data and fitted models (large: not committed); set ``JOSE_LEARNING_CACHE`` to move it
+(the user cache directory by default, as ``benchmarks/manifold_physics.py``'s)."""
 VARIANTS = ("raw", "jose", "static", "sar")
 EXTRA_VARIANTS = ("jose-off", "static-frechet")
 """``jose-off``: the JoSE env with ``thompson="off"`` while training too; ``static-frechet``:
