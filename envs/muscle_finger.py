@@ -86,8 +86,11 @@ class MuscleFingerReachEnv(StrictKeywordsMixin, MujocoEnv, EzPickle):
 
     metadata = {  # noqa: RUF012  (Gymnasium's convention: a class-level dict)
         "render_modes": ["human", "rgb_array", "depth_array"],
-        "render_fps": 50,
     }
+    """Without ``render_fps``, which depends on ``frame_skip``: each instance sets its own
+    after ``MujocoEnv.__init__`` (as Gymnasium's v5 envs do). A class-level value made any
+    ``frame_skip`` but 10 fail MujocoEnv's fps check, and writing it there changed it for
+    every instance."""
 
     def __init__(
         self,
@@ -116,7 +119,7 @@ class MuscleFingerReachEnv(StrictKeywordsMixin, MujocoEnv, EzPickle):
         MujocoEnv.__init__(
             self, str(ASSET), frame_skip, observation_space, render_mode=render_mode, **kwargs
         )
-        self.metadata["render_fps"] = round(1.0 / self.dt)
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.dt)}
         self._tip = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "fingertip")
         self._target_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "target")
         self._low, self._high = self.model.jnt_range[:, 0].copy(), self.model.jnt_range[:, 1].copy()

@@ -128,3 +128,17 @@ def test_resolving_a_myohand_task_leaves_gymnasium_robotics_and_its_notice_out()
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["JoSE-PenTwirl-Muscles-v0", "myoHandKeyTurnFixed-v0", "False"]
     assert "reward functions were updated" not in done.stderr
+
+
+@pytest.mark.parametrize("frame_skip", [5, 10, 20])
+def test_muscle_finger_takes_any_frame_skip_and_keeps_its_fps_to_itself(frame_skip):
+    from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+
+    env = MuscleFingerReachEnv(frame_skip=frame_skip)
+    assert env.dt == pytest.approx(0.002 * frame_skip)
+    assert env.metadata["render_fps"] == round(1 / env.dt)
+    assert "render_fps" not in MuscleFingerReachEnv.metadata  # no instance writes the class's
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env, skip_render_check=True)
+    assert gym.make("JoSE-MuscleFinger-Muscles-v0", frame_skip=frame_skip).unwrapped.dt == env.dt
