@@ -387,3 +387,15 @@ def test_a_sweep_whose_workers_are_killed_completes_as_the_uninterrupted_one(tmp
         ("sac-lr1e-3", 2, STEPS),
     ]
     assert all((root / name).is_file() for name in SUMMARY_FILES)
+
+
+def test_an_unreachable_cluster_address_is_one_quick_error(tmp_path, capsys):
+    """ray.init on an unreachable address retries for minutes; the sweep refuses it at once."""
+    start = time.monotonic()
+    code = main(
+        ["sweep", TASK, "--algos", "sac", "--seeds", "0", "--steps", "100", "--no-progress",
+         "--root", str(tmp_path / "sweep"), "--address", "127.0.0.1:1"]
+    )  # fmt: skip
+    assert code == 2 and time.monotonic() - start < 30
+    assert "no Ray cluster answers at 127.0.0.1:1" in capsys.readouterr().err
+    assert not (tmp_path / "sweep" / TASK).exists()

@@ -111,6 +111,7 @@ __all__ = [
     "Trial",
     "TrialOutcome",
     "aggregate_sweep",
+    "check_ray_address",
     "expand_matrix",
     "override_axis",
     "parse_options",
@@ -750,12 +751,49 @@ def _error_line(error: BaseException) -> str:
     return lines[0][:400] if lines else type(error).__name__
 
 
+RAY_CONNECT_TIMEOUT = 5.0
+"""Seconds :func:`check_ray_address` waits for a cluster's port to answer."""
+
+
+def check_ray_address(address: str, timeout: float = RAY_CONNECT_TIMEOUT) -> None:
+    """Refuse a ``HOST:PORT`` or ``ray://HOST:PORT`` Ray address whose port does not answer.
+
+    Why: ``ray.init`` on an unreachable address retries for minutes before it fails. ``auto``
+    (a node of a running cluster finds it itself) and other forms are left to Ray.
+
+    Raises:
+        SweepError: The port refuses or does not answer within ``timeout`` seconds.
+
+    Example:
+        >>> check_ray_address("127.0.0.1:1")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        jose_gym.experiments.sweep.SweepError: no Ray cluster answers at 127.0.0.1:1 (...
+    """
+    match = re.fullmatch(r"(?:ray://)?\[?([^\]/]+?)\]?:(\d+)", address)
+    if match is None:
+        return
+    host, port = match.group(1), int(match.group(2))
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            pass
+    except OSError as error:
+        raise SweepError(
+            f"no Ray cluster answers at {address} ({error.__class__.__name__}: {error}); start "
+            "one there (ray start --head --port=6379; Ray Client listens on 10001), or give "
+            "--address auto on a node of a running cluster, or leave --address out for a "
+            "local Ray"
+        ) from error
+
+
 def _start_ray(address: str | None, jobs: int | None) -> bool:
     """Connect to Ray (or start a local one); returns whether this call started it."""
     import ray
 
     if ray.is_initialized():
         return False
+    if address is not None:
+        check_ray_address(address)
     if address is None:
         ray.init(
             num_cpus=jobs or os.cpu_count() or 1,
