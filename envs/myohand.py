@@ -568,7 +568,30 @@ class JoSEDieReorientEnv(_SolvedFlagMixin, ReorientEnv):
         return obs, reward, terminated, truncated, info
 
 
-class JoSEPenTwirlEnv(_SolvedFlagMixin, PenTwirlRandomEnvV0):
+class _PenTwirlMixin(_SolvedFlagMixin):
+    """The constructor the PenTwirl envs share (MyoSuite's ``myoHandPenTwirl*-v0`` settings)."""
+
+    def __init__(
+        self,
+        *,
+        model_recipe: str = "hand_pen",
+        frame_skip: int = 5,
+        seed: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            seed=seed,
+            model_recipe=model_recipe,
+            frame_skip=frame_skip,
+            normalize_act=True,
+            **kwargs,
+        )
+        EzPickle.__init__(
+            self, model_recipe=model_recipe, frame_skip=frame_skip, seed=seed, **kwargs
+        )
+
+
+class JoSEPenTwirlEnv(_PenTwirlMixin, PenTwirlRandomEnvV0):
     """PenTwirl: turn a pen held in the hand to a random target orientation (MyoSuite defaults).
 
     ## Description
@@ -640,25 +663,6 @@ class JoSEPenTwirlEnv(_SolvedFlagMixin, PenTwirlRandomEnvV0):
         >>> obs.shape, type(info["solved"]).__name__
         ((83,), 'bool')
     """
-
-    def __init__(
-        self,
-        *,
-        model_recipe: str = "hand_pen",
-        frame_skip: int = 5,
-        seed: int | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            seed=seed,
-            model_recipe=model_recipe,
-            frame_skip=frame_skip,
-            normalize_act=True,
-            **kwargs,
-        )
-        EzPickle.__init__(
-            self, model_recipe=model_recipe, frame_skip=frame_skip, seed=seed, **kwargs
-        )
 
 
 class JoSEKeyTurnEnv(_SolvedFlagMixin, KeyTurnEnvV0):

@@ -22,10 +22,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from gymnasium.utils import EzPickle
 from myosuite.envs.myo.tasks.basic.hand.pen import PenTwirlFixedEnvV0
 
-from jose_gym.envs.myohand import JoSEKeyTurnEnv, _SolvedFlagMixin
+from jose_gym.envs.myohand import JoSEKeyTurnEnv, _PenTwirlMixin
 
 __all__ = ["KEY_TURN_FIXED_GOAL", "JoSEKeyTurnFixedEnv", "JoSEPenTwirlFixedEnv"]
 
@@ -50,7 +49,7 @@ class JoSEKeyTurnFixedEnv(JoSEKeyTurnEnv):
     Example:
         >>> env = JoSEKeyTurnFixedEnv()
         >>> first = [env.reset(seed=seed)[0][46] for seed in (0, 1)]
-        >>> first[0] == first[1] == 0.0
+        >>> bool(first[0] == first[1] == 0.0)
         True
     """
 
@@ -64,12 +63,12 @@ class JoSEKeyTurnFixedEnv(JoSEKeyTurnEnv):
         super().__init__(key_init_range=key_init_range, goal_th=goal_th, **kwargs)
 
 
-class JoSEPenTwirlFixedEnv(_SolvedFlagMixin, PenTwirlFixedEnvV0):
+class JoSEPenTwirlFixedEnv(_PenTwirlMixin, PenTwirlFixedEnvV0):
     """PenTwirlFixed: turn a pen to one fixed target orientation (``myoHandPenTwirlFixed-v0``).
 
-    As :class:`~jose_gym.envs.myohand.JoSEPenTwirlEnv` (same model, observation, reward and
-    success test) with MyoSuite's fixed target: the target body keeps its model orientation
-    instead of one drawn per episode. 50 steps of 10 ms per episode.
+    As :class:`~jose_gym.envs.myohand.JoSEPenTwirlEnv` (same model, observation, reward,
+    success test and arguments) with MyoSuite's fixed target: the target body keeps its model
+    orientation instead of one drawn per episode. 50 steps of 10 ms per episode.
 
     Args:
         model_recipe: MyoSuite model recipe of the task.
@@ -83,22 +82,3 @@ class JoSEPenTwirlFixedEnv(_SolvedFlagMixin, PenTwirlFixedEnvV0):
         >>> obs.shape, type(info["solved"]).__name__
         ((83,), 'bool')
     """
-
-    def __init__(
-        self,
-        *,
-        model_recipe: str = "hand_pen",
-        frame_skip: int = 5,
-        seed: int | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            seed=seed,
-            model_recipe=model_recipe,
-            frame_skip=frame_skip,
-            normalize_act=True,
-            **kwargs,
-        )
-        EzPickle.__init__(
-            self, model_recipe=model_recipe, frame_skip=frame_skip, seed=seed, **kwargs
-        )

@@ -119,11 +119,17 @@ class MyoHandTask(NamedTuple):
 
 
 def _task(
-    name: str, cls: str, steps: int, base_id: str, pretrained: str, **kwargs: Any
+    name: str,
+    cls: str,
+    steps: int,
+    base_id: str,
+    pretrained: str,
+    module: str = _MODULE,
+    **kwargs: Any,
 ) -> MyoHandTask:
     return MyoHandTask(
         name,
-        f"{_MODULE}:{cls}",
+        f"{module}:{cls}",
         steps,
         MappingProxyType(kwargs),
         base_id,
@@ -198,23 +204,22 @@ SMALL_BUDGET_TASKS: tuple[MyoHandTask, ...] = (
 _FIXED = "jose_gym.envs.myohand_fixed"
 
 FIXED_MANIPULATION_TASKS: tuple[MyoHandTask, ...] = (
-    MyoHandTask(
+    # each on its body's shipped manifold: the Random variant's body and state layout
+    _task(
         "KeyTurnFixed",
-        f"{_FIXED}:JoSEKeyTurnFixedEnv",
+        "JoSEKeyTurnFixedEnv",
         200,
-        MappingProxyType({}),
         "myoHandKeyTurnFixed-v0",
-        wrappers=(INSTABILITY_WRAPPER,),
-        pretrained="keyturn_rank15",  # KeyTurn's body and state layout
+        "keyturn_rank15",
+        _FIXED,
     ),
-    MyoHandTask(
+    _task(
         "PenTwirlFixed",
-        f"{_FIXED}:JoSEPenTwirlFixedEnv",
+        "JoSEPenTwirlFixedEnv",
         50,
-        MappingProxyType({}),
         "myoHandPenTwirlFixed-v0",
-        wrappers=(INSTABILITY_WRAPPER,),
-        pretrained="pentwirl_rank15",  # PenTwirl's body and state layout
+        "pentwirl_rank15",
+        _FIXED,
     ),
 )
 """MyoSuite's fixed-start manipulation tasks on their bodies' shipped manifolds
@@ -345,7 +350,7 @@ def pretrained_name(env_id: str) -> str | None:
     Example:
         >>> _ = register_jose_envs()
         >>> pretrained_name("JoSE-PenTwirl-Muscles-v0"), pretrained_name("JoSE-MuscleFinger-v0")
-        ('pentwirl_rank15', None)
+        ('pentwirl_rank15', 'musclefinger_rank3')
     """
     spec = _latent_spec(env_id)
     return None if spec is None else spec.kwargs["pretrained_name"]
@@ -390,8 +395,9 @@ def same_body_ids(env_id: str) -> tuple[str, ...]:
         The ids, ``env_id``'s raw id first.
 
     Example:
-        >>> same_body_ids("JoSE-PenTwirl-v0")
-        ('JoSE-PenTwirl-Muscles-v0', 'JoSE-PenTwirl-v0', 'myoHandPenTwirlRandom-v0')
+        >>> same_body_ids("JoSE-PenTwirl-v0")  # doctest: +NORMALIZE_WHITESPACE
+        ('JoSE-PenTwirl-Muscles-v0', 'JoSE-PenTwirl-v0', 'myoHandPenTwirlRandom-v0',
+         'JoSE-PenTwirlFixed-Muscles-v0', 'JoSE-PenTwirlFixed-v0', 'myoHandPenTwirlFixed-v0')
         >>> "JoSE-Reorient100-Muscles-v0" in same_body_ids("JoSE-ReorientID-Muscles-v0")
         True
     """
