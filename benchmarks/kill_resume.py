@@ -25,7 +25,7 @@ Three kinds of kill moment are drawn, per attempt:
 
 After every kill, the run directory is audited before anything touches it: every file of
 ``checkpoint/`` (and ``checkpoint.old/``) against its manifest's SHA-256
-(:func:`jose_gym.experiments.checkpoint.verify_checkpoint`, ``synergies.pkl`` included),
+(:func:`jose_gym.experiments.checkpoint.verify_checkpoint`, ``synergies.npz`` included),
 ``run.json`` read back, each CSV parsed (:func:`~jose_gym.experiments.run_directory.read_csv`;
 a last line cut short by the kill is counted apart: the resume drops it), each dynamics
 snapshot loaded with its checksum. The steps a kill loses are the env steps the run had reached

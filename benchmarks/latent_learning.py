@@ -255,9 +255,10 @@ class VariantFactory:
     def _sar_synergies(self) -> Any:
         from jose_gym.baselines import SARSynergies, load_synergies, save_synergies
 
-        path = self.run_dir / "synergies.pkl"
-        if path.is_file():
-            return load_synergies(path)
+        path = self.run_dir / "synergies.npz"
+        legacy = self.run_dir / "synergies.pkl"  # an older run's: refused, with how to convert
+        if path.is_file() or legacy.is_file():
+            return load_synergies(path if path.is_file() else legacy, kind="sar")
         commands = load_play_commands(Path(self.settings.play))
         synergies = SARSynergies.fit(
             commands, n_synergies=self.settings.n_synergies, seed=self.settings.seed

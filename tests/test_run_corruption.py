@@ -10,8 +10,9 @@ Which verb reads which file: ``jose train --resume`` every one (the CSVs too: it
 against the sizes and hashes the checkpoint's manifest recorded, then cuts them back to
 those); ``jose eval`` ``run.json`` and the checkpoint's agent, normaliser, state and manifest
 (not the replay buffer, nor the CSVs); ``jose plot`` ``run.json`` (its run id against the
-manifest's) and the CSVs (against the manifest's records). A SAR run's ``synergies.pkl`` is
-read by the resume and the evaluation.
+manifest's) and the CSVs (against the manifest's records). A SAR run's ``synergies.npz`` is
+read by the resume and the evaluation; an older run's pickled ``synergies.pkl`` is refused by
+both, with how to convert it.
 """
 
 from __future__ import annotations
@@ -19,11 +20,13 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import pickle
 import shutil
 from pathlib import Path
 
 import pytest
 
+from jose_gym.baselines import convert_legacy_synergies, load_synergies
 from jose_gym.cli import main
 from jose_gym.experiments import checkpoint as ckpt
 from jose_gym.experiments.factory import resolve_task
@@ -194,7 +197,7 @@ def test_an_intact_copy_still_resumes_evaluates_and_plots(runs, tmp_path):
 
 @pytest.fixture(scope="module")
 def sar_runs(tmp_path_factory) -> tuple[Path, Path]:
-    """A finished tiny SAR run and another seed's: their ``synergies.pkl`` differ."""
+    """A finished tiny SAR run and another seed's: their ``synergies.npz`` differ."""
     root = tmp_path_factory.mktemp("sar")
     return start_run(root / "a", _spec(1, "sar"), progress=False), start_run(
         root / "b", _spec(2, "sar"), progress=False
@@ -206,9 +209,33 @@ def test_a_damaged_synergies_file_is_named_by_the_resume_and_the_evaluation(
     sar_runs, tmp_path, damage
 ):
     run, other = _copy(sar_runs, tmp_path)
-    DAMAGE[damage](run / "synergies.pkl", other / "synergies.pkl")
+    DAMAGE[damage](run / "synergies.npz", other / "synergies.npz")
     for verb in (RESUME, EVAL):
-        _assert_refused(verb, run, "synergies.pkl", damage)
+        _assert_refused(verb, run, "synergies.npz", damage)
+
+
+def test_a_run_with_pickled_synergies_is_refused_until_they_are_converted(sar_runs, tmp_path):
+    """An older jose_gym pickled a run's synergies to ``synergies.pkl`` (and its manifest
+    recorded that file): the resume and the evaluation refuse it unread, in one line saying
+    how to convert it; once converted (the file trusted), the run resumes and evaluates."""
+    run, _ = _copy(sar_runs, tmp_path)
+    legacy = run / "synergies.pkl"
+    legacy.write_bytes(pickle.dumps(load_synergies(run / "synergies.npz"), pickle.HIGHEST_PROTOCOL))
+    (run / "synergies.npz").unlink()
+    manifest_file = run / "checkpoint" / "manifest.json"
+    manifest = json.loads(manifest_file.read_text())
+    manifest["run_files"] = {"synergies.pkl": ckpt._sha256(legacy)}
+    manifest["sha256"] = ckpt._manifest_digest(manifest)
+    manifest_file.write_text(json.dumps(manifest, indent=2))
+    for verb in (RESUME, EVAL):
+        _assert_refused(verb, run, "synergies.pkl")
+        _, _, err = run_cli(*[part.format(run=run) for part in verb])
+        assert "runs whatever code" in err and "convert_legacy_synergies(" in err
+    assert not (run / "synergies.npz").exists()
+    convert_legacy_synergies(legacy, trust=True)
+    for verb in (RESUME, EVAL):
+        code, _, err = run_cli(*[part.format(run=run) for part in verb])
+        assert code == 0, err
 
 
 def test_a_csv_with_rows_after_the_checkpoint_or_a_cut_line_still_resumes_and_plots(runs, tmp_path):

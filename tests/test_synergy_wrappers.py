@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import pickle
+import shutil
 import warnings
+import zipfile
 
 import gymnasium as gym
 import numpy as np
@@ -14,12 +17,18 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3 import SAC
 
 import jose_gym  # noqa: F401  (registers the envs)
+from jose_gym.baselines import synergy_wrappers
 from jose_gym.baselines.sar import SYNERGY_WEIGHT, SARSynergies
 from jose_gym.baselines.sdsar import modified_gram_schmidt
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.baselines.synergy_wrappers import (
+    SYNERGIES_FORMAT,
+    SYNERGIES_FORMAT_VERSION,
+    LegacySynergiesError,
     SARActionWrapper,
     SDSARActionWrapper,
+    SynergiesFileError,
+    convert_legacy_synergies,
     load_synergies,
     save_synergies,
 )
@@ -218,47 +227,221 @@ def test_fit_recovers_a_state_dependent_subspace():
     np.testing.assert_array_equal(first.decode(states_np, w), second.decode(states_np, w))
 
 
-def test_save_load_round_trip_gives_identical_decodes(tmp_path, sar6, sdsar7, finger_play):
-    states = finger_play[0][:20]
-    w7 = np.random.default_rng(4).uniform(-1, 1, (20, 3))
-    sd = load_synergies(save_synergies(sdsar7, tmp_path / "sub" / "sdsar.pkl"))
-    assert isinstance(sd, SDSARSynergies)
-    np.testing.assert_array_equal(sd.decode(states, w7), sdsar7.decode(states, w7))
-    np.testing.assert_array_equal(sd.scale, sdsar7.scale)
-    sar = load_synergies(save_synergies(sar6, tmp_path / "sar.pkl"))
-    assert isinstance(sar, SARSynergies)
-    w2 = w7[:, :2]
+def test_save_load_round_trip_is_bitwise_identical(tmp_path, sar6, sdsar7, finger_play):
+    rng = np.random.default_rng(4)
+    sar = load_synergies(save_synergies(sar6, tmp_path / "sar.npz"), kind="sar")
+    assert isinstance(sar, SARSynergies) and sar is not sar6
+    w2, direct6 = rng.uniform(-1, 1, (200, 2)), rng.uniform(-1, 1, (200, 6))
+    acts = rng.uniform(-1, 1, (200, 6))
     np.testing.assert_array_equal(sar.decode(w2), sar6.decode(w2))
+    np.testing.assert_array_equal(sar.decode(w2[0]), sar6.decode(w2[0]))
+    np.testing.assert_array_equal(sar.encode(acts), sar6.encode(acts))
+    np.testing.assert_array_equal(sar.blend(w2, direct6), sar6.blend(w2, direct6))
+
+    sd = load_synergies(save_synergies(sdsar7, tmp_path / "sub" / "sdsar.npz"), kind="sdsar")
+    assert isinstance(sd, SDSARSynergies) and not sd.decoder.training
+    random_states = rng.normal(size=(200, sdsar7.state_dim)) * finger_play[0].std(0)
+    for states in (finger_play[0][:200], random_states):
+        w3, direct7 = rng.uniform(-1, 1, (200, 3)), rng.uniform(-1, 1, (200, 7))
+        np.testing.assert_array_equal(sd.basis(states), sdsar7.basis(states))
+        np.testing.assert_array_equal(sd.decode(states, w3), sdsar7.decode(states, w3))
+        np.testing.assert_array_equal(
+            sd.blend(states, w3, direct7), sdsar7.blend(states, w3, direct7)
+        )
+    np.testing.assert_array_equal(sd.scale, sdsar7.scale)
+    np.testing.assert_array_equal(sd.center, sdsar7.center)
 
     # a path works in place of the object and is what the constructor args record
-    env = SARActionWrapper(EchoBoxEnv(), tmp_path / "sar.pkl")
-    assert env._saved_kwargs["synergies"] == str(tmp_path / "sar.pkl")
-    x = np.linspace(-1, 1, 8).astype(np.float32)
-    np.testing.assert_array_equal(env.action(x), SARActionWrapper(EchoBoxEnv(), sar6).action(x))
-    made = SDSARActionWrapper(gym.make(FINGER), save_synergies(sdsar7, tmp_path / "sd.pkl"))
+    env = SARActionWrapper(EchoBoxEnv(), tmp_path / "sar.npz")
+    assert env._saved_kwargs["synergies"] == str(tmp_path / "sar.npz")
+    reference = SARActionWrapper(EchoBoxEnv(), sar6)
+    for x in rng.uniform(-1.2, 1.2, (50, 8)).astype(np.float32):
+        np.testing.assert_array_equal(env.action(x), reference.action(x))
+    made = SDSARActionWrapper(gym.make(FINGER), save_synergies(sdsar7, tmp_path / "sd.npz"))
     rebuilt = gym.make(made.spec)  # the spec records the path, so the env can be rebuilt
     assert isinstance(rebuilt, SDSARActionWrapper)
     made.reset(seed=0)
     rebuilt.reset(seed=0)
-    x = np.linspace(-1, 1, 10).astype(np.float32)
-    np.testing.assert_array_equal(rebuilt.action(x), made.action(x))
+    for x in rng.uniform(-1, 1, (20, 10)).astype(np.float32):
+        np.testing.assert_array_equal(rebuilt.action(x), made.action(x))
 
 
-def test_bad_files_raise_clear_errors(tmp_path, sar6):
-    missing = tmp_path / "nope.pkl"
-    with pytest.raises(ValueError, match=r"no synergies file at .*nope\.pkl"):
-        load_synergies(missing)
-    garbage = tmp_path / "garbage.pkl"
-    garbage.write_bytes(b"not a pickle")
-    with pytest.raises(ValueError, match=r"cannot read synergies from .*garbage\.pkl"):
+def test_synergies_files_are_arrays_and_json_without_pickle(tmp_path, sar6, sdsar7):
+    for synergies, kind in ((sar6, "sar"), (sdsar7, "sdsar")):
+        path = save_synergies(synergies, tmp_path / f"{kind}.npz")
+        assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+        with zipfile.ZipFile(path) as archive:
+            assert all(name.endswith(".npy") for name in archive.namelist())
+        with np.load(path, allow_pickle=False) as archive:  # an object array would raise here
+            arrays = {name: archive[name] for name in archive.files}
+        assert all(array.dtype.kind in "fiu" for n, array in arrays.items() if n != "metadata")
+        metadata = json.loads(str(arrays["metadata"][()]))
+        assert metadata["format"] == SYNERGIES_FORMAT == "jose_gym.synergies"
+        assert metadata["version"] == SYNERGIES_FORMAT_VERSION
+        assert metadata["kind"] == kind
+        assert metadata["n_synergies"] == synergies.n_synergies
+        listed = {
+            name: (entry["dtype"], tuple(entry["shape"]))
+            for name, entry in metadata["arrays"].items()
+        }
+        assert listed == {n: (a.dtype.str, a.shape) for n, a in arrays.items() if n != "metadata"}
+    assert metadata["state_dim"] == sdsar7.state_dim
+    assert metadata["settings"] == {"hidden_sizes": [32, 32], "dtype": "float32"}
+
+
+class _Armed:
+    """Unpickling this creates ``marker``: what a malicious synergies file could do."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return open, (self.marker, "w")
+
+
+def test_a_pickle_is_refused_without_being_unpickled(tmp_path):
+    proof = tmp_path / "proof"
+    pickle.loads(pickle.dumps(_Armed(proof))).close()  # the payload is armed
+    assert proof.exists()
+    marker = tmp_path / "marker"
+    run = tmp_path / "run"
+    run.mkdir()
+    files = {
+        "synergies.pkl": pickle.dumps(_Armed(marker), pickle.HIGHEST_PROTOCOL),
+        "text.pkl": pickle.dumps(_Armed(marker), protocol=0),
+        "named_like_new.npz": pickle.dumps(_Armed(marker), protocol=2),
+    }
+    for name, data in files.items():
+        (run / name).write_bytes(data)
+        with pytest.raises(LegacySynergiesError, match=rf"{name}.*unpickling.*runs") as error:
+            load_synergies(run / name)
+        assert "convert_legacy_synergies(" in str(error.value)
+        assert "trust=True" in str(error.value)
+        with pytest.raises(LegacySynergiesError):
+            SARActionWrapper(EchoBoxEnv(), run / name)
+    # a missing synergies.npz beside a legacy synergies.pkl (an older run directory)
+    with pytest.raises(LegacySynergiesError, match=r"synergies\.pkl.*writes .*synergies\.npz"):
+        load_synergies(run / "synergies.npz")
+    with pytest.raises(ValueError, match="trust=True"):
+        convert_legacy_synergies(run / "synergies.pkl")
+    assert not marker.exists()
+    assert not (run / "synergies.npz").exists()
+
+
+def test_convert_legacy_synergies_rewrites_a_trusted_pickle(tmp_path, sar6, sdsar7, finger_play):
+    for synergies, name in ((sar6, "sar"), (sdsar7, "sdsar")):
+        legacy = tmp_path / f"{name}.pkl"
+        legacy.write_bytes(pickle.dumps(synergies, pickle.HIGHEST_PROTOCOL))  # the old format
+        path = convert_legacy_synergies(legacy, trust=True)
+        assert path == tmp_path / f"{name}.npz"
+        back = load_synergies(path, kind=name)
+        w = np.random.default_rng(1).uniform(-1, 1, (30, synergies.n_synergies))
+        if name == "sar":
+            np.testing.assert_array_equal(back.decode(w), synergies.decode(w))
+        else:
+            states = finger_play[0][:30]
+            np.testing.assert_array_equal(back.decode(states, w), synergies.decode(states, w))
+    out = convert_legacy_synergies(tmp_path / "sar.pkl", True, out=tmp_path / "x" / "s.npz")
+    assert load_synergies(out).n_synergies == 2
+    with pytest.raises(ValueError, match=r"\.npz archive, not a legacy pickle"):
+        convert_legacy_synergies(tmp_path / "sar.npz", trust=True)
+    with pytest.raises(ValueError, match="out must differ"):
+        convert_legacy_synergies(tmp_path / "sar.pkl", trust=True, out=tmp_path / "sar.pkl")
+    (tmp_path / "dict.pkl").write_bytes(pickle.dumps({"pca": 1}))
+    with pytest.raises(SynergiesFileError, match=r"dict\.pkl holds a dict"):
+        convert_legacy_synergies(tmp_path / "dict.pkl", trust=True)
+    assert not (tmp_path / "dict.npz").exists()
+    with pytest.raises(SynergiesFileError, match="no legacy synergies file"):
+        convert_legacy_synergies(tmp_path / "nope.pkl", trust=True)
+
+
+def _rewrite(path, change):
+    """Rewrite a synergies file with ``change(metadata, arrays)`` applied, checksum renewed."""
+    with np.load(path, allow_pickle=False) as archive:
+        arrays = {name: archive[name] for name in archive.files}
+    metadata = json.loads(str(arrays.pop("metadata")[()]))
+    change(metadata, arrays)
+    metadata["sha256"] = synergy_wrappers._checksum(metadata, arrays)
+    np.savez(path, **arrays, metadata=np.array(json.dumps(metadata)))
+
+
+def test_bad_files_raise_clear_errors(tmp_path, sar6, sdsar7):
+    good = save_synergies(sar6, tmp_path / "good.npz")
+    sd_path = save_synergies(sdsar7, tmp_path / "sd.npz")
+    with pytest.raises(SynergiesFileError, match=r"no synergies file at .*nope\.npz"):
+        load_synergies(tmp_path / "nope.npz")
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not an archive")
+    with pytest.raises(SynergiesFileError, match=r"garbage\.npz: it is not a \.npz archive"):
         load_synergies(garbage)
-    other = tmp_path / "other.pkl"
-    other.write_bytes(pickle.dumps({"pca": 1}))
-    with pytest.raises(ValueError, match=r"other\.pkl holds a dict"):
-        load_synergies(other)
+
+    def damaged(name, data):
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(SynergiesFileError, match=rf"{name}") as error:
+            load_synergies(tmp_path / name)
+        assert not isinstance(error.value, LegacySynergiesError)
+
+    data = good.read_bytes()
+    damaged("empty.npz", b"")
+    damaged("truncated.npz", data[: len(data) // 2])
+    with np.load(good, allow_pickle=False) as archive:
+        text = str(archive["metadata"][()])
+        inside = [
+            data.index(archive["pca.mean_"].tobytes()) + 17,  # an array's bytes
+            data.index(text.encode("utf-32-le")) + 401,  # the metadata's JSON
+        ]
+    for where in inside:
+        flipped = bytearray(data)
+        flipped[where] ^= 0x01
+        damaged("flipped.npz", bytes(flipped))
+
+    # arrays edited: the checksum names the file
+    with np.load(good, allow_pickle=False) as archive:
+        arrays = {name: archive[name] for name in archive.files}
+    arrays["pca.mean_"] = arrays["pca.mean_"] + 1e-12
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(SynergiesFileError, match=r"edited\.npz is damaged: the SHA-256"):
+        load_synergies(tmp_path / "edited.npz")
+
+    # another .npz (a PlayData file), another format tag, an unknown kind, a newer version
+    np.savez(tmp_path / "play.npz", states=np.zeros((2, 3)))
+    with pytest.raises(SynergiesFileError, match=r"play\.npz is a \.npz archive without"):
+        load_synergies(tmp_path / "play.npz")
+    cases = {
+        "tag": (lambda m, a: m.update(format="jose_gym.dynamics"), "wrong format tag"),
+        "kind": (lambda m, a: m.update(kind="lattice"), "its kind is 'lattice'"),
+        "newer": (lambda m, a: m.update(version=2), r"version 2, newer .*upgrade jose_gym"),
+        "shape": (lambda m, a: a.update({"pca.mean_": np.zeros(5)}), r"pca\.mean_ should"),
+        "missing": (lambda m, a: a.pop("scaler.scale_"), r"scaler\.scale_ should"),
+        "method": (
+            lambda m, a: m["attributes"]["pca"].update(transform=1),
+            r"pca\.transform, which is no fitted attribute",
+        ),
+        "decoder": (lambda m, a: m["settings"].update(hidden_sizes=[16]), "decoder weights"),
+        "nan": (lambda m, a: a["center"].fill(np.nan), "NaN or inf"),
+    }
+    for name, (change, message) in cases.items():
+        path = tmp_path / f"{name}.npz"
+        shutil.copyfile(sd_path if name in ("decoder", "nan") else good, path)
+        _rewrite(path, change)
+        with pytest.raises(SynergiesFileError, match=rf"{name}\.npz.*{message}"):
+            load_synergies(path)
+
+    # the other kind than the caller needs
+    with pytest.raises(SynergiesFileError, match=r"sd\.npz holds sdsar synergies, not sar"):
+        load_synergies(sd_path, kind="sar")
+    with pytest.raises(SynergiesFileError, match=r"good\.npz holds sar synergies, not sdsar"):
+        SDSARActionWrapper(gym.make(FINGER), good)
+    with pytest.raises(ValueError, match="kind must be one of"):
+        load_synergies(good, kind="pca")
+
+    # nothing is written for what cannot be saved
     with pytest.raises(TypeError, match="SARSynergies or SDSARSynergies"):
-        save_synergies({"pca": 1}, tmp_path / "x.pkl")
-    assert not (tmp_path / "x.pkl").exists()
+        save_synergies({"pca": 1}, tmp_path / "x.npz")
+    broken = SDSARSynergies(sdsar7.decoder, sdsar7.center, np.full(3, np.inf))
+    with pytest.raises(ValueError, match=r"refusing to save .*scale holds NaN or inf"):
+        save_synergies(broken, tmp_path / "x.npz")
+    assert not (tmp_path / "x.npz").exists()
 
 
 def test_bad_envs_synergies_and_actions_raise_clear_errors(sar6, sar7, sdsar7):

@@ -195,7 +195,7 @@ def test_run_directory_errors_name_the_problem(tmp_path):
 @pytest.mark.parametrize("algo", ["sar", "sdsar"])
 def test_baseline_smoke_runs_train_evaluate_and_reload(tmp_path, algo):
     run_dir = start_run(tmp_path / algo, tiny_spec(algo, total_timesteps=300), progress=False)
-    assert (run_dir / "synergies.pkl").is_file()
+    assert (run_dir / "synergies.npz").is_file()
     agent, spec, env = load_trained(run_dir)
     assert agent.action_space.shape == (3 + 7,)  # synergies + direct muscle actions
     result = evaluate(agent, env, 2, seed=0)

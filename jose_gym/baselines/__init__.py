@@ -5,6 +5,7 @@ learns a state-dependent orthonormal decoder (:class:`SDSARSynergies`). Their ac
 (:class:`SARActionWrapper`, :class:`SDSARActionWrapper`) give an env the action
 ``[synergy action, direct muscle action]`` blended 0.66 / 0.34, on which plain SAC trains;
 ``jose train --algo sar|sdsar`` (:mod:`jose_gym.experiments`) fits them on a play phase and does so.
+:func:`save_synergies` / :func:`load_synergies` store them as arrays and JSON, without pickle.
 :class:`StaticSubspaceActionWrapper` sends a latent through one fixed subspace by the JoSE
 wrapper's own map (the control for "does the manifold's state dependence help?").
 :class:`LatticeSACPolicy` is Lattice-SAC (:mod:`jose_gym.baselines.lattice`): SAC whose noise
@@ -33,8 +34,14 @@ from jose_gym.baselines.static_subspace import (
     pca_basis,
 )
 from jose_gym.baselines.synergy_wrappers import (
+    SYNERGIES_FORMAT,
+    SYNERGIES_FORMAT_VERSION,
+    SYNERGY_KINDS,
+    LegacySynergiesError,
     SARActionWrapper,
     SDSARActionWrapper,
+    SynergiesFileError,
+    convert_legacy_synergies,
     load_synergies,
     save_synergies,
 )
@@ -42,16 +49,22 @@ from jose_gym.baselines.synergy_wrappers import (
 __all__ = [
     "LATTICE_POLICY_DEFAULTS",
     "LATTICE_SDE_SAMPLE_FREQ",
+    "SYNERGIES_FORMAT",
+    "SYNERGIES_FORMAT_VERSION",
+    "SYNERGY_KINDS",
     "SYNERGY_WEIGHT",
     "LatticeActor",
     "LatticeNoiseDistribution",
     "LatticeSACPolicy",
+    "LegacySynergiesError",
     "SARActionWrapper",
     "SARSynergies",
     "SDSARActionWrapper",
     "SDSARSynergies",
     "StateDependentDecoder",
     "StaticSubspaceActionWrapper",
+    "SynergiesFileError",
+    "convert_legacy_synergies",
     "fit_state_dependent_decoder",
     "load_synergies",
     "mean_subspace_basis",

@@ -9,7 +9,7 @@ A checkpoint is a folder ``checkpoint/`` in the run directory:
 | ``replay.npz`` | the filled part of the replay buffer (PPO: its rollout buffer) |
 | ``state.pkl`` | random states, episode snapshots, run bookkeeping (below) |
 | ``manifest.json`` | the run's id and the SHA-256 of every file above (and of the run's |
-| | ``synergies.pkl``, for SAR / SD-SAR), the size and SHA-256 of the run's CSVs then |
+| | ``synergies.npz``, for SAR / SD-SAR), the size and SHA-256 of the run's CSVs then |
 | | (:func:`~jose_gym.experiments.run_directory.log_records`), and its own, written last |
 
 ``state.pkl`` holds the RNG states (torch, numpy, python, the agent's action space), each
@@ -334,7 +334,7 @@ def save_checkpoint(
         agent: The agent (its env must be a ``VecNormalize``).
         state: Picklable bookkeeping (RNG states, episode snapshots, counters).
         run_id: The run's id (``run.json``), recorded in the manifest.
-        run_files: Files of ``run_dir`` the checkpoint depends on (``synergies.pkl``), whose
+        run_files: Files of ``run_dir`` the checkpoint depends on (``synergies.npz``), whose
             SHA-256 the manifest records as well.
 
     Returns:

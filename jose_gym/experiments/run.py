@@ -98,6 +98,7 @@ from jose_gym.experiments.run_directory import (
     EPISODES_FILE,
     EVALUATION_COLUMNS,
     EVALUATIONS_FILE,
+    LEGACY_SYNERGIES_FILE,
     LOGS_DIR,
     PLOT_FILE,
     RUN_FILE,
@@ -132,7 +133,9 @@ FALLBACK_WARNING_SHARE = 0.1
 :func:`fallback_warning` speaks. A healthy manifold falls back (almost) never; past one step in
 ten the policy acts on a fixed random basis for a large part of the run, so the run does not
 measure JoSE (a non-finite, collapsed or diverged dynamics model)."""
-_RUN_ENTRIES = frozenset({RUN_FILE, EPISODES_FILE, EVALUATIONS_FILE, PLOT_FILE, SYNERGIES_FILE})
+_RUN_ENTRIES = frozenset(
+    {RUN_FILE, EPISODES_FILE, EVALUATIONS_FILE, PLOT_FILE, SYNERGIES_FILE, LEGACY_SYNERGIES_FILE}
+)
 _RUN_FOLDERS = frozenset({LOGS_DIR, DYNAMICS_SNAPSHOTS_DIR})
 
 
@@ -436,10 +439,15 @@ def _fit_synergies(spec: RunSpec, progress: bool) -> SARSynergies | SDSARSynergi
 
 
 def _saved_synergies(run_dir: Path, spec: RunSpec) -> SARSynergies | SDSARSynergies | None:
+    """The run's synergies; a run of an older jose_gym, with only ``synergies.pkl``, gets the
+    legacy file's refusal, which says how to convert it (then the run resumes)."""
     if spec.algo not in ("sar", "sdsar"):
         return None
+    path = run_dir / SYNERGIES_FILE
+    if not path.exists() and (run_dir / LEGACY_SYNERGIES_FILE).exists():
+        path = run_dir / LEGACY_SYNERGIES_FILE
     try:
-        return load_synergies(run_dir / SYNERGIES_FILE)
+        return load_synergies(path, kind=spec.algo)
     except ValueError as error:
         raise RunError(str(error)) from error
 

@@ -14,7 +14,7 @@ checkpoint folder's own files are :mod:`~jose_gym.experiments.checkpoint`'s.
 | ``dynamics_snapshots/`` | JoSEPi's model, ``step_<9 digits>.pt`` | each checkpoint |
 | ``logs/`` | Stable-Baselines3's progress CSVs | by its logger |
 | ``learning_curves.png`` | the run's curves | at the end |
-| ``synergies.pkl`` | SAR / SD-SAR synergies fitted on the play phase | at the start |
+| ``synergies.npz`` | SAR / SD-SAR synergies fitted on the play phase | at the start, atomically |
 
 CSV lines end in ``\\n`` whatever the platform, so a resumed run's files are byte-identical to
 an uninterrupted run's.
@@ -59,6 +59,7 @@ __all__ = [
     "EPISODE_COLUMNS",
     "EVALUATIONS_FILE",
     "EVALUATION_COLUMNS",
+    "LEGACY_SYNERGIES_FILE",
     "LOGS_DIR",
     "LOG_FILES",
     "MANIFEST_FILE",
@@ -89,7 +90,11 @@ RUN_FILE = "run.json"
 EVALUATIONS_FILE = "evaluations.csv"
 EPISODES_FILE = "episodes.csv"
 PLOT_FILE = "learning_curves.png"
-SYNERGIES_FILE = "synergies.pkl"
+SYNERGIES_FILE = "synergies.npz"
+"""The run's synergies, written by :func:`jose_gym.baselines.save_synergies` (no pickle)."""
+LEGACY_SYNERGIES_FILE = "synergies.pkl"
+"""The pickled synergies of runs of an older jose_gym: refused unread, with how to convert
+them (:func:`jose_gym.baselines.convert_legacy_synergies`)."""
 LOGS_DIR = "logs"
 CHECKPOINT_DIR = "checkpoint"
 OLD_CHECKPOINT_DIR = "checkpoint.old"
