@@ -30,9 +30,10 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     ``theta(s)`` (``m x k``: in the chosen ``basis`` of the rows of ``R(s)`` for the low-rank
     dynamics model; for the full-rank one, the top-``k`` row space of ``G(s)`` itself, not of
     the whitened ``Q^-1/2 G``, in the orthonormal basis nearest a fixed frame,
-    :func:`jose_gym.math.precoding.aligned_top_subspace`) and sends the inner env ``tanh(latent_scale * theta(s) z)``, rescaled from ``[-1, 1]`` to the
-    inner action bounds of the muscle actuators (see :mod:`jose_gym.manifold.action_map`), in
-    the inner action dtype. Any RL library can then learn on the manifold.
+    :func:`jose_gym.math.precoding.aligned_top_subspace`) and sends the inner env
+    ``tanh(latent_scale * theta(s) z)``, rescaled from ``[-1, 1]`` to the inner action bounds
+    of the muscle actuators (see :mod:`jose_gym.manifold.action_map`), in the inner action
+    dtype. Any RL library can then learn on the manifold.
 
     The dynamics model ``p(qvel'[dofs] | s, u)`` is either learned online from the wrapper's
     own transitions (``dynamics=None``, the default: usable from the first step, where the
