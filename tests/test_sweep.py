@@ -399,3 +399,24 @@ def test_an_unreachable_cluster_address_is_one_quick_error(tmp_path, capsys):
     assert code == 2 and time.monotonic() - start < 30
     assert "no Ray cluster answers at 127.0.0.1:1" in capsys.readouterr().err
     assert not (tmp_path / "sweep" / TASK).exists()
+
+
+def test_a_local_sweeps_trials_run_at_the_drivers_niceness():
+    """Ray's raylet adds 15 to its workers' niceness: a local sweep's trials ran at nice 15-19
+    and lost their cores to any other process. Started by the sweep, they keep the driver's."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, ray; from jose_gym.experiments.sweep import _start_ray; "
+        "os.environ['RAY_USAGE_STATS_ENABLED'] = '0'; _start_ray(None, 1); "
+        "nice = ray.remote(lambda: os.getpriority(os.PRIO_PROCESS, 0)); "
+        "print(os.getpriority(os.PRIO_PROCESS, 0), ray.get(nice.remote()), "
+        "'RAY_worker_niceness' in os.environ); ray.shutdown()"
+    )
+    done = subprocess.run(
+        ["nice", "-n", "3", sys.executable, "-c", code],
+        capture_output=True, text=True, timeout=180, check=True,
+    )  # fmt: skip
+    driver, worker, left = done.stdout.split()[-3:]
+    assert int(driver) >= 3 and worker == driver and left == "False", done.stdout

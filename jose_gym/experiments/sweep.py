@@ -786,6 +786,31 @@ def check_ray_address(address: str, timeout: float = RAY_CONNECT_TIMEOUT) -> Non
         ) from error
 
 
+RAY_WORKER_NICENESS = "RAY_worker_niceness"
+"""The setting a local Ray's raylet reads: the niceness it adds to every worker's (its own)."""
+
+
+@contextlib.contextmanager
+def _workers_at_driver_niceness() -> Iterator[None]:
+    """Start a local Ray whose workers, and so the trials, run at the driver's niceness.
+
+    Why: the raylet adds its ``worker_niceness`` (15 by default) to every worker process, so
+    the trials of a local sweep ran at nice 15 to 19 and any other process on the machine (a
+    test run, an editor's indexer) took their cores: two KeyTurn trials fell from about 85 to
+    33 env steps/s beside one niced pytest. A cluster's raylets are started by ``ray start``,
+    which reads the same variable: set ``RAY_worker_niceness=0`` there. An explicit
+    ``RAY_worker_niceness`` in the environment is kept.
+    """
+    previous = os.environ.get(RAY_WORKER_NICENESS)
+    if previous is None:
+        os.environ[RAY_WORKER_NICENESS] = "0"  # an increment over the raylet's, the driver's
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop(RAY_WORKER_NICENESS, None)
+
+
 def _start_ray(address: str | None, jobs: int | None) -> bool:
     """Connect to Ray (or start a local one); returns whether this call started it."""
     import ray
@@ -795,12 +820,13 @@ def _start_ray(address: str | None, jobs: int | None) -> bool:
     if address is not None:
         check_ray_address(address)
     if address is None:
-        ray.init(
-            num_cpus=jobs or os.cpu_count() or 1,
-            include_dashboard=False,
-            logging_level=logging.WARNING,
-            log_to_driver=False,
-        )
+        with _workers_at_driver_niceness():
+            ray.init(
+                num_cpus=jobs or os.cpu_count() or 1,
+                include_dashboard=False,
+                logging_level=logging.WARNING,
+                log_to_driver=False,
+            )
     else:
         ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
     return True
