@@ -1,7 +1,9 @@
 """Sphinx configuration of jose_gym's documentation (``make docs``: docs/_build/html).
 
 The API pages (``api/``) are autodoc directives over the installed package, whose docstrings
-are Google style (napoleon); the front page includes the README; the tutorials are the
+are Google style (napoleon); the front page includes the README (its ``./`` links, written
+for GitHub from the repository root, made relative to ``docs/`` by the include's
+``relative-docs``); the guide pages are ``guide/``; the tutorials are the
 notebooks of ``tutorials/`` (copied into ``docs/tutorials/``, which git ignores), shown with
 their stored outputs and not executed (the test suite runs them: ``tests/test_tutorials.py``).
 Warnings are errors (``sphinx-build -W``).
@@ -75,3 +77,22 @@ myst_heading_anchors = 3
 
 html_theme = "furo"
 html_title = f"jose_gym {release}"
+
+# Repository files that the docs render as pages of their own (docs/benchmarks/RESULTS.md
+# includes benchmarks/RESULTS.md). The README and the guide pages link to the repository's file,
+# as GitHub shows it (``benchmarks/RESULTS.md#section``); Sphinx reads such a link as a document
+# outside docs/, which it does not know. Each is pointed at its page here, anchor included.
+MIRRORED = {str(DOCS.parent / "benchmarks" / "RESULTS"): "benchmarks/RESULTS"}
+
+
+def point_links_at_mirrors(app, doctree) -> None:
+    """Send MyST links to a mirrored repository file to the page that renders it."""
+    from sphinx import addnodes
+
+    for node in doctree.findall(addnodes.pending_xref):
+        if node.get("refdomain") == "doc" and node.get("reftarget") in MIRRORED:
+            node["reftarget"] = MIRRORED[node["reftarget"]]
+
+
+def setup(app) -> None:
+    app.connect("doctree-read", point_links_at_mirrors)

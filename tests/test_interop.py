@@ -301,7 +301,8 @@ def test_skrl_runner_trains_on_pen_twirl(skrl, one_torch_thread, tmp_path, monke
 def test_skrl_runner_needs_a_float32_observation_space(skrl, one_torch_thread, tmp_path):
     """(e) The Runner's models (skrl's model instantiators, lazy layers) are first run on a sample
     of the observation space in its own dtype: float64 spaces fail, Gymnasium's own MuJoCo envs
-    as well as the finger. Gymnasium's ``DtypeObservation`` is the one-line answer (README)."""
+    as well as the finger. Gymnasium's ``DtypeObservation`` is the one-line answer
+    (docs/guide/interop.md)."""
     from skrl.envs.wrappers.torch import wrap_env
     from skrl.utils.runner.torch import Runner
 
@@ -588,7 +589,7 @@ def test_torchrl_sac_trainer_on_a_parallel_env(torchrl, start_method, one_torch_
 def test_torchrl_gym_wrapper_refuses_next_step_vector_envs(torchrl):
     """TorchRL's ``GymWrapper`` takes a Gymnasium vector env only with same-step or no
     autoreset; Gymnasium's default and :func:`~jose_gym.wrappers.vector.make_jose_vector_env`
-    reset on the next step, so TorchRL users take its ``ParallelEnv`` (README)."""
+    reset on the next step, so TorchRL users take its ``ParallelEnv`` (docs/guide/interop.md)."""
     from torchrl.envs import GymWrapper
 
     kwargs = {**FINGER, "vectorization_mode": "sync"}
