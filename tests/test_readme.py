@@ -1,4 +1,4 @@
-"""The README's Python examples run as written."""
+"""The Python examples of the README and of the guide pages run as written."""
 
 from __future__ import annotations
 
@@ -7,15 +7,28 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.DOTALL)
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+PAGES = [README, *sorted((ROOT / "docs" / "guide").glob("*.md"))]
+
+
+def _blocks(page: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.DOTALL)
+
+
+EXAMPLES = [
+    pytest.param(page, block, id=f"{page.stem}-{index}")
+    for page in PAGES
+    for index, block in enumerate(_blocks(page))
+]
 
 
 def test_readme_has_python_examples():
-    assert BLOCKS, "README.md lost its usage example"
+    assert _blocks(README), "README.md lost its usage example"
 
 
-@pytest.mark.parametrize("block", BLOCKS)
-def test_readme_example_runs(block, capsys):
-    exec(compile(block, str(README), "exec"), {})
-    assert capsys.readouterr().out.strip()
+@pytest.mark.parametrize(("page", "block"), EXAMPLES)
+def test_example_runs(page, block, capsys):
+    exec(compile(block, str(page), "exec"), {})
+    if page == README:
+        assert capsys.readouterr().out.strip()
