@@ -233,6 +233,18 @@ def test_branched_full_rank_pretrain_serves_a_top_k_latent_env(tmp_path, capsys)
             "jose train: error: unrecognized argument 'surplus' (this command takes no more "
             "values)",
         ),
+        (  # the typo, not the required --out it left missing
+            ["video", "MuscleFinger", "--outt", "x.gif"],
+            "jose video: error: unrecognized argument '--outt' (did you mean '--out'?)",
+        ),
+        (
+            ["analyze", "contact", "PenTwirl", "--ot", "x", "--stpes", "5"],
+            "jose analyze contact: error: unrecognized arguments '--ot' (did you mean '--out'?)",
+        ),
+        (  # still reported when nothing is misspelt
+            ["video", "MuscleFinger"],
+            "jose video: error: the following arguments are required: --out",
+        ),
     ],
 )
 def test_a_misspelt_option_verb_or_choice_names_the_nearest_and_exits_2(argv, message, capsys):

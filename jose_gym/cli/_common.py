@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
 import difflib
 import math
-from collections.abc import Sequence
-from typing import Any
+import sys
+from collections.abc import Iterator, Sequence
+from typing import Any, NoReturn
 
 __all__ = [
     "JoseArgumentParser",
@@ -23,6 +26,10 @@ __all__ = [
 
 class UsageError(Exception):
     """A bad command line detected after parsing; reported with exit code 2."""
+
+
+class _LenientError(Exception):
+    """An argparse error met in :meth:`JoseArgumentParser.parse_args`' first pass."""
 
 
 _HINT_CUTOFF = 0.6
@@ -56,16 +63,62 @@ class JoseArgumentParser(argparse.ArgumentParser):
         kwargs.setdefault("allow_abbrev", False)
         super().__init__(*args, **kwargs)
 
+    _lenient = False  # set during parse_args' first pass (below)
+
     def parse_args(  # type: ignore[override]
         self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
     ) -> argparse.Namespace:
         """Parse ``args``; an unrecognized one exits (2) with an error of the verb it was
-        given to (:meth:`unrecognized`)."""
-        parsed, extras = self.parse_known_args(args, namespace)
+        given to (:meth:`unrecognized`).
+
+        A first pass ignores missing required options, so that a typo is the error reported
+        even when it made a required option look missing (``--outt`` for ``--out``: argparse
+        would report ``--out`` missing, and leave the typo unsaid).
+        """
+        args = sys.argv[1:] if args is None else list(args)
+        extras = parsed = None
+        with self._lenient_pass():
+            try:
+                parsed, extras = self.parse_known_args(args, copy.copy(namespace))
+            except _LenientError:  # another error: the strict pass reports it
+                pass
+        if not extras:
+            parsed, extras = self.parse_known_args(args, namespace)
         if extras:
             verb = self._verb_parser(parsed)
             verb.error(verb.unrecognized(extras))
         return parsed
+
+    def _parsers(self) -> Iterator[JoseArgumentParser]:
+        """This parser and every verb's below it."""
+        yield self
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for parser in dict.fromkeys(action.choices.values()):
+                    if isinstance(parser, JoseArgumentParser):
+                        yield from parser._parsers()
+
+    @contextlib.contextmanager
+    def _lenient_pass(self) -> Iterator[None]:
+        parsers = list(self._parsers())
+        required = [a for p in parsers for a in p._actions if a.required and a.option_strings]
+        for parser in parsers:
+            parser._lenient = True
+        for action in required:
+            action.required = False
+        try:
+            yield
+        finally:
+            for action in required:
+                action.required = True
+            for parser in parsers:
+                parser._lenient = False
+
+    def error(self, message: str) -> NoReturn:
+        """argparse's error (usage, message, exit 2); in the lenient pass, only raised."""
+        if self._lenient:
+            raise _LenientError(message)
+        super().error(message)
 
     def _verb_parser(self, namespace: argparse.Namespace) -> JoseArgumentParser:
         """The (sub)parser of the innermost verb the command line chose."""
