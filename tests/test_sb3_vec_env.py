@@ -125,11 +125,36 @@ def test_batched_jose_path_resets_one_sub_env_alone_as_wrapped_sub_envs_do():
     ours.close()
 
 
-def test_a_jose_vector_wrapper_must_be_outermost():
-    envs = RecordEpisodeStatistics(make_jose_vector_env(FINGER, 2, pretrained=True))
-    with pytest.raises(ValueError, match="outermost"):
-        SB3VecEnv(envs)
+def test_a_masked_reset_of_the_jose_wrapper_restarts_those_sub_envs_alone():
+    envs = make_jose_vector_env(FINGER, 2, pretrained=True)
+    envs.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = envs.step(envs.action_space.sample())
+    going_on = envs.precoder()[1].copy()
+    reset_obs, _ = envs.reset(options={"reset_mask": np.array([True, False])})
+    np.testing.assert_array_equal(reset_obs[1], obs[1])  # sub-env 1 goes on
+    np.testing.assert_array_equal(envs.precoder()[1], going_on)
+    assert not np.array_equal(reset_obs[0], obs[0])
     envs.close()
+
+
+def test_a_jose_vector_wrapper_below_another_wrapper_resets_the_same():
+    """The masked reset passes through a Gymnasium vector wrapper to the JoSE wrapper."""
+    runs = []
+    for wrap in (False, True):
+        inner = make_jose_vector_env(
+            FINGER, 2, pretrained=True, env_kwargs={"max_episode_steps": 10}
+        )
+        envs = SB3VecEnv(RecordEpisodeStatistics(inner) if wrap else inner)
+        envs.seed(0)
+        obs = [envs.reset()]
+        rng = np.random.default_rng(0)
+        for _ in range(25):
+            envs.step_async(rng.uniform(-1, 1, (2, 3)).astype(np.float32))
+            obs.append(envs.step_wait()[0])
+        runs.append(np.array(obs))
+        envs.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
 
 
 def test_ppo_and_sac_learn_through_the_batched_path(one_torch_thread):

@@ -20,8 +20,7 @@ not a Gymnasium ``VectorEnv`` such as the batched JoSE path
   - ``DISABLED``: the same masked reset.
 
   The batched JoSE wrapper (:class:`~jose_gym.wrappers.vector.JoSEVectorActionWrapper`, next-step
-  autoreset) is reset sub-env by sub-env the same way: its raw vector env with the mask, then
-  the manifold state of those sub-envs alone, as its own step does at an autoreset.
+  autoreset) takes the same masked reset: it restarts those sub-envs' manifold state alone.
 
 - **Infos as a list of dicts**, one per sub-env: a key with a Gymnasium mask ``"_key"`` appears
   where the mask holds, an array of one row per sub-env without a mask is split by rows (the
@@ -76,7 +75,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+from gymnasium.vector import AutoresetMode, VectorEnv
 from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
@@ -84,9 +83,6 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvObs,
     VecEnvStepReturn,
 )
-
-from jose_gym.body.mujoco_access import STATE_KEY
-from jose_gym.wrappers.vector import JoSEVectorActionWrapper
 
 __all__ = ["SB3VecEnv"]
 
@@ -141,52 +137,14 @@ def _copy_obs(obs: VecEnvObs) -> VecEnvObs:
     return np.array(obs)
 
 
-def _wrapper_chain(env: VectorEnv) -> list[VectorEnv]:
-    """``env``, then the vector env it wraps, and so on down to the unwrapped one."""
-    chain = [env]
-    while isinstance(chain[-1], VectorWrapper):
-        chain.append(chain[-1].env)
-    return chain
-
-
-def _reset_jose_sub_envs(
-    envs: JoSEVectorActionWrapper, mask: np.ndarray
-) -> tuple[Any, dict[str, Any]]:
-    """Reset the sub-envs ``mask`` of the batched JoSE wrapper alone, the others untouched.
-
-    :meth:`JoSEVectorActionWrapper.reset` starts every sub-env's manifold state anew (their
-    physics states, held precoders, Thompson masks), right after a reset of all sub-envs but
-    not after a masked one, which leaves the other sub-envs mid-episode. So the raw vector env
-    below it is reset with the mask, and the wrapper's state of those sub-envs alone is set as
-    its ``step`` sets it at a next-step autoreset: their new physics state, no autoreset due,
-    a new episode for the manifold.
-    """
-    obs, info = envs.env.reset(options={"reset_mask": mask.copy()})
-    envs._states[mask] = np.asarray(info[STATE_KEY], np.float32)[mask]
-    envs._autoreset_next[mask] = False
-    envs.manifold.new_episode(mask)
-    return obs, info
-
-
 class SB3VecEnv(VecEnv):
     """A Stable-Baselines3 ``VecEnv`` over a Gymnasium ``VectorEnv`` (module docs).
 
     Args:
         vector_env: The vector env, any autoreset mode; the attribute :attr:`vector_env`.
-            A :class:`~jose_gym.wrappers.vector.JoSEVectorActionWrapper` in it must be its
-            outermost wrapper (its own reset cannot reset some sub-envs alone).
-
-    Raises:
-        ValueError: If a JoSE vector wrapper is wrapped by another vector wrapper.
     """
 
     def __init__(self, vector_env: VectorEnv) -> None:
-        chain = _wrapper_chain(vector_env)
-        if any(isinstance(env, JoSEVectorActionWrapper) for env in chain[1:]):
-            raise ValueError(
-                "SB3VecEnv needs a JoSEVectorActionWrapper as the outermost vector wrapper; "
-                "wrap the SB3VecEnv instead (e.g. in VecNormalize)"
-            )
         self.vector_env = vector_env
         mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self.autoreset_mode = AutoresetMode(mode)
@@ -237,10 +195,7 @@ class SB3VecEnv(VecEnv):
                 step_infos[i] = final_info
         elif ended.size:  # NEXT_STEP or DISABLED: reset the ended sub-envs now
             terminal = {i: _row(obs, i) for i in ended}
-            if isinstance(self.vector_env, JoSEVectorActionWrapper):
-                obs, reset_info = _reset_jose_sub_envs(self.vector_env, dones)
-            else:
-                obs, reset_info = self.vector_env.reset(options={"reset_mask": dones.copy()})
+            obs, reset_info = self.vector_env.reset(options={"reset_mask": dones.copy()})
             reset_infos = _split_infos(reset_info, self.num_envs)
             for i in ended:
                 self.reset_infos[i] = reset_infos[i]

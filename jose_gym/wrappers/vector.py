@@ -149,14 +149,25 @@ class JoSEVectorActionWrapper(VectorWrapper):
     def reset(
         self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
+        """Reset the sub-envs: all of them, or with ``options={"reset_mask": mask}`` (Gymnasium's
+        partial reset) those of ``mask`` alone, whose physics state, pending autoreset and
+        manifold episode (held precoder, Thompson sample) start anew while the others go on."""
+        mask = None if options is None else options.get("reset_mask")
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             first = seed if isinstance(seed, int) else seed[0]
             self.manifold.seed(first)
             self.action_space.seed(first)
-        self._states = np.asarray(info[STATE_KEY], np.float32)
-        self._autoreset_next[:] = False
-        self.manifold.new_episode()
+        states = np.asarray(info[STATE_KEY], np.float32)
+        if mask is None:
+            self._states = states
+            self._autoreset_next[:] = False
+            self.manifold.new_episode()
+        else:
+            mask = np.asarray(mask, bool)
+            self._states[mask] = states[mask]
+            self._autoreset_next[mask] = False
+            self.manifold.new_episode(mask)
         return obs, info
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
