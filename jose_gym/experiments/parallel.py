@@ -27,7 +27,8 @@ under ``if __name__ == "__main__":`` (the ``jose`` command does).
 Why not :func:`jose_gym.wrappers.vector.make_jose_vector_env` for latent ids, which shares one
 precoder pass between the sub-envs? It is a Gymnasium ``VectorEnv`` with next-step autoreset behind
 one shared manifold: (1) Stable-Baselines3 needs its own ``VecEnv`` with same-step autoreset and
-``terminal_observation``, which :class:`~jose_gym.wrappers.vector.JoSEVectorActionWrapper` refuses;
+``terminal_observation``; :class:`~jose_gym.wrappers.sb3_vec_env.SB3VecEnv` now gives one over it
+(with masked resets), but jose train would still lose what (2) and (3) say;
 (2) the shared manifold draws every sub-env's Thompson samples from one random stream, so one
 sub-env can no longer be rebuilt alone from its ``(seed, episode, actions)``
 (:class:`~jose_gym.experiments.episodes.ReplayableEpisodes`), which is what makes a resume exact;
