@@ -570,3 +570,174 @@ def test_replaying_the_training_play_warns(finger_checkpoint, tmp_path):
     )
     assert code == 0 and "training states" in err
     assert "warning" in json.loads((tmp_path / "contact.json").read_text())["context"]
+
+
+# ----------------------------------------------------------------------------- trained runs
+
+RUN_TINY = {"learning_starts": 100, "batch_size": 16, "policy_kwargs": {"net_arch": [16]}}
+
+
+@pytest.fixture(scope="module")
+def finger_runs(tmp_path_factory):
+    """Tiny jose train runs on the finger: SAC on the shipped manifold (the latent id, 200
+    steps) and SAC on the raw muscles (100 steps)."""
+    from jose_gym.experiments.run import RunSpec, start_run
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    folder = tmp_path_factory.mktemp("runs")
+    runs = {}
+    for kind, task, steps in (("latent", "JoSE-MuscleFinger-v0", 200), ("raw", FINGER, 100)):
+        spec = RunSpec(
+            task,
+            "sac",
+            seed=0,
+            total_timesteps=steps,
+            eval_freq=0,
+            eval_episodes=1,
+            checkpoint_freq=steps,
+            agent_kwargs=RUN_TINY,
+        )
+        runs[kind] = start_run(folder / kind, spec, progress=False)
+    torch.set_num_threads(threads)
+    return runs
+
+
+def _sent_commands(run_dir, steps, seed):
+    """Step the run's evaluation env with its agent by hand: the muscle commands it received
+    (unit coordinates), the physics state after each reset, and the episode of each step."""
+    from jose_gym.body.mujoco_access import find_mujoco, physics_state
+    from jose_gym.experiments.run import load_trained
+
+    agent, spec, vec_env = load_trained(run_dir)
+    env = vec_env.venv.envs[0]
+    space = env.unwrapped.action_space
+    low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+    layout = BodyLayout.from_env(env.unwrapped)
+    latent = spec.env_id == "JoSE-MuscleFinger-v0"
+    obs, _ = env.reset(seed=seed)
+    starts, sent, episodes, episode = [], [], [], 0
+    starts.append(physics_state(*find_mujoco(env), layout.actuator_ids).astype(np.float32))
+    for _ in range(steps):
+        action, _ = agent.predict(vec_env.normalize_obs(obs), deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        muscles = info["jose"]["muscle_action"] if latent else action
+        sent.append((np.asarray(muscles, np.float64) - (low + high) / 2) / ((high - low) / 2))
+        episodes.append(episode)
+        if terminated or truncated:
+            obs, _ = env.reset()
+            episode += 1
+            starts.append(physics_state(*find_mujoco(env), layout.actuator_ids).astype(np.float32))
+    vec_env.close()
+    return np.asarray(sent, np.float32), np.stack(starts), np.asarray(episodes)
+
+
+@pytest.mark.parametrize("kind", ["latent", "raw"])
+def test_run_rollouts_record_the_muscle_commands_the_env_received(
+    kind, finger_runs, one_torch_thread
+):
+    from jose_gym.analysis.rollouts import _Recorder
+    from jose_gym.analysis.trained import _action_map, collect_run_rollouts, load_run_policy
+
+    with load_run_policy(finger_runs[kind], "MuscleFinger") as policy:
+        rollouts = collect_run_rollouts(policy, steps=120, seed=5)
+        again = collect_run_rollouts(policy, steps=120, seed=5)
+        torch.manual_seed(0)
+        state = torch.get_rng_state()
+        sampled = collect_run_rollouts(policy, steps=120, seed=5, stochastic=True)
+        assert torch.equal(torch.get_rng_state(), state)  # the caller's random state is kept
+        sampled_again = collect_run_rollouts(policy, steps=120, seed=5, stochastic=True)
+        top = policy.env.venv.envs[0]
+        mapper = _action_map(top)
+        assert (mapper is not None) == (kind == "latent")
+        assert mapper is None or not isinstance(mapper.env, _Recorder)  # taken out again
+        agent_dim = policy.agent.action_space.shape
+    assert agent_dim == ((3,) if kind == "latent" else (7,))  # the latents or the muscles
+    sent, starts, episodes = _sent_commands(finger_runs[kind], 120, seed=5)
+    assert rollouts.policy == "run" and rollouts.actions.shape == (120, 7)
+    np.testing.assert_allclose(rollouts.actions, sent, rtol=0, atol=1e-6)
+    assert np.abs(rollouts.actions).max() <= 1.0 and rollouts.actions.std(axis=0).max() > 0
+    np.testing.assert_array_equal(rollouts.episodes, episodes)  # 100 steps, then 20
+    np.testing.assert_array_equal(rollouts.states[rollouts.steps == 0], starts)
+    pairs = rollouts.consecutive_pairs()
+    np.testing.assert_array_equal(rollouts.next_states[pairs], rollouts.states[pairs + 1])
+    for name in ("states", "actions", "targets", "contacts_after"):  # deterministic
+        np.testing.assert_array_equal(getattr(again, name), getattr(rollouts, name))
+    np.testing.assert_array_equal(sampled.actions, sampled_again.actions)  # seeded
+    assert not np.array_equal(sampled.actions, rollouts.actions)
+
+
+def test_a_run_of_another_body_is_refused(finger_runs, tmp_path):
+    from jose_gym.analysis.trained import load_run_policy
+
+    with pytest.raises(ValueError, match=r"trained on JoSE-MuscleFinger-v0.*PenTwirl-Muscles"):
+        load_run_policy(finger_runs["latent"], "PenTwirl")
+    run, out = str(finger_runs["latent"]), str(tmp_path / "out")
+    code, _, err = _analyze(["contact", "PenTwirl", "--policy", "run", "--run", run, "--out", out])
+    assert code == 2 and "JoSE-MuscleFinger-v0" in err and "JoSE-PenTwirl-Muscles-v0" in err
+    code, _, err = _analyze(["contact", "MuscleFinger", "--policy", "run", "--out", out])
+    assert code == 2 and "--policy run needs --run" in err
+    code, _, err = _analyze(["episode", "MuscleFinger", "--run", run, "--out", out])
+    assert code == 2 and "--run applies to --policy run" in err
+    code, _, err = _analyze(["calibration", "MuscleFinger", "--stochastic", "--out", out])
+    assert code == 2 and "--stochastic applies to --policy run" in err
+    code, _, err = _analyze(
+        ["contact", "MuscleFinger", "--policy", "run", "--run", str(tmp_path), "--out", out]
+    )
+    assert code == 2 and "not a run directory" in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "name, extra",
+    [
+        ("contact", ["--steps", "120", "--samples", "4"]),
+        ("calibration", ["--steps", "120", "--samples", "4", "--bootstrap", "30"]),
+        ("episode", ["--rollouts", "2"]),
+    ],
+)
+def test_analyses_of_a_trained_policy_write_png_md_and_json(
+    name, extra, finger_runs, tmp_path, one_torch_thread
+):
+    out = tmp_path / name
+    run = str(finger_runs["latent"])
+    code, text, err = _analyze(
+        [name, "MuscleFinger", "--policy", "run", "--run", run, *extra, "--out", str(out)]
+    )
+    assert code == 0, err
+    assert f"jose analyze {name} on {FINGER}" in text
+    assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+    numbers = json.loads((out / f"{name}.json").read_text())
+    context = numbers["context"]
+    assert context["run"] == run and context["checkpoint"].endswith("musclefinger_rank3.pt")
+    assert context["trained policy"].startswith("sac on JoSE-MuscleFinger-v0 (seed 0) after 200")
+    assert context["trained policy"].endswith("deterministic")
+    assert "run policy, seed 1000" in context["rollouts"]
+    assert "sac policy" in (out / f"{name}.md").read_text()
+    if name == "contact":
+        assert numbers["groups"]["no_switch"]["count"] == 120
+    elif name == "calibration":
+        assert numbers["n"] == 120
+    else:
+        assert numbers["movement"]["count"] == 198 and numbers["rank"] == 3
+
+
+def test_repeats_one_episode_finds_copies_of_an_episode(finger_rollouts):
+    import dataclasses
+
+    from jose_gym.analysis.rollouts import _PER_TRANSITION
+    from jose_gym.analysis.trained import repeats_one_episode
+
+    one = finger_rollouts.first_episodes(1)
+
+    def joined(*parts):
+        fields = {
+            name: np.concatenate([getattr(p, name) for p in parts]) for name in _PER_TRANSITION
+        }
+        fields["episodes"] = np.concatenate([np.full(len(p), i) for i, p in enumerate(parts)])
+        return dataclasses.replace(one, **fields)
+
+    start = dataclasses.replace(one, **{n: getattr(one, n)[:30] for n in _PER_TRANSITION})
+    assert repeats_one_episode(joined(one, one)) and repeats_one_episode(joined(one, one, start))
+    assert not repeats_one_episode(one) and not repeats_one_episode(joined(one, start))
+    assert not repeats_one_episode(finger_rollouts)  # random play: two different episodes

@@ -14,6 +14,7 @@ One module per analysis, each a function from a model (or a run's model snapshot
 | :mod:`~jose_gym.analysis.training` | uncertainties over a run's model snapshots (Fig. 7) |
 
 Shared: :mod:`~jose_gym.analysis.rollouts` (seeded rollouts with contact states),
+:mod:`~jose_gym.analysis.trained` (the same rollouts of a trained ``jose train`` run's agent),
 :mod:`~jose_gym.analysis.contacts` (the fingertip rule and the switch label),
 :mod:`~jose_gym.analysis.predictive` (MC-dropout error and uncertainty, manifold bases),
 :mod:`~jose_gym.analysis.stats`, :mod:`~jose_gym.analysis.report` and
@@ -36,6 +37,7 @@ from jose_gym.analysis.contact import analyze_contact
 from jose_gym.analysis.episode import analyze_episode
 from jose_gym.analysis.report import AnalysisReport, write_report
 from jose_gym.analysis.rollouts import Rollouts, collect_rollouts
+from jose_gym.analysis.trained import collect_run_rollouts, load_run_policy
 from jose_gym.analysis.training import analyze_training, find_snapshots
 
 __all__ = [
@@ -46,6 +48,8 @@ __all__ = [
     "analyze_episode",
     "analyze_training",
     "collect_rollouts",
+    "collect_run_rollouts",
     "find_snapshots",
+    "load_run_policy",
     "write_report",
 ]

@@ -13,7 +13,8 @@
 
 The first two are :func:`~jose_gym.body.play.collect_play_data`'s play; ``"latent"`` acts
 through :class:`~jose_gym.JoSEActionWrapper` (frozen, dropout off): the muscle patterns an
-agent on the manifold makes.
+agent on the manifold makes. A trained ``jose train`` run's agent makes the same rollouts
+(``policy`` ``"run"``) in :mod:`jose_gym.analysis.trained`.
 
 Held out. A rollout seed other than the checkpoint's play seed (``jose pretrain --seed``,
 recorded in its metadata) gives states the model never saw; the CLI defaults to seed 1000,
@@ -31,7 +32,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -94,7 +95,7 @@ class Rollouts:
         fingertips: Names of the fingertip bodies (the columns of the contact states).
         muscles: Names of the layout's actuators (the columns of ``actions``).
         dofs: Names of the layout's DoFs (the columns of ``targets``).
-        policy: How the commands were made (:data:`POLICIES`).
+        policy: How the commands were made (:data:`POLICIES`, or ``"run"``: a trained agent).
         seed: The rollout seed.
         dropped: Transitions discarded because the simulation went unstable.
     """
@@ -225,6 +226,110 @@ class _Recorder(gym.Wrapper):
         return result
 
 
+def _horizon(env: gym.Env) -> int:
+    """The env's episode length (its spec's), at least 2; :data:`DEFAULT_HORIZON` if none."""
+    spec = getattr(env, "spec", None)
+    return max(2, int(getattr(spec, "max_episode_steps", None) or DEFAULT_HORIZON))
+
+
+def _rollout_steps(env: gym.Env, steps: int | None, episodes: int | None) -> int:
+    """Transitions to collect for ``steps`` or ``episodes`` (exactly one given, positive)."""
+    if (steps is None) == (episodes is None):
+        raise ValueError("give the rollouts' size as steps=N (transitions) or episodes=N, one")
+    size = steps if steps is not None else episodes
+    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+        raise ValueError(f"the rollouts' size must be a positive int, got {size!r}")
+    return int(steps) if steps is not None else int(episodes) * _horizon(env)
+
+
+def _assemble(
+    recorder: _Recorder,
+    kept: list[int],
+    dropped: int,
+    *,
+    action_space: Any,
+    layout: BodyLayout,
+    policy: str,
+    seed: int,
+    episodes: int | None,
+) -> Rollouts:
+    """:class:`Rollouts` of the ``kept`` records; ``action_space`` (the muscle env's) gives
+    the unit coordinates of the commands; ``episodes``: keep the first that many."""
+    rec = recorder.records
+    model, _ = find_mujoco(recorder)
+    low = np.asarray(action_space.low, dtype=np.float64)[list(layout.actuator_ids)]
+    high = np.asarray(action_space.high, dtype=np.float64)[list(layout.actuator_ids)]
+    actions = np.stack([rec["action"][i] for i in kept])[:, list(layout.actuator_ids)]
+    n_tips = len(recorder._contacts.names)
+
+    def stack(key: str, dtype: Any, width: int | None = None) -> np.ndarray:
+        if not kept:
+            return np.zeros((0,) if width is None else (0, width), dtype=dtype)
+        return np.stack([np.asarray(rec[key][i]) for i in kept]).astype(dtype)
+
+    episode_ids = stack("episode", np.int64)
+    _, episode_ids = np.unique(episode_ids, return_inverse=True)  # 0, 1, ... in order
+    rollouts = Rollouts(
+        states=stack("state", np.float32),
+        actions=((actions - (low + high) / 2.0) / ((high - low) / 2.0)).astype(np.float32),
+        targets=stack("target", np.float32),
+        next_states=stack("next_state", np.float32),
+        episodes=episode_ids.astype(np.int64),
+        steps=stack("step", np.int64),
+        contacts_before=stack("before", bool, n_tips).reshape(len(kept), n_tips),
+        contacts_after=stack("after", bool, n_tips).reshape(len(kept), n_tips),
+        fingertips=recorder._contacts.names,
+        muscles=muscle_names(model, layout.actuator_ids),
+        dofs=tuple(dof_names(model, layout.dof_ids)),
+        policy=policy,
+        seed=int(seed),
+        dropped=int(dropped),
+    )
+    return rollouts.first_episodes(int(episodes)) if episodes is not None else rollouts
+
+
+def _drive(
+    env: gym.Env,
+    recorder: _Recorder,
+    n_steps: int,
+    act: Callable[[Any, bool], Any],
+    *,
+    seed: int,
+    desc: str,
+    progress: bool,
+) -> tuple[list[int], int]:
+    """Step ``env`` (``recorder`` at or inside it) until ``n_steps`` finite transitions.
+
+    ``act(obs, fresh)`` gives each action (``fresh``: the episode's first step); an episode
+    ends when the env says so or a step goes non-finite (that step is dropped). The first
+    reset is seeded ``seed``. Returns the kept record indices and the number dropped.
+    """
+    kept: list[int] = []
+    dropped = 0
+    obs, _ = env.reset(seed=seed)
+    fresh = True
+    with progress_bar(total=n_steps, desc=desc, unit="step", disable=not progress) as bar:
+        while len(kept) < n_steps:
+            obs, _, terminated, truncated, _ = env.step(act(obs, fresh))
+            fresh = False
+            index = len(recorder.records["state"]) - 1
+            good = (
+                np.isfinite(recorder.records["next_state"][index]).all()
+                and np.isfinite(recorder.records["target"][index]).all()
+            )
+            if good:
+                kept.append(index)
+                bar.update(1)
+            else:
+                dropped += 1
+                if dropped > 100 + n_steps:
+                    raise ValueError(f"{desc}: the simulation keeps going unstable")
+            if terminated or truncated or not good:
+                obs, _ = env.reset()
+                fresh = True
+    return kept, dropped
+
+
 def _latent_steps(
     env: gym.Env,
     recorder: _Recorder,
@@ -246,38 +351,21 @@ def _latent_steps(
     latent = JoSEActionWrapper(
         recorder, dynamics=dynamics, rank=rank, learn=False, thompson="off", seed=seed
     )
-    spec = getattr(env, "spec", None)
-    horizon = max(2, int(getattr(spec, "max_episode_steps", None) or DEFAULT_HORIZON))
+    horizon = _horizon(env)
     rng = np.random.default_rng(seed)
-    kept: list[int] = []
-    dropped = 0
-    latent.reset(seed=seed)
-    noise, position = colored_noise(horizon, latent.latent_dim, rng), 0
-    with progress_bar(
-        total=n_steps, desc="latent rollouts", unit="step", disable=not progress
-    ) as bar:
-        while len(kept) < n_steps:
-            if position == horizon:
-                noise, position = colored_noise(horizon, latent.latent_dim, rng), 0
-            z = np.clip(PINK_STD * noise[position], -1.0, 1.0).astype(np.float32)
-            position += 1
-            _, _, terminated, truncated, _ = latent.step(z)
-            index = len(recorder.records["state"]) - 1
-            good = (
-                np.isfinite(recorder.records["next_state"][index]).all()
-                and np.isfinite(recorder.records["target"][index]).all()
-            )
-            if good:
-                kept.append(index)
-                bar.update(1)
-            else:
-                dropped += 1
-                if dropped > 100 + n_steps:
-                    raise ValueError("latent rollouts: the simulation keeps going unstable")
-            if terminated or truncated or not good:
-                latent.reset()
-                noise, position = colored_noise(horizon, latent.latent_dim, rng), 0
-    return kept, dropped
+    noise, position = np.zeros((horizon, latent.latent_dim)), horizon
+
+    def act(obs: Any, fresh: bool) -> np.ndarray:
+        nonlocal noise, position
+        if fresh or position == horizon:  # a new noise sequence each episode and horizon
+            noise, position = colored_noise(horizon, latent.latent_dim, rng), 0
+        z = np.clip(PINK_STD * noise[position], -1.0, 1.0).astype(np.float32)
+        position += 1
+        return z
+
+    return _drive(
+        latent, recorder, n_steps, act, seed=seed, desc="latent rollouts", progress=progress
+    )
 
 
 def _align(recorder: _Recorder, states: np.ndarray, targets: np.ndarray) -> list[int]:
@@ -336,19 +424,12 @@ def collect_rollouts(
         ValueError: Neither or both of ``steps`` and ``episodes``, a non-positive size, an
             unknown policy, ``"latent"`` without ``dynamics``, or an unstable simulation.
     """
-    if (steps is None) == (episodes is None):
-        raise ValueError("give the rollouts' size as steps=N (transitions) or episodes=N, one")
-    size = steps if steps is not None else episodes
-    if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
-        raise ValueError(f"the rollouts' size must be a positive int, got {size!r}")
+    n_steps = _rollout_steps(env, steps, episodes)
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     if policy == "latent" and dynamics is None:
         raise ValueError('policy="latent" acts on a model\'s manifold: pass dynamics=MODEL')
     layout = BodyLayout.from_env(env) if layout is None else layout
-    spec = getattr(env, "spec", None)
-    horizon = max(2, int(getattr(spec, "max_episode_steps", None) or DEFAULT_HORIZON))
-    n_steps = int(steps) if steps is not None else int(episodes) * horizon
     recorder = _Recorder(env, layout, ContactReader(fingertips))
     if policy == "latent":
         kept, dropped = _latent_steps(env, recorder, n_steps, dynamics, rank, seed, progress)
@@ -357,34 +438,13 @@ def collect_rollouts(
             recorder, n_steps, layout=layout, noise=policy, seed=seed, progress=progress
         )
         kept, dropped = _align(recorder, play.states, play.targets), play.dropped
-    rec = recorder.records
-    model, _ = find_mujoco(env)
-    low = np.asarray(env.action_space.low, dtype=np.float64)[list(layout.actuator_ids)]
-    high = np.asarray(env.action_space.high, dtype=np.float64)[list(layout.actuator_ids)]
-    actions = np.stack([rec["action"][i] for i in kept])[:, list(layout.actuator_ids)]
-    n_tips = len(recorder._contacts.names)
-
-    def stack(key: str, dtype: Any, width: int | None = None) -> np.ndarray:
-        if not kept:
-            return np.zeros((0,) if width is None else (0, width), dtype=dtype)
-        return np.stack([np.asarray(rec[key][i]) for i in kept]).astype(dtype)
-
-    episode_ids = stack("episode", np.int64)
-    _, episode_ids = np.unique(episode_ids, return_inverse=True)  # 0, 1, ... in order
-    rollouts = Rollouts(
-        states=stack("state", np.float32),
-        actions=((actions - (low + high) / 2.0) / ((high - low) / 2.0)).astype(np.float32),
-        targets=stack("target", np.float32),
-        next_states=stack("next_state", np.float32),
-        episodes=episode_ids.astype(np.int64),
-        steps=stack("step", np.int64),
-        contacts_before=stack("before", bool, n_tips).reshape(len(kept), n_tips),
-        contacts_after=stack("after", bool, n_tips).reshape(len(kept), n_tips),
-        fingertips=recorder._contacts.names,
-        muscles=muscle_names(model, layout.actuator_ids),
-        dofs=tuple(dof_names(model, layout.dof_ids)),
+    return _assemble(
+        recorder,
+        kept,
+        dropped,
+        action_space=env.action_space,
+        layout=layout,
         policy=policy,
-        seed=int(seed),
-        dropped=int(dropped),
+        seed=seed,
+        episodes=episodes,
     )
-    return rollouts.first_episodes(int(episodes)) if episodes is not None else rollouts

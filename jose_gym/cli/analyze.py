@@ -15,8 +15,17 @@ seeded, sized by ``--steps`` or ``--rollouts``), runs one analysis of
 task's shipped checkpoint is analysed (the one ``pretrained=True`` acts on). The rollout seed
 (default 1000) differs from the shipped models' play seed (0), so the states are held out.
 
+``--policy run --run RUN`` (``contact``, ``calibration``, ``episode``) rolls out a trained
+``jose train`` run instead, as the paper did: its agent acts with its deterministic policy, as
+``jose eval`` runs it, on the run's own task, which must have TASK's body, and the rollouts
+record the muscle commands the env received (:mod:`jose_gym.analysis.trained`). On a
+fixed-start task the deterministic policy repeats one episode (a warning says so);
+``--stochastic`` samples its actions instead.
+
 Example:
-    From a shell: ``jose analyze calibration PenTwirl --steps 5000 --out analysis/pen``.
+    From a shell: ``jose analyze calibration PenTwirl --steps 5000 --out analysis/pen``, or
+    on a trained agent's rollouts: ``jose analyze contact KeyTurnFixed --policy run --run
+    benchmarks/runs/manipulation/keyturn_fixed/jose-s0 --out analysis/keyturn``.
     An unknown task is a usage error (exit code 2):
 
     >>> from jose_gym.cli import main
@@ -52,6 +61,8 @@ ANALYSES: dict[str, str] = {
 _DEFAULT_SIZE = {"contact": 5000, "calibration": 5000, "episode": None, "training": 1000}
 _DEFAULT_EPISODES = 5
 _ROLLOUT_SEED = 1000
+_RANDOM_POLICIES = ("pink", "uniform", "latent")
+_RUN_POLICY = "run"
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -105,13 +116,16 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
             help="whole rollout episodes instead of --steps"
             + (f" (default {_DEFAULT_EPISODES})" if default_steps is None else ""),
         )
-        parser.add_argument(
-            "--policy",
-            choices=("pink", "uniform", "latent"),
-            default="pink",
-            help="rollout commands: pink-noise or uniform muscle play, or pink noise on the "
-            "model's latent action" + (" (the last snapshot's)" if name == "training" else ""),
-        )
+        if name == "training":
+            parser.add_argument(
+                "--policy",
+                choices=_RANDOM_POLICIES,
+                default="pink",
+                help="rollout commands: pink-noise or uniform muscle play, or pink noise on the "
+                "model's latent action (the last snapshot's)",
+            )
+        else:
+            _add_policy_options(parser)
         parser.add_argument("--seed", type=int, default=_ROLLOUT_SEED, help="rollout seed")
         parser.add_argument(
             "--samples", type=positive_int, default=50, help="MC-dropout samples per transition"
@@ -142,6 +156,46 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         parser.set_defaults(run=run)
 
 
+def _add_policy_options(parser: argparse.ArgumentParser) -> None:
+    """``--policy`` (with ``run``), ``--run``, ``--stochastic`` and ``--device``."""
+    parser.add_argument(
+        "--policy",
+        choices=(*_RANDOM_POLICIES, _RUN_POLICY),
+        default="pink",
+        help="rollout commands: pink-noise or uniform muscle play, pink noise on the model's "
+        "latent action, or run: the deterministic policy of the trained agent of --run",
+    )
+    parser.add_argument(
+        "--run",
+        dest="run_dir",  # args.run is the subcommand's function
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="--policy run: a jose train run directory; its latest checkpoint's agent acts (as "
+        "jose eval runs it) on the run's own task, which must have TASK's body. Its episodes "
+        "are seeded from --seed; on a fixed-start task (e.g. KeyTurnFixed) the deterministic "
+        "policy repeats one episode, so --rollouts N gives N copies of it unless --stochastic",
+    )
+    parser.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="--policy run: sample the agent's actions (seeded by --seed) instead of acting "
+        "with its deterministic policy",
+    )
+    parser.add_argument(
+        "--device", default="auto", help="--policy run: torch device of the run's agent"
+    )
+
+
+def _check_policy_options(args: argparse.Namespace) -> None:
+    """``--run`` and ``--stochastic`` go with ``--policy run``, and it needs ``--run``."""
+    if args.policy == _RUN_POLICY and args.run_dir is None:
+        raise UsageError("--policy run needs --run RUN, a jose train run directory")
+    if args.policy != _RUN_POLICY and (args.run_dir is not None or args.stochastic):
+        option = "--run" if args.run_dir is not None else "--stochastic"
+        raise UsageError(f"{option} applies to --policy run, not to --policy {args.policy}")
+
+
 def _load(path: Path, raw: str, layout: Any):
     from jose_gym.dynamics import DynamicsCheckpointError, load_dynamics
     from jose_gym.envs.registration import same_body_ids
@@ -170,6 +224,7 @@ def _held_out_note(metadata: dict, seed: int, policy: str) -> str | None:
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose analyze NAME``; returns the exit code."""
     from jose_gym import analysis
+    from jose_gym.analysis import trained
     from jose_gym.analysis.checkpoints import analysis_rank, resolve_checkpoint
     from jose_gym.analysis.training import find_snapshots
     from jose_gym.body.mujoco_access import BodyLayout
@@ -182,6 +237,14 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise UsageError(str(error)) from error
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is a file; give a folder")
+    from_run = args.analysis != "training" and args.policy == _RUN_POLICY
+    if args.analysis != "training":
+        _check_policy_options(args)
+    if from_run:
+        try:
+            trained.check_run_body(args.run_dir, raw)  # run.json only: before anything is built
+        except ValueError as error:
+            raise UsageError(f"--run: {error}") from error
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
     name = args.analysis
@@ -217,25 +280,37 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         note = _held_out_note(metadata, args.seed, args.policy) if name != "training" else None
         if note:
             print(f"jose analyze {name}: warning: {note}", file=sys.stderr)
-        try:
-            rollouts = analysis.collect_rollouts(
-                env,
-                steps=steps,
-                episodes=episodes,
-                policy=args.policy,
-                seed=args.seed,
-                dynamics=model,
-                rank=rank,
-                layout=layout,
-                fingertips=fingertips,
-                progress=progress,
-            )
-        except ValueError as error:
-            raise UsageError(f"{raw}: {error}") from error
+        if from_run:
+            rollouts, acting = _run_rollouts(args, raw, steps, episodes, layout, fingertips)
+        else:
+            try:
+                rollouts = analysis.collect_rollouts(
+                    env,
+                    steps=steps,
+                    episodes=episodes,
+                    policy=args.policy,
+                    seed=args.seed,
+                    dynamics=model,
+                    rank=rank,
+                    layout=layout,
+                    fingertips=fingertips,
+                    progress=progress,
+                )
+            except ValueError as error:
+                raise UsageError(f"{raw}: {error}") from error
     finally:
         env.close()
+    if from_run and not args.stochastic and trained.repeats_one_episode(rollouts):
+        note = (
+            f"the {rollouts.n_episodes} episodes are one episode repeated (the deterministic "
+            "policy on a task that starts alike each time): pass --stochastic for different "
+            "episodes"
+        )
+        print(f"jose analyze {name}: warning: {note}", file=sys.stderr)
 
     title_task = raw.removeprefix("JoSE-").removesuffix("-Muscles-v0")
+    if from_run:
+        title_task += f" ({acting.spec.label} policy)"
     try:
         if name == "contact":
             report = analysis.analyze_contact(
@@ -291,6 +366,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         f"{described['transitions']} transitions in {described['episodes']} episodes, "
         f"{described['policy']} policy, seed {described['seed']}, {described['dropped']} dropped"
     )
+    if from_run:
+        context["run"] = str(args.run_dir)
+        mode = "stochastic" if args.stochastic else "deterministic"
+        context["trained policy"] = f"{acting.description}, {mode}"
     context["fingertips"] = described["fingertips"]
     context["MC-dropout samples"] = args.samples
     if note:
@@ -302,6 +381,39 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     for kind, written in paths.items():
         print(f"  {kind}: {written}")
     return 0
+
+
+def _run_rollouts(
+    args: argparse.Namespace,
+    raw: str,
+    steps: int | None,
+    episodes: int | None,
+    layout: Any,
+    fingertips: list[str] | None,
+) -> tuple[Any, Any]:
+    """Rollouts of ``--run``'s agent (:mod:`jose_gym.analysis.trained`) and the policy that
+    acted (closed)."""
+    from jose_gym.analysis import trained
+
+    try:
+        acting = trained.load_run_policy(args.run_dir, raw, device=args.device)
+    except ValueError as error:
+        raise UsageError(f"--run: {error}") from error
+    with acting:
+        try:
+            rollouts = trained.collect_run_rollouts(
+                acting,
+                steps=steps,
+                episodes=episodes,
+                seed=args.seed,
+                stochastic=args.stochastic,
+                layout=layout,
+                fingertips=fingertips,
+                progress=not args.no_progress,
+            )
+        except ValueError as error:
+            raise UsageError(f"{acting.spec.env_id}: {error}") from error
+    return rollouts, acting
 
 
 def _headline(name: str, numbers: dict[str, Any]) -> str:
