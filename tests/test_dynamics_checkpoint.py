@@ -23,7 +23,7 @@ from jose_gym.dynamics import (
     payload_checksum,
     save_dynamics,
 )
-from jose_gym.envs.registration import same_body_ids
+from jose_gym.envs.registration import default_rank, same_body_ids
 from jose_gym.pretrained import available, pretrained_path
 
 S, N, M = 4, 3, 6
@@ -253,7 +253,8 @@ def test_the_shipped_checkpoints_load_unchanged(name):
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     model = load_dynamics(path, task=same_body_ids(model_task(path)))
     manifold_rank = model.rank or model.checkpoint_metadata["manifold_rank"]  # full rank: top-k
-    assert manifold_rank == 15 and hashlib.sha256(path.read_bytes()).hexdigest() == before
+    assert manifold_rank == default_rank(model_task(path))  # 15 on the MyoHand, 3 on the finger
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
 
 
 def model_task(path) -> str:

@@ -815,10 +815,10 @@ def _start_ray(address: str | None, jobs: int | None) -> bool:
     """Connect to Ray (or start a local one); returns whether this call started it."""
     import ray
 
+    if address is not None:  # first: also when this process already holds a Ray
+        check_ray_address(address)
     if ray.is_initialized():
         return False
-    if address is not None:
-        check_ray_address(address)
     if address is None:
         with _workers_at_driver_niceness():
             ray.init(
