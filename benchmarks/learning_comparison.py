@@ -8,7 +8,10 @@ finished run is skipped, an interrupted one resumed (``jose train --resume``) an
 that dies is retried from the run's last checkpoint, so the script can be rerun until the
 matrix is complete. Then it writes ``--root/learning_curves.png`` (mean ± s.e.m. over seeds)
 and ``--root/summary.md`` / ``.csv`` / ``.json`` (IQM with 95 % stratified-bootstrap CIs and
-mean ± s.e.m. of the final evaluations) and prints the table. It needs the sweep's
+mean ± s.e.m. of the final evaluations) and prints the table; with ``--reference LABEL`` also
+``--root/comparison.md`` / ``.json`` / ``.png`` (:mod:`jose_gym.experiments.comparison`: final
+and area-under-curve scores, the reference's probability of improvement over each other
+configuration, performance profiles). ``--aggregate-only`` runs nothing. It needs the sweep's
 requirements (``make test`` installs them; ``pip install --no-deps -r
 requirements/sweep.txt``).
 
