@@ -1,8 +1,9 @@
-"""``jose video`` and :mod:`jose_gym.analysis.video`: frames, overlay, runs, bad inputs."""
+"""``jose video`` and :mod:`jose_gym.rendering`: frames, overlay, runs, bad inputs."""
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import re
 
@@ -12,13 +13,17 @@ import imageio.v3 as imageio
 import numpy as np
 import pytest
 
-from jose_gym.analysis import video
+from jose_gym import rendering
+from jose_gym.analysis import video as old_video
 from jose_gym.cli import main
 from jose_gym.experiments.factory import resolve_task
+from jose_gym.rendering import gl, overlay
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-resolve_task("MuscleFinger")  # imports MyoSuite, Gymnasium-Robotics: their notices on stderr now
+resolve_task("MuscleFinger")  # imports MyoSuite: its notices on stderr now, not in a verb's
+with contextlib.suppress(ImportError):  # and Gymnasium-Robotics, which an unknown task imports
+    importlib.import_module("gymnasium_robotics")
 
 SMALL = ["--width", "64", "--height", "48", "--no-progress"]
 
@@ -54,22 +59,22 @@ def test_gif_and_mp4_of_random_latents_decode_to_their_frames_and_size(tmp_path)
 def test_the_overlay_changes_its_region_and_only_there():
     env = gym.make("JoSE-MuscleFinger-Muscles-v0")
     env.reset(seed=0)
-    with video.FrameRenderer(env, width=96, height=72) as renderer:
+    with rendering.FrameRenderer(env, width=96, height=72) as renderer:
         frame = renderer.render()
         again = renderer.render()
     assert np.array_equal(frame, again)  # rendering the same state twice gives the same frame
     frame[:] = np.maximum(frame, 40)  # no black: the panel's darkening shows everywhere in it
-    drawn = video.draw_overlay(
+    drawn = rendering.draw_overlay(
         frame, [0.9, -0.4, 0.0], text=["EP 1/1  T 3/100", "SOLVED 0.50"], flag=True
     )
-    x0, y0, x1, y1 = video.overlay_box(96, 72, 3)
+    x0, y0, x1, y1 = rendering.overlay_box(96, 72, 3)
     changed = np.any(drawn != frame, axis=2)
     assert changed[y0:y1, x0:x1].all()
     changed[y0:y1, x0:x1] = False
     assert not changed.any()
-    assert (drawn[y0:y1, x0:x1] == video._GREEN).all(axis=2).any()  # the solved flag
-    assert (drawn[y0:y1, x0:x1] == video._POSITIVE).all(axis=2).any()  # a bar up
-    assert (drawn[y0:y1, x0:x1] == video._NEGATIVE).all(axis=2).any()  # a bar down
+    assert (drawn[y0:y1, x0:x1] == overlay._GREEN).all(axis=2).any()  # the solved flag
+    assert (drawn[y0:y1, x0:x1] == overlay._POSITIVE).all(axis=2).any()  # a bar up
+    assert (drawn[y0:y1, x0:x1] == overlay._NEGATIVE).all(axis=2).any()  # a bar down
 
 
 @pytest.fixture(scope="module")
@@ -130,7 +135,7 @@ def test_no_opengl_context_says_to_set_mujoco_gl_egl(tmp_path, monkeypatch):
     def no_egl(backend, width, height):
         raise RuntimeError("Cannot initialize a headless EGL display.")
 
-    monkeypatch.setattr(video, "_open_context", no_egl)
+    monkeypatch.setattr(gl, "_open_context", no_egl)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.delenv("DISPLAY", raising=False)
     out = tmp_path / "x.gif"
@@ -140,13 +145,20 @@ def test_no_opengl_context_says_to_set_mujoco_gl_egl(tmp_path, monkeypatch):
 
 
 def test_cameras_come_from_one_table_and_parse():
-    assert video.default_camera("JoSE-PenTwirl-v0") is video.DEFAULT_CAMERAS["PenTwirl"]
-    assert video.default_camera("myoHandPenTwirlRandom-v0") is video.DEFAULT_CAMERAS["PenTwirl"]
-    assert video.default_camera("JoSE-ReorientOOD-Muscles-v0").lookat[0] == "thirdmc_r"
-    base = video.default_camera("JoSE-MuscleFinger-v0")
-    angled = video.parse_camera("45,-30,0.3", base)
+    pen = rendering.DEFAULT_CAMERAS["PenTwirl"]
+    assert rendering.default_camera("JoSE-PenTwirl-v0") is pen
+    assert rendering.default_camera("myoHandPenTwirlRandom-v0") is pen
+    assert rendering.default_camera("JoSE-ReorientOOD-Muscles-v0").lookat[0] == "thirdmc_r"
+    base = rendering.default_camera("JoSE-MuscleFinger-v0")
+    angled = rendering.parse_camera("45,-30,0.3", base)
     assert (angled.azimuth, angled.elevation, angled.distance, angled.lookat) == (
         45.0, -30.0, 0.3, base.lookat,
     )  # fmt: skip
-    assert video.parse_camera("default", base) is base
-    assert video.parse_camera("free", base).lookat == ()
+    assert rendering.parse_camera("default", base) is base
+    assert rendering.parse_camera("free", base).lookat == ()
+
+
+def test_the_old_module_path_re_exports_every_public_name():
+    assert old_video.__all__ == rendering.__all__
+    moved = [n for n in rendering.__all__ if getattr(old_video, n) is not getattr(rendering, n)]
+    assert not moved, f"jose_gym.analysis.video lost {moved}"

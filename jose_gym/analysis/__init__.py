@@ -18,8 +18,8 @@ Shared: :mod:`~jose_gym.analysis.rollouts` (seeded rollouts with contact states)
 :mod:`~jose_gym.analysis.contacts` (the fingertip rule and the switch label),
 :mod:`~jose_gym.analysis.predictive` (MC-dropout error and uncertainty, manifold bases),
 :mod:`~jose_gym.analysis.stats`, :mod:`~jose_gym.analysis.report` and
-:mod:`~jose_gym.analysis.checkpoints`. Besides: :mod:`~jose_gym.analysis.video` renders
-episodes of a run or of random latents to MP4 or GIF, headless (``jose video``).
+:mod:`~jose_gym.analysis.checkpoints`. Rendering episodes to MP4 or GIF (``jose video``) is
+:mod:`jose_gym.rendering`; :mod:`~jose_gym.analysis.video` re-exports it for old imports.
 
 Example:
     >>> import gymnasium as gym, jose_gym

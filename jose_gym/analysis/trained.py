@@ -189,7 +189,7 @@ def _action_map(env: gym.Env) -> gym.ActionWrapper | None:
 
 def _actor(policy: RunPolicy, stochastic: bool) -> Callable[[Any, bool], Any]:
     """``act(obs, fresh)``: the agent's action for an observation of the raw env."""
-    from jose_gym.analysis.video import agent_policy
+    from jose_gym.rendering import agent_policy
 
     if not stochastic:
         deterministic = agent_policy(policy.agent, policy.env).act  # as jose eval acts

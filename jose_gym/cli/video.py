@@ -7,7 +7,7 @@ latent env (a task name such as ``PenTwirl`` means its latent id, ``JoSE-PenTwir
 ``--pretrained`` acts on the manifold that ships for it), random muscle commands on a raw id.
 The format follows ``--out``'s suffix, ``.mp4`` or ``.gif``; ``--overlay`` draws the latent
 action as bars, the step and the running fraction solved onto each frame. Rendering is
-offscreen (:mod:`jose_gym.analysis.video`): EGL unless ``MUJOCO_GL`` names another backend,
+offscreen (:mod:`jose_gym.rendering`): EGL unless ``MUJOCO_GL`` names another backend,
 and each task starts from a camera that shows the hand (``--camera`` changes it).
 
 Example:
@@ -108,7 +108,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 def _check_out(out: Path, width: int, height: int) -> str:
     """The format of ``--out``, checked before anything is rendered: a folder that is there
     must take a file, else the nearest folder above it must be writable (it is made later)."""
-    from jose_gym.analysis.video import video_format
+    from jose_gym.rendering import video_format
 
     try:
         fmt = video_format(out)
@@ -150,7 +150,7 @@ def _looks_like_path(text: str) -> bool:
 
 def _from_run(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video RUN``."""
-    from jose_gym.analysis.video import agent_policy
+    from jose_gym.rendering import agent_policy
     from jose_gym.envs.registration import split_latent_id
     from jose_gym.experiments.run import EVALUATION_SEED_OFFSET, RunError, load_trained
 
@@ -175,7 +175,7 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video TASK``."""
     import gymnasium
 
-    from jose_gym.analysis.video import random_policy
+    from jose_gym.rendering import random_policy
     from jose_gym.envs.registration import (
         UnknownTaskError,
         latent_env_id,
@@ -205,7 +205,7 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose video``; returns the exit code."""
-    from jose_gym.analysis.video import (
+    from jose_gym.rendering import (
         GIF_MAX_FPS,
         CameraView,
         RenderingError,
