@@ -1,13 +1,13 @@
-"""Where a video's camera looks: :class:`CameraView`, and the view each task starts from.
+"""Where a video's camera looks, and the view each task starts from.
 
-:data:`DEFAULT_CAMERAS` holds, per task, the camera a video starts from, chosen by looking at
-rendered frames so that it shows the hand and what it handles. MyoSuite's scenes have named
-cameras, but its default free camera frames the room from afar, its
-``front_view``/``side_view`` the table, and its ``hand_*`` cameras look along the arm or
-straight down from 0.5 m, where PenTwirl's 7.5 cm marker sphere (site ``eps_ball``) hides
-the palm. Each default is a free camera aimed, at every episode's reset, at the mean
-position of a few bodies (palm ``thirdmc``, the object, the target), from above the
-fingertips (the MyoHand lies palm up along -y):
+:data:`~jose_gym.rendering.DEFAULT_CAMERAS` holds, per task, the camera a video starts from (a
+:class:`~jose_gym.rendering.CameraView`), chosen by looking at rendered frames so that it shows
+the hand and what it handles. MyoSuite's scenes have named cameras, but its default free camera
+frames the room from afar, its ``front_view``/``side_view`` the table, and its ``hand_*``
+cameras look along the arm or straight down from 0.5 m, where PenTwirl's 7.5 cm marker sphere
+(site ``eps_ball``) hides the palm. Each default is a free camera aimed, at every episode's
+reset, at the mean position of a few bodies (palm ``thirdmc``, the object, the target), from
+above the fingertips (the MyoHand lies palm up along -y):
 
 | task | looks at | distance, azimuth, elevation | why |
 |---|---|---|---|
@@ -28,8 +28,8 @@ the Reorient and HandReach scenes have no lights, so their views raise the headl
 Adroit envs' own ``default_camera_config`` looks at the model's centre, under the table.)
 Any other task starts from its env's own free-camera settings (Gymnasium's
 ``default_camera_config``), else MuJoCo's default free camera.
-:func:`parse_camera` reads ``jose video --camera``; a
-:class:`~jose_gym.rendering.frames.FrameRenderer` opens the view.
+:func:`~jose_gym.rendering.parse_camera` reads ``jose video --camera``; a
+:class:`~jose_gym.rendering.FrameRenderer` opens the view.
 
 Example:
     >>> default_camera("JoSE-MuscleFinger-v0").distance

@@ -1,9 +1,9 @@
-"""RGB frames of an env's MuJoCo scene from one camera, offscreen: :class:`FrameRenderer`.
+"""RGB frames of an env's MuJoCo scene from one camera, offscreen.
 
-The renderer finds the env's model and data with
+:class:`~jose_gym.rendering.FrameRenderer` finds the env's model and data with
 :func:`~jose_gym.body.mujoco_access.find_mujoco` (through any wrappers), opens the view a
-:class:`~jose_gym.rendering.camera.CameraView` describes (by default the task's,
-:func:`~jose_gym.rendering.camera.default_camera`; a view without look-at bodies takes the
+:class:`~jose_gym.rendering.CameraView` describes (by default the task's,
+:func:`~jose_gym.rendering.default_camera`; a view without look-at bodies takes the
 env's own ``default_camera_config``) and draws into an OpenGL context of
 :mod:`jose_gym.rendering.gl`. It changes visual settings only (the offscreen buffer's size,
 the headlight), never the physics.

@@ -2,13 +2,13 @@
 
 MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` once, when it is first imported, and
 ``import jose_gym`` imports it, so setting the variable later changes nothing in MuJoCo.
-:func:`open_gl_context` therefore opens the context itself: with the backend ``MUJOCO_GL``
-names (``egl``, ``osmesa``, ``glfw``; :func:`gl_backend`), and with EGL when it is unset, as
-``MUJOCO_GL=egl`` would (falling back to GLFW only where ``DISPLAY`` is set). It never sets
-the variable; MuJoCo's EGL module sets ``PYOPENGL_PLATFORM=egl`` if that is unset. A context
-that cannot be opened raises :class:`RenderingError` with what to install or set
-(:func:`rendering_advice`). On a machine without a GPU EGL renders in software (Mesa's
-llvmpipe): about 0.15 s for a 320 x 240 MyoHand frame on two cores, so shadows and
+:func:`open_gl_context` therefore opens the context itself: with the backend ``MUJOCO_GL`` names
+(``egl``, ``osmesa``, ``glfw``; :func:`~jose_gym.rendering.gl_backend`), and with EGL when it is
+unset, as ``MUJOCO_GL=egl`` would (falling back to GLFW only where ``DISPLAY`` is set). It never
+sets the variable; MuJoCo's EGL module sets ``PYOPENGL_PLATFORM=egl`` if that is unset. A
+context that cannot be opened raises :class:`~jose_gym.rendering.RenderingError` with what to
+install or set (:func:`rendering_advice`). On a machine without a GPU EGL renders in software
+(Mesa's llvmpipe): about 0.15 s for a 320 x 240 MyoHand frame on two cores, so shadows and
 reflections, three times dearer, are off unless asked for.
 
 Example:
@@ -47,10 +47,10 @@ def gl_backend() -> str:
 
 
 def rendering_advice(backend: str, error: BaseException) -> str:
-    """The message of a :class:`RenderingError`: what failed, and what to install or set.
+    """The message of a :class:`~jose_gym.rendering.RenderingError`: the cause, and the fix.
 
     Args:
-        backend: The backend that failed (:func:`gl_backend`).
+        backend: The backend that failed (:func:`~jose_gym.rendering.gl_backend`).
         error: What opening it raised; its type and text (on one line) name the cause.
 
     Example:
@@ -81,7 +81,8 @@ def _open_context(backend: str, width: int, height: int) -> Any:
 
 
 def open_gl_context(width: int, height: int) -> Any:
-    """An OpenGL context for offscreen rendering, with :func:`gl_backend`'s backend.
+    """An OpenGL context for offscreen rendering, with the backend of
+    :func:`~jose_gym.rendering.gl_backend`.
 
     Where ``MUJOCO_GL`` is unset and EGL fails, GLFW is tried if ``DISPLAY`` is set.
 
@@ -93,8 +94,8 @@ def open_gl_context(width: int, height: int) -> Any:
         MuJoCo's ``GLContext`` of the backend (``make_current()``, ``free()``).
 
     Raises:
-        RenderingError: ``MUJOCO_GL`` turns rendering off, or no context could be opened
-            (:func:`rendering_advice` says what to install or set).
+        RenderingError: ``MUJOCO_GL`` turns rendering off, or no context could
+            be opened (:func:`rendering_advice` says what to install or set).
     """
     backend = gl_backend()
     if backend in _DISABLED:

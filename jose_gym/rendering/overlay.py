@@ -1,9 +1,9 @@
 """The overlay a video can carry: text, a status flag and a bar chart of the latent action.
 
-:func:`draw_overlay` draws a panel into a frame's top-left corner, in a bitmap font of 3 x 5
-pixels scaled with the frame; :func:`overlay_box` says which region it changes. The panel
-uses the few colours of :data:`OVERLAY_COLOURS`, which a GIF's palette keeps exact
-(:class:`~jose_gym.rendering.writers.GifWriter`).
+:func:`~jose_gym.rendering.draw_overlay` draws a panel into a frame's top-left corner, in a
+bitmap font of 3 x 5 pixels scaled with the frame; :func:`~jose_gym.rendering.overlay_box` says
+which region it changes. The panel uses the few colours of :data:`OVERLAY_COLOURS`, which a
+GIF's palette keeps exact (:class:`~jose_gym.rendering.writers.GifWriter`).
 
 Example:
     >>> frame = draw_overlay(np.zeros((48, 64, 3), np.uint8), [0.5, -1.0, 0.0],
@@ -54,8 +54,8 @@ _NEGATIVE = np.array([70, 160, 255], np.uint8)
 OVERLAY_COLOURS: tuple[tuple[int, int, int], ...] = tuple(
     (int(r), int(g), int(b)) for r, g, b in (_WHITE, _GREY, _GREEN, _POSITIVE, _NEGATIVE)
 )
-"""The RGB colours :func:`draw_overlay` draws with (text, zero line, solved flag, bars up, bars
-down), besides the darkened frame under its panel."""
+"""The RGB colours :func:`~jose_gym.rendering.draw_overlay` draws with (text, zero line, solved
+flag, bars up, bars down), besides the darkened frame under its panel."""
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
-"""What acts in a video: a :class:`Policy`, from seeded random actions or a trained agent.
+"""What acts in a video: seeded random actions, or a trained agent's policy.
 
-A policy maps an observation to the action the env steps with and to the values the overlay
-shows (:func:`~jose_gym.rendering.overlay.draw_overlay`): :func:`random_policy` samples the
-env's action space (random latents on a latent env), :func:`agent_policy` runs a
-Stable-Baselines3 agent's deterministic policy and shows a manifold agent's latent mean.
+A :class:`~jose_gym.rendering.Policy` maps an observation to the action the env steps with and
+to the values the overlay shows (:func:`~jose_gym.rendering.draw_overlay`):
+:func:`~jose_gym.rendering.random_policy` samples the env's action space (random latents on a
+latent env), :func:`~jose_gym.rendering.agent_policy` runs a Stable-Baselines3 agent's
+deterministic policy and shows a manifold agent's latent mean.
 
 Example:
     >>> import gymnasium as gym, jose_gym

@@ -1,10 +1,11 @@
-"""Record whole episodes to a video: :func:`record_video` and the :class:`VideoSummary` it returns.
+"""Record whole episodes to a video file, with an optional overlay.
 
-:func:`record_video` runs episodes with a :class:`~jose_gym.rendering.policies.Policy`,
+:func:`~jose_gym.rendering.record_video` runs episodes with a :class:`~jose_gym.rendering.Policy`,
 renders every frame, the reset frame of each episode included, with a
-:class:`~jose_gym.rendering.frames.FrameRenderer`, draws the overlay where asked
-(:func:`~jose_gym.rendering.overlay.draw_overlay`) and writes the frames with a
-:class:`~jose_gym.rendering.writers.VideoWriter`.
+:class:`~jose_gym.rendering.FrameRenderer`, draws the overlay where asked
+(:func:`~jose_gym.rendering.draw_overlay`) and writes the frames with a
+:class:`~jose_gym.rendering.writers.VideoWriter`; it returns a
+:class:`~jose_gym.rendering.VideoSummary`.
 """
 
 from __future__ import annotations

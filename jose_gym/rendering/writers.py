@@ -1,9 +1,10 @@
 """Frames into a video file: the format from the suffix, the frame rate, MP4 and GIF writers.
 
-:func:`video_format` reads the format from a path's suffix (:data:`VIDEO_SUFFIXES`),
-:func:`default_fps` an env's real-time frame rate. :class:`VideoWriter` writes ``.mp4``
-(H.264, through imageio-ffmpeg) or ``.gif`` (:class:`GifWriter`: Pillow, one palette, no
-dithering) into a temporary file that replaces the target only when every frame is in.
+:func:`~jose_gym.rendering.video_format` reads the format from a path's suffix
+(:data:`~jose_gym.rendering.VIDEO_SUFFIXES`), :func:`~jose_gym.rendering.default_fps` an env's
+real-time frame rate. :class:`VideoWriter` writes ``.mp4`` (H.264, through imageio-ffmpeg) or
+``.gif`` (:class:`GifWriter`: Pillow, one palette, no dithering) into a temporary file that
+replaces the target only when every frame is in.
 
 Example:
     >>> import tempfile
@@ -132,7 +133,7 @@ class VideoWriter:
         fps: Frame rate.
 
     Raises:
-        ValueError: Another suffix (:func:`video_format`).
+        ValueError: Another suffix (:func:`~jose_gym.rendering.video_format`).
     """
 
     def __init__(self, path: Path, fps: float) -> None:
