@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from jose_gym.cli import main
-from jose_gym.experiments import sweep as sweep_module
 from jose_gym.experiments.statistics import iqm, mean_sem
 from jose_gym.experiments.sweep import (
     FINISHED,
@@ -36,6 +35,7 @@ from jose_gym.experiments.sweep import (
     trial_status,
     validate_trials,
 )
+from jose_gym.experiments.sweep import runner as sweep_runner
 
 TASK = "MuscleFinger"
 STEPS = 300
@@ -102,7 +102,7 @@ def test_bad_tasks_algorithms_and_options_stop_the_command_before_ray(tmp_path, 
     def no_ray(*args, **kwargs):
         raise AssertionError("Ray started for a bad command line")
 
-    monkeypatch.setattr(sweep_module, "_start_ray", no_ray)
+    monkeypatch.setattr(sweep_runner, "_start_ray", no_ray)  # where run_sweep looks it up
     cases = {
         ("NoSuchTask",): "unknown task 'NoSuchTask'",
         (TASK, "--algos", "sca"): "invalid choice: 'sca'",
@@ -408,7 +408,7 @@ def test_a_local_sweeps_trials_run_at_the_drivers_niceness():
     import sys
 
     code = (
-        "import os, ray; from jose_gym.experiments.sweep import _start_ray; "
+        "import os, ray; from jose_gym.experiments.sweep.ray_connection import _start_ray; "
         "os.environ['RAY_USAGE_STATS_ENABLED'] = '0'; _start_ray(None, 1); "
         "nice = ray.remote(lambda: os.getpriority(os.PRIO_PROCESS, 0)); "
         "print(os.getpriority(os.PRIO_PROCESS, 0), ray.get(nice.remote()), "
