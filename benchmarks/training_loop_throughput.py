@@ -54,6 +54,7 @@ from __future__ import annotations
 import argparse
 import functools
 import importlib
+import json
 import multiprocessing
 import os
 import platform
@@ -147,11 +148,14 @@ def _start_method() -> str:
     return "spawn"
 
 
-def make_envs(task: str, variant: str, layout: str, n_envs: int) -> VecEnv:
-    """The SB3 ``VecEnv`` of one side of a setting (module docs)."""
+def make_envs(
+    task: str, variant: str, layout: str, n_envs: int, latent_options: dict[str, Any] | None = None
+) -> VecEnv:
+    """The SB3 ``VecEnv`` of one side of a setting (module docs); ``latent_options``: more
+    keyword arguments of the latent side (``--latent-option``)."""
     latent = variant == "latent"
     env_id = latent_env_id(task) if latent else raw_env_id(task)
-    kwargs = {"pretrained": True} if latent else {}
+    kwargs = {"pretrained": True, **(latent_options or {})} if latent else {}
     if layout == "single":
         return DummyVecEnv([functools.partial(gym.make, env_id, **kwargs)])
     if layout == "subproc":
@@ -159,7 +163,7 @@ def make_envs(task: str, variant: str, layout: str, n_envs: int) -> VecEnv:
         return SubprocVecEnv(fns, start_method=_start_method())
     if layout == "batched":
         if latent:
-            return SB3VecEnv(make_jose_vector_env(env_id, n_envs, pretrained=True))
+            return SB3VecEnv(make_jose_vector_env(env_id, n_envs, **kwargs))
         return SB3VecEnv(SyncVectorEnv([functools.partial(gym.make, env_id)] * n_envs))
     raise ValueError(f"unknown layout {layout!r}; one of {LAYOUTS}")
 
@@ -215,7 +219,9 @@ def run_setting(setting: Setting, args: argparse.Namespace) -> Setting:
     steps = round_steps(setting.algo, setting.n_envs, args)
     try:
         for variant in VARIANTS:
-            envs = make_envs(setting.task, variant, setting.layout, setting.n_envs)
+            envs = make_envs(
+                setting.task, variant, setting.layout, setting.n_envs, args.latent_options
+            )
             models[variant] = build_model(setting.algo, envs, args)
             setting.device = str(models[variant].device)
             warm_up(models[variant], setting.algo, steps)
@@ -275,6 +281,8 @@ def report(
         f"- rounds: {args.rounds} a setting, latent and raw alternating; PPO n_steps "
         f"{args.ppo_n_steps} per env; SAC learning_starts {args.learning_starts}, batch 256, "
         f"net_arch [256, 256], one update per 4 env steps ({train_freq or 'no SAC setting'})",
+        f"- latent env: `pretrained=True`"
+        + "".join(f", `{name}={value!r}`" for name, value in args.latent_options.items()),
         "",
         "| task | algo | layout | envs | env steps/round | latent env steps/s | "
         "raw env steps/s | latent/raw (medians) | per-round latent/raw: median (min..max) |",
@@ -313,8 +321,24 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="tiny sizes for a smoke test: 2 rounds, PPO n_steps 64, SAC learning_starts 64 "
         "and 32-step rounds (flags given still win)",
     )
+    parser.add_argument(
+        "--latent-option",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a keyword of the latent env (repeatable; VALUE as JSON), e.g. prefetch=false",
+    )
     parser.add_argument("--out", type=Path, default=None, help="append the table (markdown)")
     args = parser.parse_args(argv)
+    args.latent_options = {}
+    for option in args.latent_option:
+        name, sep, value = option.partition("=")
+        if not sep or not name:
+            parser.error(f"--latent-option takes NAME=VALUE, got {option!r}")
+        try:
+            args.latent_options[name] = json.loads(value)
+        except json.JSONDecodeError:
+            args.latent_options[name] = value
     quick = {"rounds": 2, "ppo_n_steps": 64, "learning_starts": 64, "sac_steps": 32}
     full = {"rounds": 5, "ppo_n_steps": 2048, "learning_starts": 1000, "sac_steps": SAC_STEPS}
     for name, value in (quick if args.quick else full).items():
