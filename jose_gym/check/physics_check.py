@@ -1,0 +1,510 @@
+"""Is this manifold right on the simulator? :func:`check_manifold` and its :class:`PhysicsCheck`.
+
+At held-out states of the raw env (:func:`~jose_gym.check.states.visit_states`: pink-noise
+rollouts, seeds 1000 + episode) the check measures the simulator's own input matrix by least
+squares (:func:`~jose_gym.check.measures.least_squares_reference`; its top-``k`` row space is
+the per-state oracle) and scores the manifold the wrapper acts on, in its own basis, by the
+three figures of :mod:`jose_gym.check.measures`: distance to the oracle, energy of the input
+matrix kept, and reach through the wrapper's own map from that exact state (absolute and
+normalised between a random subspace, 0, and the oracle, 1). Beside it, as yardsticks: the
+same manifold frozen at another state (does the state dependence help?), the best static
+subspace (the Fréchet mean of the other states' oracles, leave-one-out: is a fixed subspace as
+good?), a random subspace and, for distance and energy, an independent refit of the reference
+on fresh commands (the reference's own floor: no manifold can be judged nearer than that).
+
+The definitions, seeds and numerics are those of ``benchmarks/manifold_physics.py`` (which
+calls the same measures), so a shipped manifold's check agrees with its benchmark rows.
+``jose check`` (:mod:`jose_gym.cli.check`) runs it from the shell.
+
+Example:
+    >>> import gymnasium as gym, jose_gym
+    >>> env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+    >>> check = check_manifold(env, states=3, ls_samples=16, reach_samples=16)
+    >>> check.distance["oracle"].tolist()
+    [0.0, 0.0, 0.0]
+    >>> sorted(check.summary()["manifold"])
+    ['distance', 'energy', 'reach', 'reach_normalised']
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from jose_gym.atomic import atomic_write
+from jose_gym.body.mujoco_access import find_mujoco, physics_state
+from jose_gym.check import measures
+from jose_gym.check.states import STATE_SEED, VisitedStates, restore_state, visit_states
+from jose_gym.manifold import LatentManifold
+from jose_gym.progress import progress_bar
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["REACHED", "ROWS", "PhysicsCheck", "check_manifold"]
+
+ROWS: dict[str, str] = {
+    "manifold": "the manifold (its basis at each state)",
+    "other": "the same, frozen at another state",
+    "static": "static: Fréchet mean of the other states' references (leave-one-out)",
+    "random": "a random k-subspace",
+    "oracle": "per-state oracle (top-k row space of the LS reference)",
+    "refit": "LS refit at the same state (the reference's floor)",
+}
+"""The subspaces a check scores, and what each is (the rows of its table)."""
+
+REACHED = ("manifold", "other", "static", "random", "oracle")
+"""The rows whose reach is measured (the refit is a reference, not a manifold to act on)."""
+
+MIN_STATES = 3
+"""Fewest states: the leave-one-out static needs two others, the s.e.m. two values."""
+
+
+@dataclass(frozen=True, eq=False)
+class PhysicsCheck:
+    """A manifold's figures against the simulator at held-out states (module docs).
+
+    ``S`` states, ``n`` DoFs, ``m`` actuators, rank ``k``. Per-row dicts are keyed by the
+    names of :data:`ROWS`.
+
+    Attributes:
+        label: What was checked (env and manifold), for the headings.
+        rank: ``k``.
+        settings: The check's arguments (states, stride, ls_samples, reach_samples,
+            reach_floor, seed, rollout_seed) and the wrapper's ``latent_scale``.
+        states: The visited states (:class:`~jose_gym.check.states.VisitedStates`).
+        references: Float64 ``[S, n, m]`` least-squares input matrices.
+        refits: Float64 ``[S, n, m]`` their refits on fresh commands.
+        subspaces: ``[S, m, k]`` float64 bases per row.
+        distance: ``[S]`` normalised chordal distance to the oracle, per row.
+        energy: ``[S]`` energy of the reference kept, per row.
+        spectra: ``[S, n]`` eigenvalues of the reached velocities' covariance, per row of
+            :data:`REACHED`.
+        seconds: Wall time of the check.
+    """
+
+    label: str
+    rank: int
+    settings: dict[str, Any]
+    states: VisitedStates
+    references: np.ndarray
+    refits: np.ndarray
+    subspaces: dict[str, np.ndarray]
+    distance: dict[str, np.ndarray]
+    energy: dict[str, np.ndarray]
+    spectra: dict[str, np.ndarray]
+    seconds: float = field(default=0.0)
+
+    def reach(self, row: str, floor: float | None = None) -> np.ndarray:
+        """``[S]`` reach of ``row`` in nats at ``floor`` (default the check's)."""
+        floor = self.settings["reach_floor"] if floor is None else floor
+        return measures.reach_nats(self.spectra[row], floor)
+
+    def reach_normalised(self, row: str, floor: float | None = None) -> np.ndarray:
+        """``[S]`` ``(reach - random) / (oracle - random)`` of ``row``."""
+        return measures.normalised_reach(
+            self.reach(row, floor), self.reach("random", floor), self.reach("oracle", floor)
+        )
+
+    def per_state(self) -> dict[str, dict[str, np.ndarray]]:
+        """``{row: {figure: [S]}}``: distance, energy, and for :data:`REACHED` the reach and
+        the normalised reach."""
+        out = {}
+        for row in ROWS:
+            figures = {"distance": self.distance[row], "energy": self.energy[row]}
+            if row in self.spectra:
+                figures["reach"] = self.reach(row)
+                figures["reach_normalised"] = self.reach_normalised(row)
+            out[row] = figures
+        return out
+
+    def summary(self) -> dict[str, dict[str, tuple[float, float]]]:
+        """``{row: {figure: (mean, s.e.m.)}}`` over states (:meth:`per_state`)."""
+        return {
+            row: {name: measures.mean_sem(values) for name, values in figures.items()}
+            for row, figures in self.per_state().items()
+        }
+
+    def versus_static(self) -> dict[str, tuple[float, float]]:
+        """The manifold minus the static subspace, paired over states, ``(mean, s.e.m.)`` of
+        distance, energy and normalised reach: negative, positive, positive where the state
+        dependence pays (a difference beyond about 3 s.e.m. is a clear one)."""
+        rows = self.per_state()
+        return {
+            name: measures.mean_sem(rows["manifold"][name] - rows["static"][name])
+            for name in ("distance", "energy", "reach_normalised")
+        }
+
+    def to_json(self) -> str:
+        """The check as strict JSON (NaN as ``null``): settings, summary, the paired
+        difference from the static subspace, and every per-state figure."""
+        payload = {
+            "label": self.label,
+            "rank": self.rank,
+            "action_dim": int(self.references.shape[2]),
+            "target_dim": int(self.references.shape[1]),
+            "settings": self.settings,
+            "seconds": self.seconds,
+            "rows": dict(ROWS),
+            "summary": self.summary(),
+            "manifold_minus_static": self.versus_static(),
+            "per_state": self.per_state(),
+            "states": {"episode": self.states.episode, "step": self.states.step},
+        }
+        return json.dumps(_json_ready(payload), indent=1, allow_nan=False) + "\n"
+
+    def markdown(self) -> str:
+        """A Markdown report: what was measured, the table (mean ± s.e.m. over states) and
+        the manifold's paired difference from the static subspace."""
+        s = self.settings
+        summary = self.summary()
+        k = self.rank
+        lines = [
+            f"# Physics check: {self.label}",
+            "",
+            f"- {len(self.states)} held-out states of pink-noise rollouts (seeds "
+            f"{s['rollout_seed']}+episode, one every {s['stride']} steps); LS reference over "
+            f"{s['ls_samples']} play-like commands per state; reach over {s['reach_samples']} "
+            f"latents per state, floor {s['reach_floor']:g}; manifold rank {k}, latent scale "
+            f"{s['latent_scale']:.3g}; seed {s['seed']}; {self.seconds:.0f} s.",
+            "- Distance: normalised chordal distance to the per-state LS top-k row space (0 the "
+            "same, 1 orthogonal); energy: ||G P||^2/||G||^2 of the LS input matrix G; reach: "
+            "1/2 logdet(Cov[qvel'] + floor I) in nats through the wrapper's map, normalised = "
+            "(x - random)/(oracle - random) per state. Mean ± s.e.m. over states.",
+            "",
+            "| subspace | distance | energy kept | reach (nats) | reach normalised |",
+            "|---|---|---|---|---|",
+        ]
+        for row, label in ROWS.items():
+            figures = summary[row]
+            cells = [
+                _cell(figures.get("distance"), 3),
+                _cell(figures.get("energy"), 3),
+                _cell(figures.get("reach"), 2),
+                _cell(figures.get("reach_normalised"), 2),
+            ]
+            lines.append(
+                f"| {label.replace('k-subspace', f'{k}-subspace')} | " + " | ".join(cells) + " |"
+            )
+        diff = self.versus_static()
+        d_mean, d_sem = diff["distance"]
+        verdict = (
+            "nearer the simulator than the static subspace"
+            if d_mean < 0 and -d_mean > 3 * d_sem
+            else "further from the simulator than the static subspace"
+            if d_mean > 0 and d_mean > 3 * d_sem
+            else "not separated from the static subspace"
+        )
+        lines += [
+            "",
+            f"Manifold − static, paired over states: distance {_signed(diff['distance'], 3)}, "
+            f"energy {_signed(diff['energy'], 3)}, normalised reach "
+            f"{_signed(diff['reach_normalised'], 2)}: the manifold is {verdict} (a difference "
+            "beyond 3 s.e.m. counts as separated).",
+        ]
+        return "\n".join(lines) + "\n"
+
+    def figure(self) -> Figure:
+        """Distance, energy and normalised reach per row (mean ± s.e.m.), a matplotlib
+        ``Figure`` not attached to pyplot."""
+        from matplotlib.figure import Figure
+
+        summary = self.summary()
+        rows = list(ROWS)
+        figure = Figure(figsize=(12, 3.6), layout="constrained")
+        axes = figure.subplots(1, 3, sharey=True)
+        panels = (
+            ("distance", "distance to the LS oracle (lower is nearer)"),
+            ("energy", "energy of G kept"),
+            ("reach_normalised", "reach, normalised (random 0, oracle 1)"),
+        )
+        ticks = np.arange(len(rows))
+        for ax, (name, title) in zip(axes, panels, strict=True):
+            means = [summary[row].get(name, (math.nan, math.nan))[0] for row in rows]
+            sems = [summary[row].get(name, (math.nan, math.nan))[1] for row in rows]
+            colours = ["C3" if row == "manifold" else "C0" for row in rows]
+            ax.barh(ticks, np.nan_to_num(means), xerr=np.nan_to_num(sems), color=colours)
+            ax.set_title(title, fontsize="medium")
+            ax.axvline(0.0, color="0.5", lw=0.8)
+            ax.grid(axis="x", alpha=0.3)
+        axes[0].set_yticks(ticks, rows)
+        axes[0].invert_yaxis()
+        figure.suptitle(f"Physics check: {self.label} ({len(self.states)} states, k = {self.rank})")
+        return figure
+
+    def plot(self, path: str | os.PathLike[str]) -> Path:
+        """Write :meth:`figure` as a PNG to ``path`` (atomically); returns the path."""
+        figure = self.figure()
+        return atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
+
+
+def _cell(value: tuple[float, float] | None, digits: int) -> str:
+    if value is None or not math.isfinite(value[0]):
+        return "—"
+    return f"{value[0]:.{digits}f} ± {value[1]:.{digits}f}"
+
+
+def _signed(value: tuple[float, float], digits: int) -> str:
+    if not math.isfinite(value[0]):
+        return "—"
+    return f"{value[0]:+.{digits}f} ± {value[1]:.{digits}f}"
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_ready(value.tolist())
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+# --------------------------------------------------------------------------- the check
+
+
+def _wrapper_in(env: Any) -> Any:
+    """The outermost :class:`~jose_gym.JoSEActionWrapper` of ``env``'s wrapper chain, or None."""
+    from jose_gym.wrappers.action import JoSEActionWrapper
+
+    level = env
+    while level is not None:
+        if isinstance(level, JoSEActionWrapper):
+            return level
+        level = getattr(level, "env", None)
+    return None
+
+
+def _resolve(env: Any, manifold: Any) -> tuple[Any, LatentManifold]:
+    """The raw env to roll out (below any JoSE wrapper) and the manifold to check."""
+    from jose_gym.wrappers.action import JoSEActionWrapper
+
+    wrapper = _wrapper_in(env)
+    raw = env if wrapper is None else wrapper.env
+    if manifold is None:
+        if wrapper is None:
+            raise TypeError(
+                "check_manifold needs a manifold: pass env wrapped in JoSEActionWrapper, or "
+                "manifold= a JoSEActionWrapper or LatentManifold of this body"
+            )
+        return raw, wrapper.manifold
+    if isinstance(manifold, LatentManifold):
+        return raw, manifold
+    own = _wrapper_in(manifold)
+    if isinstance(own, JoSEActionWrapper):
+        return raw, own.manifold
+    raise TypeError(
+        "manifold must be a LatentManifold, a JoSEActionWrapper or an env wrapped in one, got "
+        f"{type(manifold).__name__}"
+    )
+
+
+def _check_body(raw: Any, manifold: LatentManifold) -> None:
+    """The env is MuJoCo-based and of the manifold's body (its layout fits)."""
+    try:
+        model, data = find_mujoco(raw)
+    except TypeError as error:
+        raise TypeError(
+            "check_manifold steps the simulator from recorded states, so the env must be a "
+            f"MuJoCo env (MyoSuite, Gymnasium MujocoEnv): {error}"
+        ) from error
+    layout = manifold.layout
+    actions = raw.unwrapped.action_space.shape[0]
+    fits = max(layout.actuator_ids) < min(actions, model.nu) and max(layout.dof_ids) < model.nv
+    if fits:
+        fits = physics_state(model, data, layout.actuator_ids).size == layout.state_dim
+    if not fits:
+        raise ValueError(
+            f"the manifold was made for another body: its layout drives {layout.action_dim} "
+            f"actuators (ids up to {max(layout.actuator_ids)}) and reads a state of "
+            f"{layout.state_dim} numbers, but this env has {actions} actions, {model.nu} "
+            f"actuators and nv {model.nv}; pass the env its dynamics model was fitted on"
+        )
+
+
+def _check_sizes(
+    manifold: LatentManifold, states: int, ls_samples: int, reach_samples: int, stride: int
+) -> None:
+    layout, k = manifold.layout, manifold.latent_dim
+    m, n = layout.action_dim, layout.target_dim
+    if not 1 <= k < m or k > n:
+        raise ValueError(
+            f"the check compares k-subspaces of the {m} actuator commands with the top-k row "
+            f"space of a {n} x {m} input matrix, so it needs k < {m} and k <= {n}; this "
+            f"manifold has k = {k}: wrap with a smaller rank"
+        )
+    if isinstance(states, bool) or not isinstance(states, int) or states < MIN_STATES:
+        raise ValueError(
+            f"states must be an int >= {MIN_STATES} (the leave-one-out static subspace needs "
+            f"two other states, the s.e.m. two values), got {states!r}"
+        )
+    if isinstance(ls_samples, bool) or not isinstance(ls_samples, int) or ls_samples <= m:
+        raise ValueError(
+            f"ls_samples must be an int above the {m} actuators (an affine fit of G needs "
+            f"more commands than unknowns per row), got {ls_samples!r}"
+        )
+    if isinstance(reach_samples, bool) or not isinstance(reach_samples, int) or reach_samples < 2:
+        raise ValueError(f"reach_samples must be an int >= 2 (a covariance), got {reach_samples!r}")
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise ValueError(f"stride must be a positive int, got {stride!r}")
+
+
+def _episode_length(env: Any, raw: Any) -> int | None:
+    """The rollouts' episode length: the outer env's time limit (a latent id carries it; its
+    raw env is made without one), else the raw env's, else None (play's default)."""
+    for level in (env, raw):
+        steps = getattr(getattr(level, "spec", None), "max_episode_steps", None)
+        if steps:
+            return int(steps)
+    return None
+
+
+def _label(raw: Any) -> str:
+    spec = getattr(raw, "spec", None)
+    return getattr(spec, "id", None) or type(raw.unwrapped).__name__
+
+
+def check_manifold(
+    env: Any,
+    manifold: Any = None,
+    *,
+    states: int = 20,
+    stride: int = 6,
+    ls_samples: int = 1500,
+    reach_samples: int = 256,
+    reach_floor: float = measures.DEFAULT_REACH_FLOOR,
+    seed: int = 0,
+    rollout_seed: int = STATE_SEED,
+    refit: bool = True,
+    progress: bool = False,
+    label: str | None = None,
+) -> PhysicsCheck:
+    """Check a manifold against the simulator at held-out states of its body (module docs).
+
+    The manifold is evaluated deterministically (no dropout) in the basis the wrapper acts
+    in; reach goes through the wrapper's map at its ``latent_scale``. The defaults are the
+    benchmark's full setting; a quick look needs far less (``states=5, ls_samples=200,
+    reach_samples=64``). Cost: ``states * (2 ls_samples + 5 reach_samples)`` simulated steps.
+
+    Args:
+        env: The raw (muscle-action) MuJoCo env of the body, or an env wrapped in
+            :class:`~jose_gym.JoSEActionWrapper` (e.g. ``gym.make("JoSE-<task>-v0",
+            pretrained=True)``): the check rolls out the env below the wrapper and, unless
+            ``manifold`` is given, checks the wrapper's manifold. It is reset and stepped.
+        manifold: A :class:`~jose_gym.manifold.LatentManifold` of this body, or a
+            :class:`~jose_gym.JoSEActionWrapper` (or an env wrapped in one) whose manifold
+            to check; default ``env``'s.
+        states: Held-out states, at least 3.
+        stride: Steps between two states of a rollout.
+        ls_samples: Play-like commands per least-squares reference, more than the actuators.
+        reach_samples: Latents per state for the reach.
+        reach_floor: ``(rad/s)^2`` added to the reached velocities' covariance.
+        seed: Seed of the commands, latents and the random subspace.
+        rollout_seed: Seed of the first rollout (``+ episode`` for the others); the default
+            1000 is held out from play's seed 0.
+        refit: Also fit each reference a second time on fresh commands (the ``refit`` row;
+            ``False`` halves the least-squares work and leaves that row NaN).
+        progress: Show a progress bar (:func:`jose_gym.progress.progress_bar`).
+        label: Heading of the reports; default the env id or class name.
+
+    Returns:
+        The :class:`PhysicsCheck`.
+
+    Raises:
+        TypeError: If the env is not MuJoCo-based, or no manifold is given or found.
+        ValueError: If the manifold is of another body, its rank leaves nothing to compare
+            (``k`` must be below the actuators and at most the DoFs), there are fewer than 3
+            states or too few commands, or rollouts end too early (a smaller ``stride``).
+    """
+    start = time.perf_counter()
+    raw, manifold = _resolve(env, manifold)
+    _check_body(raw, manifold)
+    _check_sizes(manifold, states, ls_samples, reach_samples, stride)
+    layout, k = manifold.layout, manifold.latent_dim
+    m = layout.action_dim
+    scale = manifold.action_map.latent_scale
+    horizon = _episode_length(env, raw)
+    visited = visit_states(raw, layout, states, stride=stride, seed=rollout_seed, horizon=horizon)
+    references, refits, thetas = [], [], []
+    with progress_bar(total=2 * states, desc="physics check", disable=not progress) as bar:
+        bar.set_postfix_str("references", refresh=False)
+        for index in range(states):
+            restore_state(raw, visited, index)
+            rng = measures.reference_generator(seed, index)
+            units = measures.play_like_commands(rng, ls_samples, m)
+            references.append(measures.least_squares_reference(raw, layout, units))
+            if refit:
+                again = measures.play_like_commands(rng, ls_samples, m)
+                refits.append(measures.least_squares_reference(raw, layout, again))
+            else:
+                refits.append(np.full_like(references[-1], np.nan))
+            rows = np.repeat(visited.physics[index].astype(np.float32)[None], manifold.batch, 0)
+            thetas.append(manifold.precoders(rows, sample=False)[0].astype(np.float64))
+            bar.update()
+        gains, again = np.stack(references), np.stack(refits)
+        theta = np.stack(thetas)
+        oracle = measures.top_subspaces(gains, k)
+        subspaces = {
+            "manifold": theta,
+            "other": theta[measures.other_state_index(states)],
+            "static": measures.leave_one_out_static(oracle),
+            "random": measures.random_subspaces(states, m, k, measures.random_generator(seed)),
+            "oracle": oracle,
+        }
+        if refit:
+            subspaces["refit"] = measures.top_subspaces(again, k)
+        distance = {
+            row: measures.subspace_distance(basis, oracle) for row, basis in subspaces.items()
+        }
+        distance["other"] = measures.other_state_distance(theta, oracle)
+        energy = {row: measures.energy_kept(gains, basis) for row, basis in subspaces.items()}
+        if not refit:
+            subspaces["refit"] = np.full_like(oracle, np.nan)
+            distance["refit"] = energy["refit"] = np.full(states, np.nan)
+        spectra: dict[str, list[np.ndarray]] = {row: [] for row in REACHED}
+        bar.set_postfix_str("reach", refresh=False)
+        for index in range(states):
+            restore_state(raw, visited, index)
+            latents = measures.latent_generator(seed, index).uniform(-1.0, 1.0, (reach_samples, k))
+            for row in REACHED:
+                units = measures.wrapper_commands(latents, subspaces[row][index], scale)
+                targets = measures.next_targets(raw, layout, units)
+                spectra[row].append(measures.velocity_spectrum(targets))
+            bar.update()
+    settings = {
+        "states": states,
+        "stride": stride,
+        "ls_samples": ls_samples,
+        "reach_samples": reach_samples,
+        "reach_floor": float(reach_floor),
+        "seed": seed,
+        "rollout_seed": rollout_seed,
+        "refit": refit,
+        "latent_scale": float(scale),
+    }
+    return PhysicsCheck(
+        label=_label(raw) if label is None else label,
+        rank=k,
+        settings=settings,
+        states=visited,
+        references=gains,
+        refits=again,
+        subspaces=subspaces,
+        distance=distance,
+        energy=energy,
+        spectra={row: np.stack(values) for row, values in spectra.items()},
+        seconds=time.perf_counter() - start,
+    )

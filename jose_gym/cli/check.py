@@ -1,0 +1,305 @@
+"""``jose check``: is a manifold right on the simulator? The physics check, from the shell.
+
+``jose check TASK --pretrained`` checks the manifold that ships for a registered task (a name
+such as ``MuscleFinger`` or any id :func:`~jose_gym.envs.registration.resolve_task` knows);
+``--dynamics PATH`` checks a checkpoint of ``jose pretrain`` (or a shipped name). ``--env
+module:Class`` checks a custom env instead, a class made without arguments (``jose_gym.envs.
+muscle_finger:MuscleFingerReachEnv``), with ``--dynamics PATH``. The manifold is the one
+:class:`~jose_gym.JoSEActionWrapper` acts on with that checkpoint (frozen, deterministic, the
+task's actuators and rank unless ``--rank``); :func:`jose_gym.check.check_manifold` measures
+it at held-out states against the simulator's own input matrix, prints the table and writes
+``check.json``, ``check.md`` and ``check.png`` into ``--out`` (default ``checks/<env>``).
+
+Example:
+    From a shell: ``jose check MuscleFinger --pretrained --states 10``, or for your own env
+    ``jose check --env mypackage.arm:ArmEnv --dynamics arm.dynamics.pt --rank 8``.
+    A task and ``--env`` together are a usage error (exit code 2):
+
+    >>> from jose_gym.cli import main
+    >>> main(["check", "MuscleFinger", "--env", "a:B", "--pretrained"])
+    2
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import shlex
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from jose_gym.cli._common import UsageError, positive_float, positive_int
+
+__all__ = ["DEFAULT_OUT", "add_parser", "load_env_class", "run"]
+
+DEFAULT_OUT = Path("checks")
+"""Where ``jose check`` writes without ``--out``: ``checks/<env id or class name>``."""
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    """Add ``jose check`` to the ``jose`` subcommands."""
+    parser = commands.add_parser(
+        "check",
+        help="check a manifold against the simulator: distance, energy, reach at held-out states",
+        description=(
+            "The physics check of a manifold (jose_gym.check): at held-out states of pink-noise "
+            "rollouts, the simulator's least-squares input matrix against the manifold the "
+            "wrapper acts on (distance, energy kept, reach through its map), beside the best "
+            "static subspace, a random one and the manifold frozen at another state. Prints "
+            "the table; writes check.json, check.md and check.png into --out."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument(
+        "task", nargs="?", default=None, metavar="TASK", help="a task name or id, e.g. MuscleFinger"
+    )
+    parser.add_argument(
+        "--env",
+        default=None,
+        metavar="MODULE:CLASS",
+        help="a custom MuJoCo env class made without arguments, instead of TASK",
+    )
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
+        "--pretrained", action="store_true", help="TASK only: the manifold that ships for it"
+    )
+    source.add_argument(
+        "--dynamics", default=None, help="checkpoint path (jose pretrain) or shipped name"
+    )
+    parser.add_argument(
+        "--rank",
+        type=positive_int,
+        default=None,
+        help="manifold rank k of a full-rank model (default: the task's, or the checkpoint's "
+        "manifold_rank)",
+    )
+    parser.add_argument("--states", type=positive_int, default=20, help="held-out states (>= 3)")
+    parser.add_argument(
+        "--ls-samples", type=positive_int, default=1500, help="commands per least-squares fit"
+    )
+    parser.add_argument(
+        "--reach-samples", type=positive_int, default=256, help="latents per state for the reach"
+    )
+    parser.add_argument(
+        "--reach-floor",
+        type=positive_float,
+        default=1e-2,
+        help="added to the reached velocities' covariance, (rad/s)^2",
+    )
+    parser.add_argument("--stride", type=positive_int, default=6, help="steps between states")
+    parser.add_argument("--seed", type=int, default=0, help="seed of commands, latents, random")
+    parser.add_argument(
+        "--rollout-seed", type=int, default=1000, help="seed of the first rollout (play used 0)"
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: checks/<env>)"
+    )
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(run=run)
+
+
+def load_env_class(text: str) -> Any:
+    """The env made by ``module:Class`` (or ``module:function``), called without arguments.
+
+    Raises:
+        UsageError: If the text is not ``module:Class``, the module or name is missing, or
+            the call fails.
+
+    Example:
+        >>> type(load_env_class("jose_gym.envs.muscle_finger:MuscleFingerReachEnv")).__name__
+        'MuscleFingerReachEnv'
+    """
+    module_name, _, name = text.partition(":")
+    if not module_name or not name:
+        raise UsageError(
+            f"--env {text}: give MODULE:CLASS, e.g. jose_gym.envs.muscle_finger:"
+            "MuscleFingerReachEnv"
+        )
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise UsageError(f"--env {text}: cannot import {module_name} ({error})") from error
+    factory = getattr(module, name, None)
+    if not callable(factory):
+        raise UsageError(f"--env {text}: {module_name} has no class or function {name}")
+    try:
+        return factory()
+    except Exception as error:  # the user's constructor: report whatever it raised
+        raise UsageError(
+            f"--env {text}: {name}() failed ({type(error).__name__}: {error}); jose check "
+            "makes the env without arguments, so give a class or function that needs none"
+        ) from error
+
+
+def _load_model(path: Path, layout: Any, task: tuple[str, ...] | None) -> Any:
+    from jose_gym.dynamics import DynamicsCheckpointError, load_dynamics
+
+    try:
+        return load_dynamics(
+            path,
+            state_dim=layout.state_dim,
+            target_dim=layout.target_dim,
+            action_dim=layout.action_dim,
+            task=task,
+        )
+    except DynamicsCheckpointError as error:
+        raise UsageError(f"--dynamics: {error}") from error
+
+
+def _wrapper_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """The latent id's own wrapper settings (actuators, dofs, manifold fields) of ``settings``."""
+    from jose_gym.manifold import ManifoldConfig
+    from jose_gym.wrappers.action import JoSEActionWrapper
+
+    accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
+    accepted |= set(ManifoldConfig.names())
+    return {name: value for name, value in settings.items() if name in accepted}
+
+
+def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, int]:
+    """(raw env, checkpoint, wrapper settings, label, default rank) of ``jose check TASK``."""
+    import gymnasium
+
+    from jose_gym.analysis.checkpoints import resolve_checkpoint
+    from jose_gym.envs.registration import (
+        UnknownTaskError,
+        default_rank,
+        resolve_task,
+        split_latent_id,
+    )
+
+    if args.dynamics is None and not args.pretrained:
+        raise UsageError(
+            "the check needs a fitted manifold: --pretrained (the one that ships for "
+            f"{args.task}) or --dynamics PATH (jose pretrain {args.task} writes one)"
+        )
+    try:
+        raw = resolve_task(args.task)
+    except UnknownTaskError as error:
+        raise UsageError(str(error)) from error
+    try:
+        path = resolve_checkpoint(args.dynamics, args.task)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    settings = _wrapper_settings(dict(split_latent_id(raw)[1]))
+    try:
+        env = gymnasium.make(raw)
+    except (ValueError, TypeError) as error:
+        raise UsageError(f"{raw}: {' '.join(str(error).split())}") from error
+    return env, path, settings, raw, default_rank(raw)
+
+
+def _custom(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, int | None]:
+    """(env, checkpoint, wrapper settings, label, default rank) of ``jose check --env``."""
+    from jose_gym.analysis.checkpoints import resolve_checkpoint
+
+    if args.pretrained:
+        raise UsageError(
+            "--pretrained needs a registered TASK (a manifold ships only for those); for --env "
+            "give --dynamics PATH (jose pretrain on your env's play writes one)"
+        )
+    if args.dynamics is None:
+        raise UsageError(
+            "--env needs --dynamics PATH, the checkpoint to check (jose pretrain writes one)"
+        )
+    try:
+        path = resolve_checkpoint(args.dynamics, args.env)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    env = load_env_class(args.env)
+    return env, path, {}, type(getattr(env, "unwrapped", env)).__name__, None
+
+
+def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
+    """The rank the wrapper acts at: a low-rank model's own; for a full-rank one ``--rank``,
+    else ``default`` (the task's), else the checkpoint's ``manifold_rank``."""
+    from jose_gym.analysis.checkpoints import analysis_rank
+
+    if default is None:
+        recorded = (getattr(model, "checkpoint_metadata", None) or {}).get("manifold_rank")
+        default = recorded if isinstance(recorded, int) and not isinstance(recorded, bool) else None
+    if model.rank is None and rank is None and default is None:
+        raise UsageError(
+            "the checkpoint is a full-rank model and records no manifold_rank: give --rank K, "
+            "the manifold's dimension"
+        )
+    try:
+        chosen = analysis_rank(model, rank, 1 if default is None else default)
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    return model.rank if chosen is None else chosen
+
+
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """Run ``jose check``; returns the exit code."""
+    import json
+
+    from jose_gym import __version__
+    from jose_gym.atomic import atomic_write
+    from jose_gym.body.mujoco_access import BodyLayout
+    from jose_gym.check import check_manifold
+    from jose_gym.envs.registration import same_body_ids
+    from jose_gym.wrappers.action import JoSEActionWrapper
+
+    if args.task is not None and args.env is not None:
+        raise UsageError("give TASK or --env MODULE:CLASS, not both")
+    if args.task is None and args.env is None:
+        raise UsageError("give a TASK (a registered task, e.g. MuscleFinger) or --env MODULE:CLASS")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a file; give a folder")
+    torch.set_num_threads(args.threads)
+    env, path, settings, label, default = (_registered if args.task else _custom)(args)
+    try:
+        try:
+            layout = BodyLayout.from_env(env, actuators=settings.get("actuators", "muscles"))
+        except (TypeError, ValueError) as error:
+            raise UsageError(f"{label}: {error}") from error
+        model = _load_model(path, layout, same_body_ids(label) if args.task else None)
+        rank = _manifold_rank(model, args.rank, default)
+        settings.update(rank=rank, learn=False, thompson="off", prefetch=False)
+        try:
+            wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
+            check = check_manifold(
+                wrapper,
+                states=args.states,
+                stride=args.stride,
+                ls_samples=args.ls_samples,
+                reach_samples=args.reach_samples,
+                reach_floor=args.reach_floor,
+                seed=args.seed,
+                rollout_seed=args.rollout_seed,
+                progress=not args.no_progress,
+                label=f"{label}, {path.name}",
+            )
+        except (TypeError, ValueError) as error:
+            raise UsageError(" ".join(str(error).split())) from error
+    finally:
+        env.close()
+    out = DEFAULT_OUT / label if args.out is None else args.out
+    context = {
+        "env": label,
+        "checkpoint": str(path),
+        "command": shlex.join(["jose", *argv]),
+        "jose_gym": __version__,
+    }
+    text = check.markdown()
+    payload = json.loads(check.to_json())
+    encoded = json.dumps({"context": context, **payload}, indent=1, allow_nan=False) + "\n"
+    try:
+        paths = {
+            "json": atomic_write(out / "check.json", lambda f: f.write(encoded.encode())),
+            "md": atomic_write(out / "check.md", lambda f: f.write(text.encode())),
+            "png": check.plot(out / "check.png"),
+        }
+    except OSError as error:
+        raise UsageError(f"cannot write --out {out}: {error.strerror or error}") from error
+    print(text, end="")
+    print()
+    for kind, written in paths.items():
+        print(f"  {kind}: {written}")
+    return 0
