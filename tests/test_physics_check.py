@@ -169,7 +169,7 @@ def test_the_check_is_reproducible_and_its_reports_are_complete(finger_check, tm
 
 def test_check_errors_say_what_to_do():
     finger = gym.make(FINGER, pretrained=True)
-    with pytest.raises(ValueError, match="at least|>= 3"):
+    with pytest.raises(ValueError, match=r"states must be an int >= 3"):
         check_manifold(finger, states=2, ls_samples=30, reach_samples=8)
     with pytest.raises(ValueError, match="more commands"):
         check_manifold(finger, states=3, ls_samples=7, reach_samples=8)
