@@ -8,14 +8,10 @@ physics state and joint velocities through the observation, and
 paper's, by default).
 """
 
-from jose_gym.agents.josepi import (
-    FROM_MANIFOLD,
-    JOSEPI_MANIFOLD,
-    JoSEPi,
-    JoSEPiPolicy,
-    ManifoldActor,
-    josepi_manifold,
-)
+from jose_gym.agents.josepi import JoSEPi
+from jose_gym.agents.josepi_config import FROM_MANIFOLD, JOSEPI_MANIFOLD, josepi_manifold
+from jose_gym.agents.josepi_policy import JoSEPiPolicy
+from jose_gym.agents.manifold_actor import ManifoldActor
 from jose_gym.agents.observation import (
     OBSERVATION_KEY,
     STATE_KEY,

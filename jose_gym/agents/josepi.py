@@ -33,11 +33,15 @@ Example:
     >>> agent = agent.learn(120)
     >>> agent.latent_dim, agent.target_entropy, agent.dynamics_updates > 0
     (2, -2.0, True)
+
+The manifold's default and checks (:mod:`jose_gym.agents.josepi_config`), the actor
+(:mod:`jose_gym.agents.manifold_actor`) and the policy (:mod:`jose_gym.agents.josepi_policy`)
+are modules of their own; this one is the algorithm, and re-exports them. Import all of them
+from :mod:`jose_gym.agents`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -47,21 +51,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch
-from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, GymEnv, Schedule
-from stable_baselines3.sac.policies import SACPolicy
 from torch import Tensor, nn
 from torch.nn import functional as F
 
 import jose_gym.manifold
-from jose_gym.agents.observation import (
-    STATE_KEY,
-    VELOCITY_KEY,
-    ObservationKeyExtractor,
-)
+from jose_gym.agents.josepi_config import FROM_MANIFOLD, JOSEPI_MANIFOLD, josepi_manifold
+from jose_gym.agents.josepi_policy import JoSEPiPolicy
+from jose_gym.agents.manifold_actor import ManifoldActor
+from jose_gym.agents.observation import STATE_KEY, VELOCITY_KEY
 from jose_gym.dynamics import (
     TABLE_II,
     ControlAffineDynamics,
@@ -71,124 +71,11 @@ from jose_gym.dynamics import (
     precoder_of,
     resolve_device,
 )
-from jose_gym.manifold import (
-    ManifoldConfig,
-    default_latent_scale,
-    fallback_basis,
-    healthy_precoders,
-)
-from jose_gym.math.action_density import (
-    DEFAULT_JITTER,
-    manifold_pre_activation,
-    squashed_manifold_log_prob,
-)
+from jose_gym.math.action_density import DEFAULT_JITTER
 
 __all__ = ["JOSEPI_MANIFOLD", "JoSEPi", "JoSEPiPolicy", "ManifoldActor", "josepi_manifold"]
 
-JOSEPI_MANIFOLD = ManifoldConfig(basis="rows", latent_scale=1.0, lr=TABLE_II.learning_rate)
-"""JoSEPi's default manifold, the paper's: the :class:`~jose_gym.manifold.ManifoldConfig`
-defaults (Table II's rank and network, Thompson sampling every step), except for three that an
-agent learning alongside its model changes:
-
-- ``basis="rows"``: the unit-norm rows of ``R(s)``, the paper's basis (the density on the
-  manifold holds for any basis, and the paper's results are on this one);
-- ``latent_scale=1.0``: the latent is Gaussian and learns its own scale, so no box rule applies;
-- ``lr=1e-5`` (Table II, decayed linearly over the run): about a million updates at the
-  paper's scale, one per SAC update, against the wrappers' thousands.
-
-Its online-learning cadence (``buffer_size``, ``learning_starts``, ``train_every``,
-``gradient_steps``, ``batch_size``) is not JoSEPi's: the model trains on SAC's own replay buffer
-and rounds, so those stay at their defaults (:func:`josepi_manifold` refuses others). Nor is
-its ``device``: the model lives on the agent's (``JoSEPi(..., device=...)``)."""
-
-_ONLINE_CADENCE = ("buffer_size", "learning_starts", "train_every", "gradient_steps", "batch_size")
-
-
-class _FromManifold:
-    """Default of JoSEPi's manifold keywords: take the value from its ``manifold`` config."""
-
-    def __repr__(self) -> str:
-        return "<from manifold>"
-
-
-FROM_MANIFOLD: Any = _FromManifold()
-
-
-def josepi_manifold(base: ManifoldConfig | None = None, **changes: Any) -> ManifoldConfig:
-    """The manifold JoSEPi acts on: ``base`` (default :data:`JOSEPI_MANIFOLD`) with ``changes``.
-
-    Args:
-        base: A manifold configuration.
-        **changes: :class:`~jose_gym.manifold.ManifoldConfig` fields; ``thompson`` may also be
-            a bool (``True``: ``"step"``, ``False``: ``"off"``). Values :data:`FROM_MANIFOLD`
-            are left out.
-
-    Raises:
-        ValueError: For a setting JoSEPi cannot honour: ``rank="auto"``, ``thompson="episode"``,
-            ``basis="symmetric"``, a seed (JoSEPi's ``seed`` seeds its model), or an
-            online-learning cadence other than the default (it trains on SAC's buffer and
-            rounds: set ``buffer_size``, ``batch_size`` ... on JoSEPi itself), or a device
-            (the model lives on the agent's: ``JoSEPi(..., device=...)``), or a held
-            precoder (``precoder_every`` other than 1).
-
-    Example:
-        >>> josepi_manifold(rank=3, thompson=False).thompson
-        'off'
-        >>> josepi_manifold(basis="symmetric")
-        Traceback (most recent call last):
-        ...
-        ValueError: JoSEPi acts on the paper's basis, the rows of R(s): use basis='rows', not ...
-    """
-    changes = {name: value for name, value in changes.items() if value is not FROM_MANIFOLD}
-    if isinstance(changes.get("thompson"), bool):
-        changes["thompson"] = "step" if changes["thompson"] else "off"
-    config = (base or JOSEPI_MANIFOLD).replace(**changes)
-    if config.rank == "auto":
-        raise ValueError(
-            "JoSEPi builds its model before it has seen a state, so it cannot choose its rank: "
-            "pass rank=k (jose_gym.dynamics.rank_choice.choose_rank picks one from a model)"
-        )
-    if config.thompson == "episode":
-        raise ValueError(
-            "JoSEPi samples its manifold every step or not at all: thompson='step' or 'off'"
-        )
-    if config.basis != "rows":
-        raise ValueError(
-            f"JoSEPi acts on the paper's basis, the rows of R(s): use basis='rows', not "
-            f"{config.basis!r}"
-        )
-    if config.seed is not None:
-        raise ValueError("JoSEPi seeds its model from its own seed=; leave the manifold's None")
-    default = ManifoldConfig()
-    if config.device != default.device:
-        raise ValueError(
-            f"JoSEPi's dynamics model lives on the agent's device, not the manifold's "
-            f"(device={config.device!r}): pass device={config.device!r} to JoSEPi itself "
-            f"(jose train --device), and leave the manifold's at {default.device!r}"
-        )
-    if config.precoder_every != 1:
-        raise ValueError(
-            f"JoSEPi's precoder is exact at every state, acting and in its update: "
-            f"precoder_every={config.precoder_every} is the wrappers' opt-in approximation; "
-            "leave it at 1"
-        )
-    changed = [name for name in _ONLINE_CADENCE if getattr(config, name) != getattr(default, name)]
-    if changed:
-        raise ValueError(
-            f"JoSEPi trains its model on SAC's replay buffer and rounds, so the manifold's "
-            f"{changed} do not apply: set buffer_size, batch_size, train_freq, gradient_steps "
-            "or learning_starts on JoSEPi itself"
-        )
-    return config
-
-
-LOG_STD_BOUNDS = (-20.0, 2.0)
-"""Clamp of the latent Gaussian's log standard deviation (Stable-Baselines3's SAC values)."""
-
 _LR_SCHEDULES = ("linear", "constant")
-_HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
-_SDE_KEYS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
-"""SAC actor kwargs of gSDE, which the manifold actor does not take."""
 
 
 def _polyak_update(params: Iterable[Tensor], targets: Iterable[Tensor], tau: float) -> None:
@@ -223,294 +110,6 @@ def _without_weight_gradients(module: nn.Module) -> Iterator[None]:
     finally:
         for p in weights:
             p.requires_grad_(True)
-
-
-class ManifoldActor(BasePolicy):
-    """Gaussian over the latent ``z``, pushed onto the manifold: ``a = tanh(theta(s) z)``.
-
-    Built by :meth:`JoSEPiPolicy.make_actor`. The dynamics model belongs to the policy (it is
-    not a parameter of the actor, whose optimiser must not train it); the actor holds a plain
-    reference. A precoder that is not finite or has collapsed in rank at some state (a diverged
-    model) is replaced by the policy's fixed random orthonormal basis at that state and
-    counted: the test and the basis of the wrappers' guard
-    (:func:`jose_gym.manifold.guard.healthy_precoders`,
-    :func:`~jose_gym.manifold.guard.fallback_basis`).
-    Actions are ``tanh(latent_scale * theta(s) z)``, the wrappers' map; the paper's (and the
-    default) gain is 1, since the latent Gaussian learns its own scale.
-
-    Args:
-        observation_space: The ``Dict`` observation space of
-            :class:`~jose_gym.agents.PhysicsStateObservation`.
-        action_space: The muscle action space (``m`` entries).
-        net_arch: Hidden layers of the latent Gaussian's MLP.
-        features_extractor: Extractor of the network input (the ``"observation"`` entry).
-        features_dim: Its output size.
-        dynamics: The policy's dynamics model.
-        fallback: ``(m, k)`` basis used where the precoder is not finite.
-        fallback_counter: One-element long tensor counting the replaced precoders.
-        activation_fn: Activation of the MLP.
-        normalize_images: Unused (no images); kept for Stable-Baselines3.
-        thompson: Sample the precoder by MC dropout when not deterministic.
-        jitter: Jitter of the Gram matrix in the log-density.
-        latent_scale: Gain of the latent before the squash.
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Dict,
-        action_space: spaces.Box,
-        net_arch: list[int],
-        features_extractor: BaseFeaturesExtractor,
-        features_dim: int,
-        dynamics: ControlAffineDynamics,
-        fallback: Tensor,
-        fallback_counter: Tensor,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        normalize_images: bool = True,
-        thompson: bool = True,
-        jitter: float = DEFAULT_JITTER,
-        latent_scale: float = 1.0,
-    ) -> None:
-        if not latent_scale > 0:
-            raise ValueError(f"latent_scale must be positive, got {latent_scale!r}")
-        super().__init__(
-            observation_space,
-            action_space,
-            features_extractor=features_extractor,
-            normalize_images=normalize_images,
-            squash_output=True,
-        )
-        # Plain attributes, not submodules: the actor's optimiser must not see the dynamics.
-        object.__setattr__(self, "_dynamics", dynamics)
-        object.__setattr__(self, "_fallback", fallback)
-        object.__setattr__(self, "_fallback_counter", fallback_counter)
-        self.net_arch = net_arch
-        self.features_dim = features_dim
-        self.activation_fn = activation_fn
-        self.thompson = thompson
-        self.jitter = jitter
-        self.latent_scale = float(latent_scale)
-        self.latent_dim = int(fallback.shape[-1])
-        self.latent_pi = nn.Sequential(*create_mlp(features_dim, -1, net_arch, activation_fn))
-        last = net_arch[-1] if net_arch else features_dim
-        self.mu = nn.Linear(last, self.latent_dim)
-        self.log_std = nn.Linear(last, self.latent_dim)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(
-            net_arch=self.net_arch,
-            features_dim=self.features_dim,
-            activation_fn=self.activation_fn,
-            thompson=self.thompson,
-            jitter=self.jitter,
-            latent_scale=self.latent_scale,
-        )
-        return data
-
-    def latent_distribution(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """Mean and log standard deviation of ``z`` (each ``(B, k)``)."""
-        features = self.extract_features(obs, self.features_extractor)
-        hidden = self.latent_pi(features)
-        log_std = self.log_std(hidden).clamp(*LOG_STD_BOUNDS)
-        return self.mu(hidden), log_std
-
-    def precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
-        """Guarded ``theta(s)`` at the observations' physics states, ``(B, m, k)``, no gradient.
-
-        Args:
-            obs: Observation batch with a ``"physics_state"`` entry.
-            stochastic: One MC dropout sample per state (else the deterministic network).
-        """
-        dynamics = self._dynamics
-        states = obs[STATE_KEY].to(dynamics.dtype)
-        with torch.no_grad():
-            theta = dynamics.precoder(states, stochastic=stochastic)
-        return self.guard(theta.to(self.mu.weight.dtype))
-
-    def guard(self, theta: Tensor) -> Tensor:
-        """Replace the unhealthy precoders of a batch ``(B, m, k)`` by the fallback; count them."""
-        healthy = healthy_precoders(theta)
-        if bool(healthy.all()):
-            return theta
-        self._fallback_counter += (~healthy).sum()
-        return torch.where(healthy[..., None, None], theta, self._fallback.to(theta))
-
-    def forward(self, obs: dict[str, Tensor], deterministic: bool = False) -> Tensor:
-        """Muscle actions in ``(-1, 1)^m``; deterministic: latent mean, dropout-free manifold."""
-        mean, log_std = self.latent_distribution(obs)
-        z = mean if deterministic else mean + log_std.exp() * torch.randn_like(mean)
-        theta = self.precoder(obs, stochastic=self.thompson and not deterministic)
-        return torch.tanh(manifold_pre_activation(z, self.latent_scale * theta))
-
-    def action_log_prob(
-        self, obs: dict[str, Tensor], precoder: Tensor | None = None
-    ) -> tuple[Tensor, Tensor]:
-        """Reparameterised muscle actions and their log-density on the manifold, ``(B,)``.
-
-        Args:
-            obs: Observation batch.
-            precoder: ``theta(s)`` of the batch if already computed; else it is sampled here.
-        """
-        mean, log_std = self.latent_distribution(obs)
-        std = log_std.exp()
-        noise = torch.randn_like(mean)
-        z = mean + std * noise
-        log_prob_z = (-0.5 * noise.square() - log_std - _HALF_LOG_2PI).sum(-1)
-        theta = self.precoder(obs, stochastic=self.thompson) if precoder is None else precoder
-        theta = self.latent_scale * theta  # the Jacobian of the map includes the gain
-        pre_activation = manifold_pre_activation(z, theta)
-        log_prob = squashed_manifold_log_prob(log_prob_z, theta, pre_activation, self.jitter)
-        return torch.tanh(pre_activation), log_prob
-
-    def _predict(self, observation: dict[str, Tensor], deterministic: bool = False) -> Tensor:
-        return self(observation, deterministic)
-
-
-class JoSEPiPolicy(SACPolicy):
-    """SAC policy with a :class:`ManifoldActor` and the dynamics model that defines its manifold.
-
-    Args:
-        observation_space: ``Dict`` space of :class:`~jose_gym.agents.PhysicsStateObservation`.
-        action_space: Muscle action space.
-        lr_schedule: Learning-rate schedule of actor and critic.
-        net_arch: Hidden layers of actor and critic (paper Table I: ``[400, 300]``).
-        activation_fn: Activation of actor and critic.
-        dynamics_kwargs: :class:`~jose_gym.dynamics.ControlAffineDynamics` kwargs besides the
-            sizes (``rank``, ``hidden_sizes``, ``dropout``; paper: 15, (400, 300), (0.5, 0.5)).
-        thompson: MC-dropout sampling of the precoder when not deterministic.
-        jitter: Gram-matrix jitter of the log-density (official MyoHand value 1e-6).
-        latent_scale: Gain of the latent before the squash (paper: 1; ``None``: the wrappers'
-            ``sqrt(3 m / k)``, :func:`jose_gym.manifold.default_latent_scale`).
-        fallback_seed: Seed of the fixed random basis used where a precoder is not finite.
-        features_extractor_class: Defaults to :class:`ObservationKeyExtractor`.
-        features_extractor_kwargs: Its kwargs.
-        normalize_images: Kept for Stable-Baselines3.
-        optimizer_class: Optimiser of actor and critic.
-        optimizer_kwargs: Its kwargs.
-        n_critics: Number of Q networks.
-        share_features_extractor: Share the extractor between actor and critic.
-        use_sde: Must be ``False`` (Stable-Baselines3 passes it).
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Dict,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        *,
-        dynamics_kwargs: dict[str, Any] | None = None,
-        thompson: bool = True,
-        jitter: float = DEFAULT_JITTER,
-        latent_scale: float | None = 1.0,
-        fallback_seed: int = 0,
-        features_extractor_class: type[BaseFeaturesExtractor] = ObservationKeyExtractor,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[torch.optim.Optimizer] = torch.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-        n_critics: int = 2,
-        share_features_extractor: bool = False,
-        use_sde: bool = False,
-    ) -> None:
-        if use_sde:
-            raise ValueError("JoSEPi explores by its latent Gaussian and MC dropout; use_sde=False")
-        if not isinstance(observation_space, spaces.Dict) or not {STATE_KEY, VELOCITY_KEY} <= set(
-            observation_space.spaces
-        ):
-            raise ValueError(
-                "JoSEPiPolicy needs the Dict observation of PhysicsStateObservation (keys "
-                f"'observation', {STATE_KEY!r}, {VELOCITY_KEY!r}), got {observation_space}; wrap "
-                "the env: PhysicsStateObservation(env)."
-            )
-        self.dynamics_kwargs = {
-            "rank": TABLE_II.rank,
-            "hidden_sizes": TABLE_II.hidden_sizes,
-            "dropout": TABLE_II.dropout,
-            **(dynamics_kwargs or {}),
-        }
-        self.thompson = thompson
-        self.jitter = jitter
-        self.latent_scale = latent_scale
-        self.fallback_seed = fallback_seed
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch=[400, 300] if net_arch is None else net_arch,
-            activation_fn=activation_fn,
-            features_extractor_class=features_extractor_class,
-            features_extractor_kwargs=features_extractor_kwargs,
-            normalize_images=normalize_images,
-            optimizer_class=optimizer_class,
-            optimizer_kwargs=optimizer_kwargs,
-            n_critics=n_critics,
-            share_features_extractor=share_features_extractor,
-        )
-
-    @property
-    def latent_dim(self) -> int:
-        """Dimension ``k`` of the latent action (the manifold)."""
-        return int(self.fallback_basis.shape[-1])
-
-    def _build(self, lr_schedule: Schedule) -> None:
-        self.dynamics = ControlAffineDynamics(
-            state_dim=int(self.observation_space[STATE_KEY].shape[0]),
-            target_dim=int(self.observation_space[VELOCITY_KEY].shape[0]),
-            action_dim=int(np.prod(self.action_space.shape)),
-            **self.dynamics_kwargs,
-        )
-        k = self.dynamics.target_dim if self.dynamics.rank is None else self.dynamics.rank
-        self.actor_latent_scale = (
-            default_latent_scale(self.dynamics.action_dim, k)
-            if self.latent_scale is None
-            else float(self.latent_scale)
-        )
-        basis = fallback_basis(self.dynamics.action_dim, k, self.fallback_seed)
-        self.register_buffer("fallback_basis", torch.from_numpy(basis))
-        self.register_buffer("precoder_fallbacks", torch.zeros((), dtype=torch.long))
-        super()._build(lr_schedule)
-
-    def _apply(self, fn: Any, recurse: bool = True) -> JoSEPiPolicy:
-        # The actor holds the fallback basis and counter as plain references (they are the
-        # policy's buffers, not its own): a move to another device or dtype replaces those
-        # buffers, so point the actor at the new ones (else it would count fallbacks in a
-        # stale CPU tensor, and fail to add a CUDA count to it).
-        super()._apply(fn, recurse)
-        actor = self._modules.get("actor")
-        if isinstance(actor, ManifoldActor):
-            object.__setattr__(actor, "_fallback", self.fallback_basis)
-            object.__setattr__(actor, "_fallback_counter", self.precoder_fallbacks)
-        return self
-
-    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        for unused in _SDE_KEYS:
-            actor_kwargs.pop(unused, None)
-        return ManifoldActor(
-            dynamics=self.dynamics,
-            fallback=self.fallback_basis,
-            fallback_counter=self.precoder_fallbacks,
-            thompson=self.thompson,
-            jitter=self.jitter,
-            latent_scale=self.actor_latent_scale,
-            **actor_kwargs,
-        ).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        for unused in _SDE_KEYS:
-            data.pop(unused, None)
-        data.update(
-            dynamics_kwargs=self.dynamics_kwargs,
-            thompson=self.thompson,
-            jitter=self.jitter,
-            latent_scale=self.latent_scale,
-            fallback_seed=self.fallback_seed,
-        )
-        return data
 
 
 class JoSEPi(SAC):
