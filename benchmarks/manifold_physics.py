@@ -3,7 +3,11 @@
 Is a learned manifold ``theta(s)`` (``m x k`` = 39 x 15, the unit-norm rows of ``R(s)`` of a
 low-rank control-affine model ``p(qvel'|s, u) = N(f(s) + L(s) R(s) u, Q(s))``) nearer the
 simulator's own per-state input matrix than one fixed subspace, and does it let the wrapper
-reach more of the joint-velocity space? For each body:
+reach more of the joint-velocity space? The per-state measures (LS reference, distance, energy,
+reach, the leave-one-out static, random and other-state subspaces) and the held-out states are
+the library's (:mod:`jose_gym.check`, whose :func:`~jose_gym.check.check_manifold` and ``jose
+check`` run them on any env and manifold); this script keeps the experiment matrix around them
+(command spaces, bases, ablations, the held precoder, caches). For each body:
 
 1. **Play**: pink-noise muscle play (:func:`jose_gym.body.play.collect_play_data`: physics states,
    unit env actions ``a``, next joint velocities; it resets at every termination/truncation
@@ -26,9 +30,10 @@ reach more of the joint-velocity space? For each body:
    rollouts (seeds 5000 + episode) for the continuity of the bases.
 
 3. **References** at each state: the least-squares input matrix over ``--ls-samples``
-   play-like commands simulated from that exact state (:func:`jose_gym.body.finite_difference.
-   next_qvel`, regressed on ``[1, a]`` in A, identical to
-   :func:`~jose_gym.body.finite_difference.least_squares_input_matrix`, and on ``[1, u_e]`` in E);
+   play-like commands simulated from that exact state (:func:`jose_gym.check.measures.
+   least_squares_reference`'s steps, regressed on ``[1, a]`` in A, and on ``[1, u_e]`` in E;
+   in A it is :func:`~jose_gym.body.finite_difference.least_squares_input_matrix` with float32
+   actions, as the wrapper sends them);
    its top-k row space is the per-state oracle. An independent refit with fresh commands gives
    the reference's own floor.
 
@@ -105,6 +110,15 @@ from jose_gym.atomic import atomic_write
 from jose_gym.body.finite_difference import least_squares_input_matrix, next_qvel
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.body.play import PINK_STD, PlayData, collect_play_data, colored_noise
+from jose_gym.check import measures, restore_state, visit_states
+from jose_gym.check.measures import (
+    affine_input_matrix,
+    energy_kept,
+    mean_sem,
+    play_like_commands,
+    subspace_distance,
+    top_subspaces,
+)
 from jose_gym.dynamics import (
     ControlAffineDynamics,
     evaluate_nll,
@@ -115,11 +129,7 @@ from jose_gym.dynamics.fit_report import baseline_nll
 from jose_gym.dynamics.pretraining import pretrain_dynamics
 from jose_gym.envs.registration import default_rank, pretrained_name
 from jose_gym.manifold import LatentManifold, ManifoldConfig
-from jose_gym.math.grassmann import (
-    frechet_mean,
-    normalized_chordal_distance,
-    projection,
-)
+from jose_gym.math.grassmann import frechet_mean
 from jose_gym.math.precoding import (
     aligned_top_subspace,
     normalized_row_basis,
@@ -202,6 +212,8 @@ def simulate(
     whose latent origin is the play's mean excitation instead of ``ctrl = 0.5``)."""
     if mapping == "E-centred":
         commands, mapping = np.clip(offset + commands, -1.0, 1.0), "E"
+    if mapping == "A":  # the wrapper's own command space: the library's measure
+        return measures.next_targets(env, layout, commands)
     actions = np.zeros((commands.shape[0], env.unwrapped.action_space.shape[0]), np.float32)
     actions[:, list(layout.actuator_ids)] = env_actions(commands, mapping)
     if mapping != "E-direct":
@@ -213,16 +225,6 @@ def simulate(
         return next_qvel(env, actions)[:, list(layout.dof_ids)]
     finally:
         unwrapped.normalize_act = saved
-
-
-def lstsq_input(commands: np.ndarray, targets: np.ndarray) -> np.ndarray:
-    design = np.column_stack([np.ones(commands.shape[0]), commands])
-    return np.linalg.lstsq(design, targets, rcond=None)[0][1:].T
-
-
-def play_like(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
-    """Env actions distributed like one time step of the play's pink noise."""
-    return np.clip(PINK_STD * rng.standard_normal((n, m)), -1.0, 1.0)
 
 
 # --------------------------------------------------------------------------- configuration
@@ -297,15 +299,6 @@ def configs_for(body: str, args) -> dict[str, FitConfig]:
 # --------------------------------------------------------------------------- small helpers
 
 
-def mean_sem(values) -> tuple[float, float]:
-    values = np.asarray(values, np.float64)
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return math.nan, math.nan
-    sem = values.std(ddof=1) / math.sqrt(values.size) if values.size > 1 else 0.0
-    return float(values.mean()), float(sem)
-
-
 def fmt(values, digits: int = 3) -> str:
     mean, sem = mean_sem(values)
     if not math.isfinite(mean):
@@ -329,21 +322,6 @@ def write_npz(path: Path, **arrays) -> None:
         file.write(buffer.getvalue())
 
     atomic_write(path, write)
-
-
-def top_k(matrix: np.ndarray, k: int) -> np.ndarray:
-    return optimal_precoder(torch.as_tensor(matrix, dtype=torch.float64), rank=k).numpy()
-
-
-def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return normalized_chordal_distance(torch.as_tensor(a), torch.as_tensor(b)).numpy()
-
-
-def energy_kept(g: np.ndarray, basis: np.ndarray) -> np.ndarray:
-    """``||G P||_F^2 / ||G||_F^2`` per state, ``P`` the projection onto ``span(basis)``."""
-    p = projection(torch.as_tensor(basis, dtype=torch.float64)).numpy()
-    kept = np.einsum("snm,sml->snl", g, p)
-    return (kept**2).sum(axis=(1, 2)) / (g**2).sum(axis=(1, 2))
 
 
 # --------------------------------------------------------------------------- play and models
@@ -493,34 +471,21 @@ def basis_label(model: ControlAffineDynamics | None, basis: str) -> str:
 def state_rollouts(
     body: str, n_states: int, stride: int, visit: Callable, per_episode: int = 0
 ) -> None:
-    """Pink-noise rollouts (seed 1000 + episode), ``visit(index, env, layout, state)`` at
-    one state every ``stride`` steps until the episode ends (under pink noise the object
-    drops within ~20-40 steps on most bodies). Deterministic: two passes see the same states."""
+    """Pink-noise rollouts (seed 1000 + episode; :func:`jose_gym.check.visit_states`), then
+    ``visit(index, env, layout, state)`` with the env put back at each of the states kept, one
+    every ``stride`` steps until the episode ends (under pink noise the object drops within
+    ~20-40 steps on most bodies). Deterministic: two passes see the same states."""
     env = gym.make(f"JoSE-{body}-Muscles-v0")
     layout = BodyLayout.from_env(env)
-    horizon = env.spec.max_episode_steps
-    index, episode = 0, 0
-    while index < n_states:
-        rng = np.random.default_rng(STATE_SEED + episode)
-        env.reset(seed=STATE_SEED + episode)
-        episode += 1
-        noise = np.clip(PINK_STD * colored_noise(horizon, layout.action_dim, rng), -1.0, 1.0)
-        taken = 0
-        for t in range(horizon):
-            if per_episode and taken >= per_episode:
-                break
-            if t and t % stride == 0 and index < n_states:
-                model, data = find_mujoco(env)
-                visit(index, env, layout, physics_state(model, data, layout.actuator_ids))
-                index += 1
-                taken += 1
-            action = np.zeros(env.action_space.shape, np.float32)
-            action[list(layout.actuator_ids)] = noise[t]
-            _, _, terminated, truncated, _ = env.step(action)
-            if terminated or truncated:
-                break
-        if episode > 50 * n_states:
-            raise RuntimeError(f"{body}: rollouts end too early to visit {n_states} states")
+    try:
+        visited = visit_states(
+            env, layout, n_states, stride=stride, seed=STATE_SEED, per_episode=per_episode
+        )
+    except ValueError as error:
+        raise RuntimeError(f"{body}: {error}") from error
+    for index in range(n_states):
+        restore_state(env, visited, index)
+        visit(index, env, layout, visited.physics[index])
     env.close()
 
 
@@ -553,10 +518,12 @@ def sequences(body: str, n_sequences: int, length: int, ref_states: int, ls: int
 
     def reference(t: int) -> None:
         if t < ref_states:
-            commands = play_like(np.random.default_rng(seed + 77 + t), ls, layout.action_dim)
+            commands = play_like_commands(
+                np.random.default_rng(seed + 77 + t), ls, layout.action_dim
+            )
             y = simulate(env, layout, commands, "A")
-            refs_a.append(lstsq_input(commands, y))
-            refs_e.append(lstsq_input(unit_excitation(commands), y))
+            refs_a.append(affine_input_matrix(commands, y))
+            refs_e.append(affine_input_matrix(unit_excitation(commands), y))
 
     episode = 0
     while len(out) < n_sequences:
@@ -635,12 +602,12 @@ def run_body(body: str, args, command: str) -> dict:
         start = time.perf_counter()
 
         def measure(index, env, layout, state):
-            rng = np.random.default_rng(args.seed + 100 * index)
+            rng = measures.reference_generator(args.seed, index)
             for suffix in ("", "2"):
-                commands = play_like(rng, args.ls_samples, layout.action_dim)
+                commands = play_like_commands(rng, args.ls_samples, layout.action_dim)
                 y = simulate(env, layout, commands, "A")
-                collected["GA" + suffix].append(lstsq_input(commands, y))
-                collected["GE" + suffix].append(lstsq_input(unit_excitation(commands), y))
+                collected["GA" + suffix].append(affine_input_matrix(commands, y))
+                collected["GE" + suffix].append(affine_input_matrix(unit_excitation(commands), y))
                 if args.quick and index == 0 and not suffix:  # self-checks of the maps
                     # The library's LS steps float64 actions, these float32 ones (as
                     # env.step gets them from play and from the wrapper): close, not equal.
@@ -663,8 +630,8 @@ def run_body(body: str, args, command: str) -> dict:
         log(f"{body}: {args.states} states, references in {time.perf_counter() - start:.0f} s")
     states = refs["states"]
     n = states.shape[0]
-    ref_span = {s: np.stack([top_k(g, k) for g in refs["G" + s]]) for s in "AE"}
-    refit_span = {s: np.stack([top_k(g, k) for g in refs["G" + s + "2"]]) for s in "AE"}
+    ref_span = {s: top_subspaces(refs["G" + s], k) for s in "AE"}
+    refit_span = {s: top_subspaces(refs["G" + s + "2"], k) for s in "AE"}
 
     # Continuity sequences (model passes only, plus LS references at consecutive states).
     seq_path = cache / (
@@ -686,14 +653,13 @@ def run_body(body: str, args, command: str) -> dict:
         write_npz(seq_path, states=seq_states, GA=seq_ga, GE=seq_ge)
 
     # Manifolds.
-    gen = np.random.default_rng(args.seed + 7)
     m = refs["GA"].shape[2]
-    random_span = np.linalg.qr(gen.standard_normal((n, m, k)))[0]
+    random_span = measures.random_subspaces(n, m, k, measures.random_generator(args.seed))
     manifolds: list[Manifold] = []
     bases_of: dict[str, dict[str, np.ndarray]] = {}
     for name, model in models.items():
         bases_of[name] = model_bases(model, states, k)
-    other = (np.arange(n) + max(1, n // 2)) % n  # another visited state, mostly another episode
+    other = measures.other_state_index(n)  # another visited state, mostly another episode
     for space in args.spaces:
         main = f"main-{space}"
         for basis in bases_of[main]:
@@ -717,11 +683,7 @@ def run_body(body: str, args, command: str) -> dict:
                 )
             )
         own = bases_of[main]["sym"]
-        i, j = np.triu_indices(n, 1)
-        pair = distances(own[np.r_[i, j]], ref_span[space][np.r_[j, i]])
-        per_state = np.array(
-            [pair[np.r_[j, i] == s].mean() for s in range(n)]  # references at state s
-        )
+        per_state = measures.other_state_distance(own, ref_span[space])
         manifolds.append(
             Manifold(
                 f"{fit_info[main]['key']}|sym|{space}|other",
@@ -732,10 +694,7 @@ def run_body(body: str, args, command: str) -> dict:
                 dist=per_state,
             )
         )
-        keep = ~np.eye(n, dtype=bool)
-        loo = np.stack(
-            [frechet_mean(torch.as_tensor(ref_span[space][keep[s]])).numpy() for s in range(n)]
-        )
+        loo = measures.leave_one_out_static(ref_span[space])
         manifolds.append(
             Manifold(
                 f"static-loo|{space}", "static: Fréchet mean (leave-one-out)", space, space, loo
@@ -837,7 +796,7 @@ def run_body(body: str, args, command: str) -> dict:
         entry = figures.setdefault(man.key, {})
         g = refs["G" + man.space]
         entry["dist"] = (
-            man.dist if man.dist is not None else distances(man.bases, ref_span[man.space])
+            man.dist if man.dist is not None else subspace_distance(man.bases, ref_span[man.space])
         ).tolist()
         entry["energy"] = energy_kept(g, man.bases).tolist()
     pending = [man for man in manifolds if man.reach and "eigs" not in figures[man.key]]
@@ -852,13 +811,13 @@ def run_body(body: str, args, command: str) -> dict:
 
         def measure_reach(index, env, layout, state):
             assert np.allclose(state, states[index], atol=1e-5), "states differ from the cache"
-            z = np.random.default_rng(args.seed + 31 * index + 5).uniform(
+            z = measures.latent_generator(args.seed, index).uniform(
                 -1.0, 1.0, (args.reach_samples, k)
             )
             for man in pending:
-                units = np.tanh(scale * z @ man.bases[index].T)
+                units = measures.wrapper_commands(z, man.bases[index], scale)
                 y = simulate(env, layout, units, man.mapping, man.offset)
-                eigs[man.key].append(np.linalg.eigvalsh(np.cov(y.T)).tolist())
+                eigs[man.key].append(measures.velocity_spectrum(y).tolist())
             if index % 5 == 4:
                 log(f"  state {index + 1}/{n}, {time.perf_counter() - start:.0f} s")
 
@@ -874,8 +833,8 @@ def run_body(body: str, args, command: str) -> dict:
         entry = figures[man.key]
         if "eigs" in entry:
             values = np.asarray(entry["eigs"])
-            entry["reach"] = (0.5 * np.log(values + args.reach_floor).sum(axis=1)).tolist()
-            entry["reach_f4"] = (0.5 * np.log(values + 1e-4).sum(axis=1)).tolist()
+            entry["reach"] = measures.reach_nats(values, args.reach_floor).tolist()
+            entry["reach_f4"] = measures.reach_nats(values, 1e-4).tolist()
 
     # Continuity of the bases along rollouts.
     continuity = {}
@@ -891,12 +850,14 @@ def run_body(body: str, args, command: str) -> dict:
             step = np.linalg.norm(b[:, 1:] - b[:, :-1], axis=(2, 3)) / math.sqrt(k)
             entry[basis] = step.ravel().tolist()
         b = seq_bases["sym"].reshape(*seq_states.shape[:2], m, k)
-        entry["span"] = distances(b[:, 1:].reshape(-1, m, k), b[:, :-1].reshape(-1, m, k)).tolist()
+        entry["span"] = subspace_distance(
+            b[:, 1:].reshape(-1, m, k), b[:, :-1].reshape(-1, m, k)
+        ).tolist()
         continuity[name] = entry
     ref_steps = {}
     for space, g in (("A", seq_ga), ("E", seq_ge)):
-        spans = np.stack([top_k(x, k) for x in g])
-        ref_steps[space] = distances(spans[1:], spans[:-1]).tolist()
+        spans = top_subspaces(g, k)
+        ref_steps[space] = subspace_distance(spans[1:], spans[:-1]).tolist()
 
     result = {
         "body": body,
@@ -969,13 +930,15 @@ def held_rollouts(body: str, n_rollouts: int, length: int, ls: int, seed: int):
         for t in range(min(length, horizon)):
             model, data = find_mujoco(env)
             states.append(physics_state(model, data, layout.actuator_ids))
-            commands = play_like(
+            commands = play_like_commands(
                 np.random.default_rng(seed + 1000 * episode + t), ls, layout.action_dim
             )
-            gains.append(lstsq_input(commands, simulate(env, layout, commands, "A")))
+            gains.append(affine_input_matrix(commands, simulate(env, layout, commands, "A")))
             if episode == 0:
-                again = play_like(np.random.default_rng(seed + 999_999 - t), ls, layout.action_dim)
-                refits.append(lstsq_input(again, simulate(env, layout, again, "A")))
+                again = play_like_commands(
+                    np.random.default_rng(seed + 999_999 - t), ls, layout.action_dim
+                )
+                refits.append(affine_input_matrix(again, simulate(env, layout, again, "A")))
             episodes.append(episode)
             steps.append(t)
             action = np.zeros(env.action_space.shape, np.float32)
@@ -1020,7 +983,7 @@ def scores(bases: np.ndarray, reference: np.ndarray, gains: np.ndarray) -> dict[
     """Per state: the distance of ``bases`` to the reference subspace and the energy of the LS
     input matrix ``gains`` they keep (JSON lists)."""
     return {
-        "dist": distances(bases, reference).tolist(),
+        "dist": subspace_distance(bases, reference).tolist(),
         "energy": energy_kept(gains, bases).tolist(),
     }
 
@@ -1058,8 +1021,8 @@ def run_held(body: str, args, command: str) -> dict:
         )
         write_npz(path, states=states, episode=episodes, step=steps, G=gains, G2=refits)
     n = states.shape[0]
-    reference = np.stack([top_k(g, k) for g in gains])
-    refit = np.stack([top_k(g, k) for g in refits])
+    reference = top_subspaces(gains, k)
+    refit = top_subspaces(refits, k)
     m = reference.shape[1]
     rows: dict[str, dict] = {}
     exact = None
@@ -1085,7 +1048,7 @@ def run_held(body: str, args, command: str) -> dict:
             for e in range(int(episodes.max()) + 1)
         ]
     )[episodes]
-    random_span = np.linalg.qr(np.random.default_rng(args.seed + 7).standard_normal((n, m, k)))[0]
+    random_span = measures.random_subspaces(n, m, k, measures.random_generator(args.seed))
     context = {
         "static": scores(static, reference, gains),
         "random": scores(random_span, reference, gains),
@@ -1187,9 +1150,9 @@ def summarise(result: dict) -> dict:
             x = np.asarray(man["reach"])
             r, o = np.asarray(random["reach"]), np.asarray(oracle["reach"])
             entry["reach"] = mean_sem(x)
-            entry["reach_norm"] = mean_sem((x - r) / (o - r))
+            entry["reach_norm"] = mean_sem(measures.normalised_reach(x, r, o))
             x4, r4, o4 = (np.asarray(v["reach_f4"]) for v in (man, random, oracle))
-            entry["reach_norm_f4"] = mean_sem((x4 - r4) / (o4 - r4))
+            entry["reach_norm_f4"] = mean_sem(measures.normalised_reach(x4, r4, o4))
         out[man["key"]] = entry
     return out
 
