@@ -150,9 +150,9 @@ def _looks_like_path(text: str) -> bool:
 
 def _from_run(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video RUN``."""
-    from jose_gym.rendering import agent_policy
     from jose_gym.envs.registration import split_latent_id
     from jose_gym.experiments.run import EVALUATION_SEED_OFFSET, RunError, load_trained
+    from jose_gym.rendering import agent_policy
 
     if args.pretrained:
         raise UsageError("--pretrained applies to a TASK; a run acts on its own manifold")
@@ -175,7 +175,6 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video TASK``."""
     import gymnasium
 
-    from jose_gym.rendering import random_policy
     from jose_gym.envs.registration import (
         UnknownTaskError,
         latent_env_id,
@@ -183,6 +182,7 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
         split_latent_id,
         task_names,
     )
+    from jose_gym.rendering import random_policy
 
     try:
         resolve_task(args.target)
