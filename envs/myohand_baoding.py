@@ -2,7 +2,7 @@
 
 :class:`~jose_gym.envs.myohand.JoSEBaodingEnv` is MyoSuite's ``BaodingEnv`` with the
 ``alive`` reward term and the Lattice weights the JoSE paper uses
-(:data:`~jose_gym.envs.myohand.BAODING_REWARD_WEIGHTS`). Import it from
+(:data:`BAODING_REWARD_WEIGHTS`). Import it from
 :mod:`jose_gym.envs.myohand`, which lists the MyoHand tasks.
 """
 
@@ -119,7 +119,8 @@ class JoSEBaodingEnv(_SolvedFlagMixin, BaodingEnv):
 
     Args:
         model_path: MJCF model; ``None`` takes MyoSuite's ``myohand_baoding.xml``.
-        reward_weights: Weight per reward term; ``None`` takes :data:`BAODING_REWARD_WEIGHTS`.
+        reward_weights: Weight per reward term; ``None`` takes
+            :data:`~jose_gym.envs.myohand_baoding.BAODING_REWARD_WEIGHTS`.
         frame_skip: MuJoCo steps per env step.
         drop_th: Ball height (m) below which a ball counts as dropped.
         proximity_th: Ball-target distance (m) under which a ball counts as on target.

@@ -2,7 +2,7 @@
 
 :class:`~jose_gym.envs.myohand.JoSEDieReorientEnv` is MyoSuite's ``ReorientEnv`` (the
 challenge die) with the Lattice goals, progress terms and weights the JoSE paper uses
-(:data:`~jose_gym.envs.myohand.DIE_REORIENT_REWARD_WEIGHTS`). Import it from
+(:data:`DIE_REORIENT_REWARD_WEIGHTS`). Import it from
 :mod:`jose_gym.envs.myohand`, which lists the MyoHand tasks.
 """
 
@@ -137,7 +137,7 @@ class JoSEDieReorientEnv(_SolvedFlagMixin, ReorientEnv):
     Args:
         model_path: MJCF model; ``None`` takes MyoSuite's ``myohand_die.xml``.
         reward_weights: Weight per reward term; ``None`` takes
-            :data:`DIE_REORIENT_REWARD_WEIGHTS`.
+            :data:`~jose_gym.envs.myohand_die_reorient.DIE_REORIENT_REWARD_WEIGHTS`.
         frame_skip: MuJoCo steps per env step.
         goal_pos: ``(low, high)`` range of the goal position offset per axis (m).
         goal_rot: ``(low, high)`` range of the goal Euler angles per axis (rad).

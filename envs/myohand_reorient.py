@@ -4,7 +4,7 @@ Four object sets on one body: 8 objects (:class:`~jose_gym.envs.myohand.JoSEReor
 the 100 training objects (:class:`~jose_gym.envs.myohand.JoSEReorient100Env`) and two
 zero-shot test sets (:class:`~jose_gym.envs.myohand.JoSEReorientIDEnv`,
 :class:`~jose_gym.envs.myohand.JoSEReorientOODEnv`), with the paper's dense weights pinned
-(:data:`~jose_gym.envs.myohand.REORIENT_REWARD_WEIGHTS`) and a ``reward_type="sparse"``
+(:data:`REORIENT_REWARD_WEIGHTS`) and a ``reward_type="sparse"``
 option; ``_ReorientTaskMixin`` holds their shared constructor and reward switch. Import them
 from :mod:`jose_gym.envs.myohand`, which lists the MyoHand tasks.
 """

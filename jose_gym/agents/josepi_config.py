@@ -1,7 +1,7 @@
 """The manifold JoSEPi acts on: its default and the check of the settings JoSEPi can honour.
 
 JoSEPi reads its manifold as the wrappers do, from a :class:`jose_gym.manifold.ManifoldConfig`:
-:data:`~jose_gym.agents.JOSEPI_MANIFOLD` is its default, the paper's, and
+:data:`JOSEPI_MANIFOLD` is its default, the paper's, and
 :func:`~jose_gym.agents.josepi_manifold` applies JoSEPi's keywords to a config
 (:data:`~jose_gym.agents.FROM_MANIFOLD` marks a keyword left to it) and refuses what an agent
 that trains its model on SAC's replay buffer cannot do. Import them from :mod:`jose_gym.agents`.
