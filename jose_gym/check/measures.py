@@ -333,8 +333,13 @@ def wrapper_commands(latents: np.ndarray, basis: np.ndarray, latent_scale: float
 
 def velocity_spectrum(targets: np.ndarray) -> np.ndarray:
     """Eigenvalues (ascending) of the sample covariance of reached velocities ``[N, n]``: the
-    reach at any floor follows from them (:func:`reach_nats`)."""
-    return np.linalg.eigvalsh(np.cov(targets.T))
+    reach at any floor follows from them (:func:`reach_nats`), float64 ``[n]``.
+
+    Example:
+        >>> velocity_spectrum(np.array([[0.0], [2.0]])).tolist()  # one DoF: its variance
+        [2.0]
+    """
+    return np.linalg.eigvalsh(np.atleast_2d(np.cov(targets.T)))
 
 
 def reach_nats(eigenvalues: np.ndarray, floor: float = DEFAULT_REACH_FLOOR) -> np.ndarray:

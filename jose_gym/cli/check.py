@@ -74,8 +74,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--rank",
         type=positive_int,
         default=None,
-        help="manifold rank k of a full-rank model (default: the task's, or the checkpoint's "
-        "manifold_rank)",
+        help="manifold rank k of a full-rank model (default: a JoSE task's, else the "
+        "checkpoint's manifold_rank)",
     )
     parser.add_argument("--states", type=positive_int, default=20, help="held-out states (>= 3)")
     parser.add_argument(
@@ -161,7 +161,7 @@ def _wrapper_settings(settings: dict[str, Any]) -> dict[str, Any]:
     return {name: value for name, value in settings.items() if name in accepted}
 
 
-def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, int]:
+def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, int | None]:
     """(raw env, checkpoint, wrapper settings, label, default rank) of ``jose check TASK``."""
     import gymnasium
 
@@ -169,8 +169,10 @@ def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], st
     from jose_gym.envs.registration import (
         UnknownTaskError,
         default_rank,
+        raw_env_id,
         resolve_task,
         split_latent_id,
+        task_names,
     )
 
     if args.dynamics is None and not args.pretrained:
@@ -191,7 +193,9 @@ def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], st
         env = gymnasium.make(raw)
     except (ValueError, TypeError) as error:
         raise UsageError(f"{raw}: {' '.join(str(error).split())}") from error
-    return env, path, settings, raw, default_rank(raw)
+    jose_task = raw in {raw_env_id(name) for name in task_names()}
+    # a JoSE task's own rank; another registered id (MyoSuite's) has none of its own
+    return env, path, settings, raw, default_rank(raw) if jose_task else None
 
 
 def _custom(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, int | None]:
@@ -217,7 +221,7 @@ def _custom(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, i
 
 def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
     """The rank the wrapper acts at: a low-rank model's own; for a full-rank one ``--rank``,
-    else ``default`` (the task's), else the checkpoint's ``manifold_rank``."""
+    else ``default`` (a JoSE task's), else the checkpoint's ``manifold_rank``."""
     from jose_gym.analysis.checkpoints import analysis_rank
 
     if default is None:
@@ -261,7 +265,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             raise UsageError(f"{label}: {error}") from error
         model = _load_model(path, layout, same_body_ids(label) if args.task else None)
         rank = _manifold_rank(model, args.rank, default)
-        settings.update(rank=rank, learn=False, thompson="off", prefetch=False)
+        settings.update(rank=rank, learn=False, thompson="off")
         try:
             wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
             check = check_manifold(
