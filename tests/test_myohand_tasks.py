@@ -18,7 +18,15 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from scipy.spatial.transform import Rotation
 
-from jose_gym.envs import myohand, registration
+from jose_gym.envs import (
+    myohand,
+    myohand_baoding,
+    myohand_die_reorient,
+    myohand_key_turn,
+    myohand_pen_twirl,
+    myohand_reorient,
+    registration,
+)
 from jose_gym.envs.registration import MYOHAND_TASKS, raw_env_id, register_jose_envs
 
 ALL_IDS = register_jose_envs()
@@ -404,7 +412,18 @@ def test_custom_weights_and_pickling_keep_the_settings():
     assert sparse.reward_type == "sparse"
 
 
-@pytest.mark.parametrize("module", [myohand, registration])
+@pytest.mark.parametrize(
+    "module",
+    [
+        myohand,
+        myohand_baoding,
+        myohand_die_reorient,
+        myohand_key_turn,
+        myohand_pen_twirl,
+        myohand_reorient,
+        registration,
+    ],
+)
 def test_docstring_examples_run(module):
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
