@@ -147,25 +147,25 @@ def test_a_josepi_run_killed_between_a_checkpoint_and_its_snapshot_gets_the_snap
 ):
     """The dynamics snapshot is written after the checkpoint's swap: a kill between the two
     resumes from that checkpoint, and the resume writes the snapshot it lacks."""
-    from jose_gym.experiments import run as run_module
     from jose_gym.experiments.run import resume_run, start_run
+    from jose_gym.experiments.session import TrainingSession
 
     twin = start_run(tmp_path / "twin", _spec("josepi"), progress=False)
 
     class Killed(BaseException):
         pass
 
-    original = run_module._Session._snapshot_dynamics
+    original = TrainingSession._snapshot_dynamics
 
     def killed_at_150(self):
         if self.agent.num_timesteps == 150:
             raise Killed
         original(self)
 
-    monkeypatch.setattr(run_module._Session, "_snapshot_dynamics", killed_at_150)
+    monkeypatch.setattr(TrainingSession, "_snapshot_dynamics", killed_at_150)
     with pytest.raises(Killed):
         start_run(tmp_path / "victim", _spec("josepi"), progress=False)
-    monkeypatch.setattr(run_module._Session, "_snapshot_dynamics", original)
+    monkeypatch.setattr(TrainingSession, "_snapshot_dynamics", original)
     victim = tmp_path / "victim"
     assert kr.audit(victim, "josepi").checkpoint_step == 150
     assert not (victim / "dynamics_snapshots").exists()

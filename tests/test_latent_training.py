@@ -12,7 +12,7 @@ from stable_baselines3 import PPO, SAC
 import jose_gym  # noqa: F401
 from jose_gym import JoSEActionWrapper
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
-from jose_gym.experiments import run as run_module
+from jose_gym.experiments import session
 from jose_gym.experiments.algorithms import ALGORITHMS, algorithm
 from jose_gym.experiments.run import RunError, RunSpec, resume_run, start_run
 
@@ -77,17 +77,17 @@ def test_a_resumed_ppo_run_on_a_latent_env_matches_the_uninterrupted_one(
     class Crash(Exception):
         pass
 
-    original = run_module._Session.on_rollout_end
+    original = session.TrainingSession.on_rollout_end
 
     def crash_after_checkpoint(self, timesteps):
         original(self, timesteps)
         if timesteps == 256:
             raise Crash
 
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", crash_after_checkpoint)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", crash_after_checkpoint)
     with pytest.raises(Crash):
         start_run(tmp_path / "b", _spec("ppo", finger_manifold, PPO_TINY), progress=False)
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", original)
     resumed = resume_run(tmp_path / "b", progress=False)
     for name in ("episodes.csv", "evaluations.csv"):
         assert (uninterrupted / name).read_text() == (resumed / name).read_text(), name

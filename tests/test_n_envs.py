@@ -18,7 +18,7 @@ from stable_baselines3 import PPO, SAC
 
 import jose_gym  # noqa: F401
 from jose_gym.cli import main
-from jose_gym.experiments import run as run_module
+from jose_gym.experiments import session
 from jose_gym.experiments.factory import build_agent, make_env, make_vec_env
 from jose_gym.experiments.parallel import (
     InProcessVecEnv,
@@ -72,7 +72,7 @@ def test_a_two_env_run_killed_and_resumed_matches_the_uninterrupted_one(tmp_path
     uninterrupted run's, byte for byte, and the agent's weights too."""
     kwargs, steps, _, dies_at, evaluation_steps = RUNS[algo]
     evaluated = []
-    evaluate = run_module.evaluate
+    evaluate = session.evaluate
 
     def spy(agent, env, n_episodes, seed):  # one env here, normalised as the training envs
         training = agent.get_env()
@@ -80,11 +80,11 @@ def test_a_two_env_run_killed_and_resumed_matches_the_uninterrupted_one(tmp_path
         return evaluate(agent, env, n_episodes, seed)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(run_module, "evaluate", spy)
+        patch.setattr(session, "evaluate", spy)
         uninterrupted = start_run(tmp_path / "a", two_env_spec(algo), progress=False)
     assert evaluated and all(evaluated)
 
-    original = run_module._Session.on_rollout_end
+    original = session.TrainingSession.on_rollout_end
 
     def kill_a_worker(self, timesteps):
         original(self, timesteps)
@@ -92,7 +92,7 @@ def test_a_two_env_run_killed_and_resumed_matches_the_uninterrupted_one(tmp_path
             os.kill(self.agent.get_env().venv.processes[1].pid, signal.SIGKILL)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(run_module._Session, "on_rollout_end", kill_a_worker)
+        patch.setattr(session.TrainingSession, "on_rollout_end", kill_a_worker)
         with pytest.raises(RunError, match=r"sub-env 1 .*stopped.*--resume --out"):
             start_run(tmp_path / "b", two_env_spec(algo), progress=False)
     with pytest.raises(RunError, match=r"trained with 2 env\(s\).*not with 3"):
@@ -233,7 +233,7 @@ def test_jose_train_n_envs_interrupted_and_resumed_and_a_different_n_refused(tmp
     a, b = tmp_path / "a", tmp_path / "b"
     code, out, _ = run_cli(*JOSEPI, "--out", str(a))
     assert code == 0 and "(seed 0, 2 envs in worker processes)" in out, out
-    original = run_module._Session.on_rollout_end
+    original = session.TrainingSession.on_rollout_end
 
     def interrupt(self, timesteps):
         original(self, timesteps)
@@ -241,7 +241,7 @@ def test_jose_train_n_envs_interrupted_and_resumed_and_a_different_n_refused(tmp
             raise KeyboardInterrupt
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(run_module._Session, "on_rollout_end", interrupt)
+        patch.setattr(session.TrainingSession, "on_rollout_end", interrupt)
         code, _, err = run_cli(*JOSEPI, "--out", str(b))
     assert code == 130 and "jose train --resume --out" in err
     code, out, err = run_cli("train", "--resume", "--out", str(b), "--n-envs", "3")

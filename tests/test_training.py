@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import shutil
 
 import gymnasium as gym
@@ -15,6 +16,8 @@ import jose_gym  # noqa: F401
 from jose_gym.agents import JoSEPi
 from jose_gym.dynamics import load_dynamics
 from jose_gym.experiments import checkpoint as ckpt
+from jose_gym.experiments import factory, run_logs, session
+from jose_gym.experiments import plan as plan_module
 from jose_gym.experiments import run as run_module
 from jose_gym.experiments.episodes import (
     EpisodeStatistics,
@@ -24,6 +27,7 @@ from jose_gym.experiments.episodes import (
 )
 from jose_gym.experiments.evaluation import evaluate
 from jose_gym.experiments.factory import (
+    ALGORITHMS,
     SAC_DEFAULTS,
     UnknownTaskError,
     build_agent,
@@ -84,6 +88,88 @@ def test_resolve_task_and_defaults():
         make_env("MuscleFinger", "dqn")
 
 
+@pytest.mark.parametrize(
+    ("task", "algo", "manifold", "env_id", "make_kwargs", "norm_keys"),
+    [
+        ("JoSE-MuscleFinger-v0", "sac", {}, "JoSE-MuscleFinger-v0", {"pretrained": True}, None),
+        (
+            "JoSE-MuscleFinger-v0",
+            "td3",
+            {"subspace": "frechet"},
+            "JoSE-MuscleFinger-v0",
+            {"subspace": "frechet", "pretrained": True},
+            None,
+        ),
+        ("MuscleFinger", "ppo", {}, "JoSE-MuscleFinger-Muscles-v0", {}, None),
+        ("MuscleFinger", "josepi", {}, "JoSE-MuscleFinger-Muscles-v0", {}, ("observation",)),
+        ("MuscleFinger", "sdsar", {}, "JoSE-MuscleFinger-Muscles-v0", {}, None),
+    ],
+)
+def test_a_plan_chooses_the_env_of_each_algorithm_and_task(
+    task, algo, manifold, env_id, make_kwargs, norm_keys
+):
+    spec = RunSpec(task, algo, total_timesteps=400, manifold=manifold)
+    plan = plan_module.resolve_plan(spec)
+    assert plan.spec is spec and plan.algorithm is ALGORITHMS[algo]
+    assert plan.env_id == env_id == spec.env_id
+    assert dict(plan.env.make_kwargs) == make_kwargs and plan.env.norm_obs_keys == norm_keys
+    assert plan.env.actuators == ("muscles" if algo == "josepi" else None)
+    assert plan.synergy_kind == ("sdsar" if algo == "sdsar" else None)
+    assert plan.run_files == (["synergies.npz"] if algo == "sdsar" else [])
+    assert plan.eval_seed == spec.seed + plan_module.EVALUATION_SEED_OFFSET
+
+
+def test_a_plan_fixes_the_agent_settings_with_their_defaults():
+    def settings(algo, n_envs=1, **kwargs):
+        spec = RunSpec(
+            "MuscleFinger", algo, total_timesteps=400, n_envs=n_envs, agent_kwargs=kwargs
+        )
+        return plan_module.resolve_plan(spec).agent_kwargs
+
+    sac = settings("sac", n_envs=4)
+    assert sac["buffer_size"] == 400 and sac["gradient_steps"] == 4  # the budget; Table I x 4
+    assert {k: sac[k] for k in ("tau", "gamma", "learning_starts")} == {
+        k: SAC_DEFAULTS[k] for k in ("tau", "gamma", "learning_starts")
+    }
+    assert sac["policy_kwargs"] == {"net_arch": [400, 300]}
+    assert settings("sac", n_envs=4, train_freq=2)["gradient_steps"] == 8
+    assert settings("sac", n_envs=4, gradient_steps=3, buffer_size=100)["gradient_steps"] == 3
+    assert settings("sac", buffer_size=100)["buffer_size"] == 100
+    lattice = settings("lattice", policy_kwargs={"net_arch": [32]})
+    assert lattice["policy_kwargs"]["net_arch"] == [32] and lattice["use_sde"]
+    assert "log_std_init" in lattice["policy_kwargs"]  # its registry noise settings, under
+    assert "buffer_size" not in settings("ppo") and settings("ppo")["gamma"] == 0.98
+    with pytest.raises(RunError, match="cannot build sac on JoSE-MuscleFinger-Muscles-v0"):
+        settings("sac", buffer_size="big")
+
+
+def test_start_run_builds_from_its_plan_without_looking_the_names_up_again(tmp_path, monkeypatch):
+    """The algorithm is looked up and the env chosen once, by resolve_plan: the training envs,
+    the agent, the evaluation env and the checkpoints are built from the plan."""
+    spec = tiny_spec("sac", total_timesteps=150, eval_episodes=1)
+    lookups, recipes = [], []
+    lookup, recipe = plan_module.algorithm, plan_module.env_recipe
+
+    def counted_lookup(name):
+        lookups.append(name)
+        return lookup(name)
+
+    def counted_recipe(*args, **kwargs):
+        recipes.append(args[0])
+        return recipe(*args, **kwargs)
+
+    def looked_up_again(name):
+        raise AssertionError(f"the factory looked up {name!r} again")
+
+    monkeypatch.setattr(plan_module, "algorithm", counted_lookup)
+    monkeypatch.setattr(plan_module, "env_recipe", counted_recipe)
+    monkeypatch.setattr(factory, "algorithm", looked_up_again)
+    run_dir = start_run(tmp_path / "run", spec, progress=False)
+    assert lookups == ["sac"] and recipes == ["MuscleFinger"]
+    meta = json.loads((run_dir / "run.json").read_text())
+    assert meta["env_id"] == "JoSE-MuscleFinger-Muscles-v0"
+
+
 def test_episode_statistics_report_the_fraction_solved():
     class Always(gym.Wrapper):
         def step(self, action):
@@ -126,17 +212,17 @@ def test_a_resumed_run_matches_the_uninterrupted_one(tmp_path, monkeypatch, algo
     class Crash(Exception):
         pass
 
-    original = run_module._Session.on_rollout_end
+    original = session.TrainingSession.on_rollout_end
 
     def crash_after_checkpoint(self, timesteps):
         original(self, timesteps)
         if timesteps == 450:  # mid-episode (100-step episodes): the env must be replayed
             raise Crash
 
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", crash_after_checkpoint)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", crash_after_checkpoint)
     with pytest.raises(Crash):
         start_run(tmp_path / "b", tiny_spec(algo), progress=False)
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", original)
     resumed = resume_run(tmp_path / "b", progress=False)
 
     for name in ("episodes.csv", "evaluations.csv"):
@@ -229,7 +315,7 @@ class Crash(Exception):
 
 
 def test_a_run_killed_before_its_first_checkpoint_is_started_again(tmp_path, monkeypatch):
-    original = run_module._Session.on_rollout_end
+    original = session.TrainingSession.on_rollout_end
 
     def crash_early(self, timesteps):
         original(self, timesteps)
@@ -237,10 +323,10 @@ def test_a_run_killed_before_its_first_checkpoint_is_started_again(tmp_path, mon
             raise Crash
 
     spec = tiny_spec("sac", total_timesteps=200, checkpoint_freq=1000)
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", crash_early)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", crash_early)
     with pytest.raises(Crash):
         start_run(tmp_path / "run", spec, progress=False)
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    monkeypatch.setattr(session.TrainingSession, "on_rollout_end", original)
     assert run_module.stopped_before_checkpoint(tmp_path / "run")
     with pytest.raises(RunError, match=r"stopped before its first checkpoint.*Start it again"):
         resume_run(tmp_path / "run", progress=False)
@@ -328,13 +414,13 @@ def test_csv_rows_end_in_newline_also_after_a_resume_truncates_them(tmp_path):
         append_row(resumed, columns, row)
     with open(resumed, "a") as file:
         file.write("250,62")  # a row cut short by the kill: dropped, whatever its number
-    run_module._truncate_rows(resumed, 200)
+    run_logs.truncate_rows(resumed, 200)
     append_row(resumed, columns, rows[2])
     assert resumed.read_bytes() == straight.read_bytes()
     assert straight.read_bytes() == b"timesteps,value\n100,25.0\n200,50.0\n300,75.0\n"
     (tmp_path / "bad.csv").write_text("timesteps,value\n100,1\nabc,2\n300,3\n")
     with pytest.raises(RunError, match=r"bad\.csv, line 3: the timesteps column holds 'abc'"):
-        run_module._truncate_rows(tmp_path / "bad.csv", 200)
+        run_logs.truncate_rows(tmp_path / "bad.csv", 200)
 
 
 def test_dynamics_snapshot_names_round_trip_and_refuse_bad_steps():
