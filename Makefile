@@ -1,16 +1,17 @@
 # Two commands do all set-up on a fresh machine (Python 3.11):
 #   make demo   train JoSEPi on a small muscle body for a few minutes: run directory + learning curves
 #   make test   lint and run the test suite (the first run installs requirements/interop.txt and
-#               requirements/sweep.txt)
+#               requirements/sweep.txt, and builds .venv-tianshou for make test-tianshou)
 #   make docs   the HTML documentation from the docstrings, README and tutorials (docs/_build/html)
 # CI also runs make wheel-check: build the wheel, install it into a fresh venv, check it there.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+TIANSHOU_VENV ?= .venv-tianshou
 DEMO_TASK ?= MuscleFinger
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup demo test lint docs wheel-check lock clean bench-deps
+.PHONY: setup demo test test-tianshou lint docs wheel-check lock clean bench-deps
 
 $(VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +49,25 @@ $(VENV)/.bench-installed: $(VENV)/.installed requirements/sbx.txt requirements/l
 
 bench-deps: $(VENV)/.bench-installed
 
+# tianshou 2.0.1 needs pandas<3 and filelock<4, which the lock's pandas 3 and filelock 4 rule out
+# in .venv (requirements/tianshou.txt says why), so its test runs in a venv of its own: the lock
+# without the names that file pins, then that file, then jose_gym. torch is the lock's pin, from
+# the local wheels as for .venv. The venv ignores itself for git (its own .gitignore).
+TIANSHOU_PINS := $(shell sed -n 's/==.*//p' requirements/tianshou.txt | paste -sd'|' -)
+$(TIANSHOU_VENV)/.installed: setup.cfg pyproject.toml requirements/lock.txt requirements/tianshou.txt
+	$(PYTHON) -m venv $(TIANSHOU_VENV)
+	echo '*' > $(TIANSHOU_VENV)/.gitignore
+	$(TIANSHOU_VENV)/bin/python -m pip install --quiet --upgrade pip
+	grep -viE '^($(TIANSHOU_PINS))==' requirements/lock.txt > $(TIANSHOU_VENV)/lock-for-tianshou.txt
+	$(TIANSHOU_VENV)/bin/python -m pip install --quiet -r $(TIANSHOU_VENV)/lock-for-tianshou.txt \
+	  -r requirements/tianshou.txt
+	$(TIANSHOU_VENV)/bin/python -m pip install --quiet --no-deps -e .
+	touch $@
+
+# Only the tianshou tests (tests/test_tianshou.py), in .venv-tianshou; make test runs them too.
+test-tianshou: $(TIANSHOU_VENV)/.installed
+	$(TIANSHOU_VENV)/bin/python -m pytest -q tests/test_tianshou.py
+
 # Replaces $(DEMO_OUT) each time. The dynamics lr is 1e-3, not the paper's 1e-5, which is meant
 # for millions of updates (this run makes 4000).
 demo: setup
@@ -60,7 +80,8 @@ lint: setup
 	$(BIN)/ruff format --check jose_gym envs tests benchmarks docs
 
 test: lint $(VENV)/.interop-installed $(VENV)/.sweep-installed
-	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests
+	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests --ignore=tests/test_tianshou.py
+	$(MAKE) --no-print-directory test-tianshou
 
 # Sphinx with furo and myst-nb (docs/conf.py); every warning fails the build. The notebooks are
 # rendered with their saved outputs, not run (the tests run them). About 15 s on two cores.
@@ -87,4 +108,4 @@ lock: setup
 	  | grep -viE '^($(DOCS_PINS)|$(INTEROP_PINS)|$(SWEEP_PINS)|$(BENCH_PINS))==' | sed 's/+cpu$$//'; } > requirements/lock.txt
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build
+	rm -rf $(VENV) $(TIANSHOU_VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis docs/_build

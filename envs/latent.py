@@ -1,4 +1,15 @@
-"""Entry point of the latent ``JoSE-<name>-v0`` ids: the raw task inside a JoSEActionWrapper."""
+"""Entry point of the latent ``JoSE-<name>-v0`` ids: the raw task on a latent action map.
+
+A latent id's env is an env in its own right, a :class:`LatentTaskEnv`: ``env.unwrapped`` is
+that latent task (``env.unwrapped.action_space`` is the latent box), not the MuJoCo env of
+the raw task below it, which is ``env.unwrapped.raw_env``. Every other attribute of the raw
+env reads and writes through ``env.unwrapped`` as before (``env.unwrapped.model``,
+``.data``, ``.dt``). Libraries that build their action space from ``env.unwrapped``, such as
+tianshou's ``DummyVectorEnv``, then act in the latent space like those that read
+``env.action_space``. A :class:`~jose_gym.JoSEActionWrapper` put around an env by hand stays
+an ordinary wrapper (its ``unwrapped`` is the env inside); wrap it in :class:`LatentTaskEnv`
+to make it a latent task the same way.
+"""
 
 from __future__ import annotations
 
@@ -8,12 +19,117 @@ import inspect
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.envs.registration import EnvSpec, load_env_creator
 
 from jose_gym.envs.keywords import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
-__all__ = ["SUBSPACES", "make_latent_env", "pretrained_settings"]
+__all__ = ["SUBSPACES", "LatentTaskEnv", "make_latent_env", "pretrained_settings", "raw_task_env"]
+
+
+class LatentTaskEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """A raw task driven through a latent action wrapper, as an env in its own right.
+
+    The env of every latent id (:func:`make_latent_env`). It steps, resets and renders its
+    ``action_env`` (a :class:`~jose_gym.JoSEActionWrapper` or
+    :class:`~jose_gym.baselines.static_subspace.StaticSubspaceActionWrapper` around the raw
+    task) unchanged, and differs from an ordinary wrapper in one convention: its
+    :attr:`unwrapped` is itself, so ``env.unwrapped.action_space`` is the latent box and
+    ``env.unwrapped.spec`` the latent id's spec. The raw task's own env is :attr:`raw_env`.
+    Any attribute that this env lacks is read from :attr:`raw_env`, and setting one that
+    :attr:`raw_env` has sets it there, so ``env.unwrapped.model``, ``.data``, ``.dt`` or a
+    task's own settings work as they do on the raw id. The wrapper's own attributes are
+    reached as from any Gymnasium wrapper, ``env.get_wrapper_attr("manifold")``.
+
+    Args:
+        action_env: The latent action wrapper around the raw task.
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> env = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> env.unwrapped.action_space.shape, env.unwrapped.raw_env.action_space.shape
+        ((3,), (7,))
+        >>> env.unwrapped.model.nu, type(env.unwrapped.raw_env).__name__
+        (7, 'MuscleFingerReachEnv')
+    """
+
+    _forwarding = False  # set once __init__ has made this env's own attributes
+
+    def __init__(self, action_env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, action_env)
+        self._task_spec: EnvSpec | None = None
+        self._forwarding = True
+
+    @property
+    def unwrapped(self) -> LatentTaskEnv:
+        """This env: the latent task is the bottom of its chain as far as Gymnasium looks."""
+        return self
+
+    @property
+    def raw_env(self) -> gym.Env:
+        """The raw task's own env below the action wrapper (its action: the raw commands)."""
+        return self.env.unwrapped
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The latent id's spec, as ``gymnasium.make`` sets it on ``env.unwrapped``."""
+        return self._task_spec if self._task_spec is not None else super().spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._task_spec = value
+
+    @property
+    def _np_random(self) -> np.random.Generator | None:
+        """The raw env's generator, which ``reset(seed=...)`` seeds (as Gymnasium's
+        ``check_env`` reads it from ``env.unwrapped``)."""
+        return self.raw_env._np_random
+
+    @_np_random.setter
+    def _np_random(self, value: np.random.Generator | None) -> None:
+        self.raw_env._np_random = value
+
+    def __getattr__(self, name: str) -> Any:
+        """Read an attribute this env lacks from :attr:`raw_env`."""
+        if name.startswith("__") or "env" not in vars(self):  # copying or unpickling
+            raise AttributeError(name)
+        raw = self.env.unwrapped
+        try:
+            return getattr(raw, name)
+        except AttributeError:
+            raise AttributeError(
+                f"{type(self).__name__} has no attribute {name!r}, nor has its raw env "
+                f"{type(raw).__name__}; an attribute of a wrapper in between is "
+                f"env.get_wrapper_attr({name!r})"
+            ) from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        """Set an attribute of :attr:`raw_env` there; any other on this env."""
+        own = name in vars(self) or any(name in vars(cls) for cls in type(self).__mro__)
+        if self._forwarding and not own and hasattr(self.env.unwrapped, name):
+            setattr(self.env.unwrapped, name, value)
+        else:
+            super().__setattr__(name, value)
+
+
+def raw_task_env(env: gym.Env) -> gym.Env:
+    """The bare env of ``env``'s task whose action is the raw actuator commands.
+
+    ``env.unwrapped.raw_env`` for a latent id (a :class:`LatentTaskEnv`), ``env.unwrapped``
+    for a raw id or an env with an action wrapper put around it by hand: the env to read the
+    raw action space from, or to hand to code that acts on the actuators themselves.
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> latent = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> raw = gym.make("JoSE-MuscleFinger-Muscles-v0")
+        >>> raw_task_env(latent).action_space.shape, raw_task_env(raw) is raw.unwrapped
+        ((7,), True)
+    """
+    base = env.unwrapped
+    return getattr(base, "raw_env", base)  # by name: the class under either import path
 
 
 SUBSPACES = ("state", "frechet", "pca")
@@ -31,7 +147,7 @@ def make_latent_env(
     subspace: str = "state",
     **kwargs: Any,
 ) -> gym.Env:
-    """Make the raw task ``raw_id`` and wrap it in :class:`jose_gym.JoSEActionWrapper`.
+    """Make the raw task ``raw_id`` on the latent action of :class:`jose_gym.JoSEActionWrapper`.
 
     ``pretrained=True`` acts on the manifold that ships for the task's body
     (``pretrained_name``, set by the registration; :mod:`jose_gym.pretrained`), frozen and
@@ -56,7 +172,8 @@ def make_latent_env(
         **kwargs: Wrapper and env keyword arguments, as given to ``gymnasium.make``.
 
     Returns:
-        The latent env.
+        The latent env, a :class:`LatentTaskEnv` around the wrapper (its ``unwrapped`` is the
+        latent task; the raw task's env is ``env.unwrapped.raw_env``).
 
     Raises:
         ValueError: If ``pretrained=True`` (or a static ``subspace``) but no manifold ships
@@ -75,8 +192,10 @@ def make_latent_env(
     Example:
         >>> import gymnasium as gym, jose_gym
         >>> env = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
-        >>> env.action_space.shape, env.unwrapped.__class__.__name__
-        ((3,), 'MuscleFingerReachEnv')
+        >>> env.action_space.shape, env.unwrapped.action_space.shape
+        ((3,), (3,))
+        >>> type(env.unwrapped.raw_env).__name__, env.get_wrapper_attr("latent_dim")
+        ('MuscleFingerReachEnv', 3)
     """
     from jose_gym.manifold import ManifoldConfig
     from jose_gym.wrappers.action import JoSEActionWrapper
@@ -119,7 +238,7 @@ def make_latent_env(
         _check_checkpoint_task(dynamics, raw_id)
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
-    return JoSEActionWrapper(env, **wrapper_kwargs)
+    return LatentTaskEnv(JoSEActionWrapper(env, **wrapper_kwargs))
 
 
 def _static_subspace_env(
@@ -155,7 +274,7 @@ def _static_subspace_env(
         )
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
-    return StaticSubspaceActionWrapper(env, basis, latent_scale=scale)
+    return LatentTaskEnv(StaticSubspaceActionWrapper(env, basis, latent_scale=scale))
 
 
 def pretrained_settings(

@@ -23,8 +23,10 @@ A short run on ``JoSE-MuscleFinger-v0`` (hundreds of steps) and a few dozen step
 (c) every ``info["jose"]`` of every step, from the first, holds the documented keys, each of its
     documented type and finite; stacked by Gymnasium's vector env into int and float arrays, and
     into typed tensors in TorchRL's replay buffer;
-(d) the action space each library builds its policy for is the latent Box, not
-    ``env.unwrapped.action_space`` (the raw muscles), and every action it sends has its shape;
+(d) the action space each library builds its policy for is the latent Box, as is
+    ``env.unwrapped.action_space`` (a latent id's env is a latent task in its own right,
+    :class:`jose_gym.envs.latent.LatentTaskEnv`; the raw muscles are
+    ``env.unwrapped.raw_env.action_space``), and every action it sends has its shape;
 (e) observation dtype: skrl casts to float32 as it reads (its ``Runner``'s models cannot be built
     on a float64 space); TorchRL keeps the env's float64 unless ``DoubleToFloat`` is added.
 
@@ -266,9 +268,10 @@ def test_skrl_sac_trains_on_the_finger(skrl, one_torch_thread, tmp_path, monkeyp
     SequentialTrainer(env=wrapped, agents=agent, cfg=_skrl_trainer(600)).train()
 
     assert len(steps) == 600
-    # (d) skrl's Gymnasium wrapper reads env.action_space, not env.unwrapped.action_space
+    # (d) skrl's Gymnasium wrapper reads env.action_space; env.unwrapped's is the same box
     assert wrapped.action_space == agent.action_space == latent_box(3)
-    assert agent.policy.num_actions == 3 and env.unwrapped.action_space.shape == (7,)
+    assert agent.policy.num_actions == 3 and env.unwrapped.action_space == latent_box(3)
+    assert env.unwrapped.raw_env.action_space.shape == (7,)
     assert all(np.shape(step.action) == (3,) for step in steps)
     assert_trained_without_autograd(steps)  # (a)
     for step in steps:  # (c)
@@ -290,7 +293,7 @@ def test_skrl_runner_trains_on_pen_twirl(skrl, one_torch_thread, tmp_path, monke
 
     assert len(steps) == 48
     assert runner.agent.action_space == latent_box(15)  # (d)
-    assert env.unwrapped.action_space.shape == (39,)
+    assert env.unwrapped.raw_env.action_space.shape == (39,)
     assert all(np.shape(step.action) == (15,) for step in steps)
     assert_trained_without_autograd(steps)  # (a)
     for step in steps:  # (c)
@@ -489,10 +492,10 @@ def test_torchrl_sac_trainer_trains_on_the_finger(torchrl, one_torch_thread, mon
 
     assert len(steps) >= 600 and 550 <= len(data) <= 600  # the last batch may end the run
     assert data["observation"].dtype == torch.float32  # (e)
-    spec = wrapped.action_spec  # (d) from env.action_space, not env.unwrapped.action_space
+    spec = wrapped.action_spec  # (d) from env.action_space (env.unwrapped's is the same)
     assert spec.shape == (3,) and spec.dtype == torch.float32
     assert (spec.space.low == -1).all() and (spec.space.high == 1).all()
-    assert env.unwrapped.action_space.shape == (7,)
+    assert env.unwrapped.raw_env.action_space.shape == (7,)
     assert all(np.shape(step.action) == (3,) for step in steps)
     assert_trained_without_autograd(steps)  # (a) the collector steps under no_grad
     for step in steps:  # (c)
@@ -511,7 +514,7 @@ def test_torchrl_sac_trainer_trains_on_pen_twirl(torchrl, one_torch_thread, monk
     assert len(steps) == 48 and 32 <= len(data) <= 48
     assert data["observation"].dtype == torch.float32  # (e)
     assert wrapped.action_spec.shape == (15,)  # (d)
-    assert env.unwrapped.action_space.shape == (39,)
+    assert env.unwrapped.raw_env.action_space.shape == (39,)
     assert all(np.shape(step.action) == (15,) for step in steps)
     assert_trained_without_autograd(steps)  # (a)
     for step in steps:  # (c)
@@ -632,3 +635,90 @@ def test_gymnasium_async_vector_env_after_import_torchrl(torchrl):
         timeout=240,
     )
     assert run.returncode == 0 and "updates" in run.stdout, run.stderr[-3000:]
+
+
+# The convention that lets tianshou's DummyVectorEnv act in the latent space (it builds its
+# action space from env.unwrapped.action_space; tests/test_tianshou.py trains with it in
+# .venv-tianshou): a latent id's env is a latent task in its own right.
+
+
+def test_a_latent_ids_unwrapped_is_the_latent_task_over_the_raw_env():
+    from jose_gym.envs.latent import LatentTaskEnv, raw_task_env
+    from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+    task = env.unwrapped
+    assert isinstance(task, LatentTaskEnv) and task.unwrapped is task
+    assert task.action_space == env.action_space == latent_box(3)
+    raw = task.raw_env
+    assert isinstance(raw, MuscleFingerReachEnv) and raw_task_env(env) is raw
+    assert raw.action_space.shape == (7,) and raw.unwrapped is raw
+    assert task.spec.id == env.spec.id == "JoSE-MuscleFinger-v0"
+    assert raw.spec.id == "JoSE-MuscleFinger-Muscles-v0"
+    # the raw env's attributes read and write through env.unwrapped as on the raw id
+    assert task.model is raw.model and task.data is raw.data and task.dt == raw.dt
+    task.frame_skip = raw.frame_skip
+    assert "frame_skip" not in vars(task)
+    with pytest.raises(AttributeError, match="nor has its raw env MuscleFingerReachEnv"):
+        task.no_such_setting  # noqa: B018
+    # the JoSE wrapper's, from outside, as from any wrapper
+    assert env.get_wrapper_attr("latent_dim") == 3 and env.get_wrapper_attr("raw_env") is raw
+    assert raw_task_env(gym.make("JoSE-MuscleFinger-Muscles-v0")).action_space.shape == (7,)
+
+
+def test_mujoco_access_and_the_analysis_read_the_raw_body_of_a_latent_id():
+    from jose_gym.body.mujoco_access import BodyLayout, find_mujoco, physics_state
+    from jose_gym.envs.latent import raw_task_env
+
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+    env.reset(seed=0)
+    model, data = find_mujoco(env)
+    assert model is env.unwrapped.raw_env.model and data is env.unwrapped.raw_env.data
+    layout = BodyLayout.from_env(raw_task_env(env))
+    assert (
+        layout.action_dim == 7
+        and layout.actuator_ids == env.get_wrapper_attr("layout").actuator_ids
+    )
+    assert np.isfinite(physics_state(model, data, layout.actuator_ids)).all()
+    with pytest.raises(ValueError, match="env action has shape"):  # the latent is not muscles
+        BodyLayout.from_env(env.unwrapped)
+
+
+def test_a_latent_task_keeps_gymnasiums_checks_spec_copies_and_static_subspaces():
+    import copy
+    import pickle
+
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # MuJoCo's float64 observations, its render modes
+        check_env(env.unwrapped, skip_render_check=True)  # no "different from unwrapped" case
+    again = gym.make(env.spec)  # the spec rebuilds it, the wrapper once
+    assert again.spec.additional_wrappers == () and again.unwrapped.spec.id == env.spec.id
+    assert again.get_wrapper_attr("config") == env.get_wrapper_attr("config")
+    env.reset(seed=0)
+    for clone in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
+        assert clone.unwrapped.action_space == latent_box(3)
+        assert clone.unwrapped.data is not env.unwrapped.data
+        clone.reset(seed=1)
+        assert clone.step(np.zeros(3, np.float32))[-1]["jose"]["muscle_action"].shape == (7,)
+    frechet = gym.make("JoSE-PenTwirl-v0", subspace="frechet")
+    assert frechet.unwrapped.action_space == latent_box(15)
+    assert frechet.unwrapped.raw_env.action_space.shape == (39,)
+
+
+def test_a_wrapper_put_around_an_env_by_hand_keeps_its_env_as_unwrapped():
+    from jose_gym.envs.latent import LatentTaskEnv
+    from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+    from jose_gym.wrappers.action import JoSEActionWrapper
+
+    body = MuscleFingerReachEnv()
+    wrapped = JoSEActionWrapper(body, rank=2, hidden_sizes=(32, 32), seed=0)
+    assert wrapped.unwrapped is body and wrapped.unwrapped.action_space.shape == (7,)
+    task = LatentTaskEnv(wrapped)  # the latent ids' convention, for a custom env
+    assert task.unwrapped is task and task.unwrapped.action_space == latent_box(2)
+    assert task.raw_env is body and task.spec is None
+    task.reset(seed=0)
+    _, _, _, _, info = task.step(np.zeros(2, np.float32))
+    assert info["jose"]["muscle_action"].shape == (7,)
