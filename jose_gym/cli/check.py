@@ -68,14 +68,17 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--pretrained", action="store_true", help="TASK only: the manifold that ships for it"
     )
     source.add_argument(
-        "--dynamics", default=None, help="checkpoint path (jose pretrain) or shipped name"
+        "--dynamics",
+        default=None,
+        metavar="PATH",
+        help="checkpoint path (jose pretrain) or shipped name",
     )
     parser.add_argument(
         "--rank",
         type=positive_int,
         default=None,
-        help="manifold rank k of a full-rank model (default: a JoSE task's, else the "
-        "checkpoint's manifold_rank)",
+        help="manifold rank k of a full-rank model; unset: a JoSE task's, else the "
+        "checkpoint's manifold_rank",
     )
     parser.add_argument("--states", type=positive_int, default=20, help="held-out states (>= 3)")
     parser.add_argument(
@@ -95,9 +98,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--rollout-seed", type=int, default=1000, help="seed of the first rollout (play used 0)"
     )
-    parser.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: checks/<env>)"
-    )
+    parser.add_argument("--out", type=Path, default=None, help="output folder; unset: checks/<env>")
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(run=run)
