@@ -10,7 +10,8 @@ import torch
 
 from jose_gym.cli._common import UsageError, positive_int
 from jose_gym.experiments.evaluation import evaluate
-from jose_gym.experiments.run import EVALUATION_SEED_OFFSET, RunError, load_trained
+from jose_gym.experiments.plan import EVALUATION_SEED_OFFSET
+from jose_gym.experiments.run import RunError, load_trained
 
 __all__ = ["add_parser", "run"]
 

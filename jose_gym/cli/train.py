@@ -52,8 +52,6 @@ from jose_gym.experiments.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.experiments.checkpoint import CheckpointError
 from jose_gym.experiments.factory import UnknownTaskError, default_rank, latent_task, resolve_task
 from jose_gym.experiments.run import (
-    EVALUATIONS_FILE,
-    PLOT_FILE,
     RunError,
     RunSpec,
     fallback_warning,
@@ -62,6 +60,7 @@ from jose_gym.experiments.run import (
     start_run,
     stopped_before_checkpoint,
 )
+from jose_gym.experiments.run_directory import EVALUATIONS_FILE, PLOT_FILE
 
 __all__ = ["add_parser", "run"]
 
