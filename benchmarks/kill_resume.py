@@ -150,10 +150,10 @@ def _observe(step_file: str, argv: Sequence[str]) -> int:
     """Run ``jose`` with ``argv``, writing the env step count to ``step_file`` at every step
     and creating ``step_file.learning`` once the run is built or loaded and starts to learn."""
     from jose_gym.cli import main
-    from jose_gym.experiments import run as run_module
+    from jose_gym.experiments import session as session_module
 
     handle = os.open(step_file, os.O_RDWR | os.O_CREAT, 0o644)
-    on_step, learn = run_module._RunCallback._on_step, run_module._Session.learn
+    on_step, learn = session_module.SessionCallback._on_step, session_module.TrainingSession.learn
 
     def observed(self) -> bool:
         os.pwrite(handle, b"%12d\n" % self.num_timesteps, 0)
@@ -163,8 +163,8 @@ def _observe(step_file: str, argv: Sequence[str]) -> int:
         Path(f"{step_file}.learning").touch()
         learn(self)
 
-    run_module._RunCallback._on_step = observed
-    run_module._Session.learn = learning
+    session_module.SessionCallback._on_step = observed
+    session_module.TrainingSession.learn = learning
     return main(list(argv))
 
 

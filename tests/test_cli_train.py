@@ -14,6 +14,7 @@ from jose_gym.body.play import PlayData
 from jose_gym.cli import main
 from jose_gym.dynamics import ControlAffineDynamics, save_dynamics
 from jose_gym.experiments import run as run_module
+from jose_gym.experiments import session as session_module
 from jose_gym.experiments.factory import resolve_task
 
 TRAIN = [
@@ -60,17 +61,17 @@ def test_train_eval_plot_and_an_interrupted_run_resumed(tmp_path, monkeypatch):
     assert "final evaluation at 300 steps: fraction solved" in out
     assert "WARNING" not in err  # a healthy manifold: no fallback warning
 
-    original = run_module._Session.on_rollout_end
+    original = session_module.TrainingSession.on_rollout_end
 
     def interrupt(self, timesteps):
         original(self, timesteps)
         if timesteps == 250:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", interrupt)
+    monkeypatch.setattr(session_module.TrainingSession, "on_rollout_end", interrupt)
     code, _, err = run_cli(*TRAIN, "--out", str(tmp_path / "runs" / "b"))
     assert code == 130 and "jose train --resume --out" in err
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    monkeypatch.setattr(session_module.TrainingSession, "on_rollout_end", original)
     code, out, _ = run_cli("train", "--resume", "--out", str(tmp_path / "runs" / "b"))
     assert code == 0 and "resuming josepi" in out
     a, b = tmp_path / "runs" / "a", tmp_path / "runs" / "b"
@@ -203,17 +204,17 @@ def test_a_run_mostly_on_the_fallback_basis_ends_with_a_loud_warning(tmp_path):
 def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, monkeypatch):
     out = tmp_path / "run"
     command = [*SAC, "--checkpoint-freq", "1000", "--out", str(out)]
-    original = run_module._Session.on_rollout_end
+    original = session_module.TrainingSession.on_rollout_end
 
     def interrupt(self, timesteps):
         original(self, timesteps)
         if timesteps == 150:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", interrupt)
+    monkeypatch.setattr(session_module.TrainingSession, "on_rollout_end", interrupt)
     code, _, err = run_cli(*command)
     assert code == 130 and "before the first checkpoint: there is nothing to resume" in err
-    monkeypatch.setattr(run_module._Session, "on_rollout_end", original)
+    monkeypatch.setattr(session_module.TrainingSession, "on_rollout_end", original)
     first = json.loads((out / "run.json").read_text())["run_id"]
 
     code, _, err = run_cli("train", "--resume", "--out", str(out))
