@@ -22,7 +22,11 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401
-from jose_gym.body.finite_difference import finite_difference_input_matrix, top_row_space
+from jose_gym.body.finite_difference import (
+    actuator_env,
+    finite_difference_input_matrix,
+    top_row_space,
+)
 from jose_gym.body.mujoco_access import LayoutReader
 from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, orthonormal_basis
 
@@ -30,7 +34,7 @@ from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, o
 def main(states: int = 30, seed: int = 5) -> None:
     env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
     manifold = env.get_wrapper_attr("manifold")
-    raw = env.unwrapped
+    raw = actuator_env(env)
     reader = LayoutReader(raw, env.get_wrapper_attr("layout"))
     low, high = raw.action_space.low.astype(np.float64), raw.action_space.high.astype(np.float64)
     rng = np.random.default_rng(seed)

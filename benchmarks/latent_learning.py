@@ -235,7 +235,9 @@ def load_play_commands(play: Path) -> np.ndarray:
 
 def _unit_of(env: Any) -> Callable[[np.ndarray], np.ndarray]:
     """Inner (muscle) env action to unit coordinates ``[-1, 1]``."""
-    space = env.unwrapped.action_space
+    from jose_gym.body.finite_difference import actuator_env
+
+    space = actuator_env(env).action_space
     centre = (space.high.astype(np.float64) + space.low) / 2.0
     half = (space.high.astype(np.float64) - space.low) / 2.0
     return lambda inner: (np.asarray(inner, np.float64) - centre) / half
@@ -308,7 +310,9 @@ class VariantFactory:
         def read(action: np.ndarray, info: dict) -> np.ndarray:
             if "jose" in info:
                 return unit(info["jose"]["muscle_action"])
-            space = env.unwrapped.action_space
+            from jose_gym.body.finite_difference import actuator_env
+
+            space = actuator_env(env).action_space
             return unit(np.clip(action, space.low, space.high))
 
         return read

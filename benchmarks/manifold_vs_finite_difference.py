@@ -38,6 +38,7 @@ import torch
 
 import jose_gym  # registers the JoSE ids
 from jose_gym.body.finite_difference import (
+    actuator_env,
     finite_difference_input_matrix,
     least_squares_input_matrix,
     top_row_space,
@@ -66,7 +67,7 @@ def _play_like_units(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
 
 
 def _fd(env, layout: BodyLayout, unit: np.ndarray, eps: float) -> np.ndarray:
-    base = np.zeros(env.unwrapped.action_space.shape)
+    base = np.zeros(actuator_env(env).action_space.shape)
     base[list(layout.actuator_ids)] = np.clip(unit, -1.0 + eps, 1.0 - eps)
     return finite_difference_input_matrix(env, layout, eps=eps, base_action=base)
 
@@ -121,7 +122,7 @@ def _latent_rollout_states(task: str, checkpoint: Path, args) -> Visited:
             z = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
             if t and t % args.stride == 0 and len(visited.states) < args.latent_states:
                 inner = np.asarray(wrapper.action(z), dtype=np.float64)  # what step sends
-                space = env.unwrapped.action_space
+                space = actuator_env(env).action_space
                 centre, half = (space.high + space.low) / 2.0, (space.high - space.low) / 2.0
                 unit = ((inner - centre) / half)[list(wrapper.layout.actuator_ids)]
                 _measure(env, wrapper.layout, unit, args, rng, visited)

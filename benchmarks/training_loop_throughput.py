@@ -281,7 +281,7 @@ def report(
         f"- rounds: {args.rounds} a setting, latent and raw alternating; PPO n_steps "
         f"{args.ppo_n_steps} per env; SAC learning_starts {args.learning_starts}, batch 256, "
         f"net_arch [256, 256], one update per 4 env steps ({train_freq or 'no SAC setting'})",
-        f"- latent env: `pretrained=True`"
+        "- latent env: `pretrained=True`"
         + "".join(f", `{name}={value!r}`" for name, value in args.latent_options.items()),
         "",
         "| task | algo | layout | envs | env steps/round | latent env steps/s | "

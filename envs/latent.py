@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec, load_env_creator
 
+from jose_gym.body.finite_difference import actuator_env
 from jose_gym.envs.keywords import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
@@ -128,8 +129,7 @@ def raw_task_env(env: gym.Env) -> gym.Env:
         >>> raw_task_env(latent).action_space.shape, raw_task_env(raw) is raw.unwrapped
         ((7,), True)
     """
-    base = env.unwrapped
-    return getattr(base, "raw_env", base)  # by name: the class under either import path
+    return actuator_env(env)
 
 
 SUBSPACES = ("state", "frechet", "pca")

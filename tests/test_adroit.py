@@ -267,7 +267,7 @@ def test_latent_seeded_determinism_and_jose_info(robotics, env_id):
             jose = info["jose"]
             assert set(jose) == JOSE_KEYS and isinstance(info["solved"], bool)
             assert jose["muscle_action"].dtype == np.float32
-            assert env.unwrapped.action_space.contains(jose["muscle_action"])
+            assert env.unwrapped.raw_env.action_space.contains(jose["muscle_action"])
             assert all(
                 type(jose[key]) is int for key in JOSE_KEYS - {"muscle_action", "model_loss"}
             )

@@ -606,14 +606,16 @@ def finger_runs(tmp_path_factory):
 def _sent_commands(run_dir, steps, seed):
     """Step the run's evaluation env with its agent by hand: the muscle commands it received
     (unit coordinates), the physics state after each reset, and the episode of each step."""
+    from jose_gym.body.finite_difference import actuator_env
     from jose_gym.body.mujoco_access import find_mujoco, physics_state
     from jose_gym.experiments.run import load_trained
 
     agent, spec, vec_env = load_trained(run_dir)
     env = vec_env.venv.envs[0]
-    space = env.unwrapped.action_space
+    raw = actuator_env(env)  # the latent finger's unwrapped is the latent task
+    space = raw.action_space
     low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-    layout = BodyLayout.from_env(env.unwrapped)
+    layout = BodyLayout.from_env(raw)
     latent = spec.env_id == "JoSE-MuscleFinger-v0"
     obs, _ = env.reset(seed=seed)
     starts, sent, episodes, episode = [], [], [], 0

@@ -32,7 +32,7 @@ def test_latent_id_passes_check_env_and_steps(env_id):
     env = gym.make(env_id, seed=0, **SMALL)
     raw = gym.spec(env.spec.kwargs["raw_id"])
     assert env.spec.max_episode_steps == raw.max_episode_steps
-    assert isinstance(env.unwrapped, type(gym.make(raw.id).unwrapped))
+    assert isinstance(env.unwrapped.raw_env, type(gym.make(raw.id).unwrapped))
     rank = env.get_wrapper_attr("latent_dim")
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (rank,), np.float32)
     with warnings.catch_warnings():

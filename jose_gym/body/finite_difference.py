@@ -60,6 +60,7 @@ from jose_gym.math.precoding import optimal_precoder
 
 __all__ = [
     "STATE_SPEC",
+    "actuator_env",
     "finite_difference_input_matrix",
     "least_squares_input_matrix",
     "next_qvel",
@@ -75,14 +76,24 @@ DEFAULT_EPS = 1e-3
 """Default half-step of the central differences, in unit command coordinates."""
 
 
-def _base_env(env: Any) -> Any:
-    """The innermost env: its action drives the actuators (an action wrapper's does not)."""
-    return getattr(env, "unwrapped", env)
+def actuator_env(env: Any) -> Any:
+    """The env whose action drives the actuators: ``env.unwrapped``, or for a latent id (whose
+    ``unwrapped`` is the latent task, :class:`jose_gym.envs.latent.LatentTaskEnv`) its
+    ``raw_env``. An action wrapper's action does not drive them.
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> latent = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> latent.action_space.shape, actuator_env(latent).action_space.shape
+        ((3,), (7,))
+    """
+    base = getattr(env, "unwrapped", env)
+    return getattr(base, "raw_env", base)
 
 
 def _ctrl_map(env: Any, data: mujoco.MjData) -> Callable[[np.ndarray], np.ndarray]:
     """The env's action-to-``ctrl`` map, as ``env.step`` applies it, leaving ``data`` as it was."""
-    unwrapped = _base_env(env)
+    unwrapped = actuator_env(env)
     space = unwrapped.action_space
     low, high = space.low, space.high  # in their dtype, as MyoSuite clips
     own_map = getattr(unwrapped, "action_to_ctrl", None)
@@ -125,10 +136,10 @@ class _Stepper:
 
     def __init__(self, env: Any) -> None:
         self.model, data = find_mujoco(env)
-        frame_skip = getattr(_base_env(env), "frame_skip", None)
+        frame_skip = getattr(actuator_env(env), "frame_skip", None)
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int | np.integer):
             raise TypeError(
-                f"{type(_base_env(env)).__name__} has no integer frame_skip, so the number of "
+                f"{type(actuator_env(env)).__name__} has no integer frame_skip, so the number of "
                 "MuJoCo substeps per env step is unknown."
             )
         self.frame_skip = int(frame_skip)
@@ -148,7 +159,7 @@ class _Stepper:
 def _env_action(env: Any, action: Any, name: str) -> np.ndarray:
     """The action as ``env.step`` would get it: float dtype kept (MyoSuite maps float32
     actions in float32), anything else as float64."""
-    shape = _base_env(env).action_space.shape
+    shape = actuator_env(env).action_space.shape
     value = np.asarray(action)
     if not np.issubdtype(value.dtype, np.floating):
         value = value.astype(np.float64)
@@ -202,11 +213,11 @@ def _unit_frame(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Validated ``(actuator ids, dof ids, base env action, centre, half range)``."""
     model, _ = find_mujoco(env)
-    layout = BodyLayout.from_env(_base_env(env)) if layout is None else layout
+    layout = BodyLayout.from_env(actuator_env(env)) if layout is None else layout
     if not isinstance(layout, BodyLayout):
         raise TypeError(f"layout must be a BodyLayout or None, got {type(layout).__name__}.")
     actuators, dofs = np.asarray(layout.actuator_ids), np.asarray(layout.dof_ids)
-    space = _base_env(env).action_space
+    space = actuator_env(env).action_space
     low = np.asarray(space.low, dtype=np.float64)
     high = np.asarray(space.high, dtype=np.float64)
     if actuators.max() >= low.size or dofs.max() >= model.nv:

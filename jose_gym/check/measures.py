@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from jose_gym.body.finite_difference import next_qvel
+from jose_gym.body.finite_difference import actuator_env, next_qvel
 from jose_gym.body.mujoco_access import BodyLayout
 from jose_gym.body.play import PINK_STD
 from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, projection
@@ -144,7 +144,7 @@ def next_targets(env: Any, layout: BodyLayout, units: np.ndarray) -> np.ndarray:
         >>> next_targets(env, BodyLayout.from_env(env), np.zeros((2, 7))).shape
         (2, 3)
     """
-    space = env.unwrapped.action_space
+    space = actuator_env(env).action_space
     low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
     centre, half = (low + high) / 2.0, (high - low) / 2.0
     ids = list(layout.actuator_ids)

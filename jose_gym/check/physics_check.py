@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from jose_gym.atomic import atomic_write
+from jose_gym.body.finite_difference import actuator_env
 from jose_gym.body.mujoco_access import find_mujoco, physics_state
 from jose_gym.check import measures
 from jose_gym.check.states import STATE_SEED, VisitedStates, restore_state, visit_states
@@ -322,7 +323,7 @@ def _check_body(raw: Any, manifold: LatentManifold) -> None:
             f"MuJoCo env (MyoSuite, Gymnasium MujocoEnv): {error}"
         ) from error
     layout = manifold.layout
-    actions = raw.unwrapped.action_space.shape[0]
+    actions = actuator_env(raw).action_space.shape[0]
     fits = max(layout.actuator_ids) < min(actions, model.nu) and max(layout.dof_ids) < model.nv
     if fits:
         fits = physics_state(model, data, layout.actuator_ids).size == layout.state_dim
