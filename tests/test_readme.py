@@ -28,7 +28,8 @@ def test_readme_has_python_examples():
 
 
 @pytest.mark.parametrize(("page", "block"), EXAMPLES)
-def test_example_runs(page, block, capsys):
+def test_example_runs(page, block, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # what an example writes (a GIF, a run) lands there
     exec(compile(block, str(page), "exec"), {})
     if page == README:
         assert capsys.readouterr().out.strip()
