@@ -36,6 +36,7 @@ Example:
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -63,6 +64,48 @@ _DEFAULT_EPISODES = 5
 _ROLLOUT_SEED = 1000
 _RANDOM_POLICIES = ("pink", "uniform", "latent")
 _RUN_POLICY = "run"
+_SEED_LIMIT = 2**64  # NumPy, Gymnasium and torch.manual_seed all take the seeds below
+
+
+def _seed(text: str) -> int:
+    """A random seed for ``--seed`` and ``--mc-seed``: an integer in [0, 2**64)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a seed (an integer), got {text!r}") from None
+    if not 0 <= value < _SEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"a seed lies in [0, 2**64 - 1], got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    """An index such as ``--episode``: 0, 1, 2 ..."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
+def _mc_samples(text: str) -> int:
+    """``--samples``: MC-dropout samples, at least two (a variance needs two)."""
+    value = positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be at least 2 (a variance needs two), got {value}")
+    return value
+
+
+def _threads(text: str) -> int:
+    """``--threads``: 1 to the machine's CPU cores (far more crash torch's thread pool)."""
+    value = positive_int(text)
+    cores = os.cpu_count() or 1
+    if value > cores:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {cores}, the CPU cores of this machine, got {value}"
+        )
+    return value
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -126,11 +169,11 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
             )
         else:
             _add_policy_options(parser)
-        parser.add_argument("--seed", type=int, default=_ROLLOUT_SEED, help="rollout seed")
+        parser.add_argument("--seed", type=_seed, default=_ROLLOUT_SEED, help="rollout seed")
         parser.add_argument(
-            "--samples", type=positive_int, default=50, help="MC-dropout samples per transition"
+            "--samples", type=_mc_samples, default=50, help="MC-dropout samples per transition"
         )
-        parser.add_argument("--mc-seed", type=int, default=0, help="seed of the dropout masks")
+        parser.add_argument("--mc-seed", type=_seed, default=0, help="seed of the dropout masks")
         parser.add_argument(
             "--rank",
             type=positive_int,
@@ -148,10 +191,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
             )
         if name == "episode":
             parser.add_argument(
-                "--episode", type=int, default=0, help="episode drawn in the line plots"
+                "--episode",
+                type=_non_negative_int,
+                default=0,
+                help="episode drawn in the line plots",
             )
         parser.add_argument("--out", type=Path, required=True, help="output folder")
-        parser.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+        parser.add_argument("--threads", type=_threads, default=1, help="torch threads")
         parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
         parser.set_defaults(run=run)
 
@@ -188,12 +234,28 @@ def _add_policy_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _check_policy_options(args: argparse.Namespace) -> None:
-    """``--run`` and ``--stochastic`` go with ``--policy run``, and it needs ``--run``."""
+    """``--run``, ``--stochastic`` and ``--device`` go with ``--policy run``, and it needs
+    ``--run``."""
     if args.policy == _RUN_POLICY and args.run_dir is None:
         raise UsageError("--policy run needs --run RUN, a jose train run directory")
-    if args.policy != _RUN_POLICY and (args.run_dir is not None or args.stochastic):
-        option = "--run" if args.run_dir is not None else "--stochastic"
+    given = {
+        "--run": args.run_dir is not None,
+        "--stochastic": args.stochastic,
+        "--device": args.device != "auto",
+    }
+    option = next((option for option, on in given.items() if on), None)
+    if args.policy != _RUN_POLICY and option is not None:
         raise UsageError(f"{option} applies to --policy run, not to --policy {args.policy}")
+
+
+def _check_out(out: Path) -> None:
+    """``--out`` is a folder or can be made one: neither it nor a folder above it is a file."""
+    for folder in (out, *out.parents):
+        if folder.is_dir():
+            return
+        if folder.exists():
+            what = f"--out {out}" if folder == out else f"--out {out}: {folder}"
+            raise UsageError(f"{what} is a file, not a folder; give a folder")
 
 
 def _load(path: Path, raw: str, layout: Any):
@@ -228,6 +290,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from jose_gym.analysis.checkpoints import analysis_rank, resolve_checkpoint
     from jose_gym.analysis.training import find_snapshots
     from jose_gym.body.mujoco_access import BodyLayout
+    from jose_gym.dynamics import resolve_device
     from jose_gym.envs.registration import UnknownTaskError, resolve_task, same_body_ids
     from jose_gym.experiments.factory import default_rank
 
@@ -235,8 +298,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raw = resolve_task(args.task)
     except UnknownTaskError as error:
         raise UsageError(str(error)) from error
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} is a file; give a folder")
+    _check_out(args.out)
     from_run = args.analysis != "training" and args.policy == _RUN_POLICY
     if args.analysis != "training":
         _check_policy_options(args)
@@ -245,6 +307,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             trained.check_run_body(args.run_dir, raw)  # run.json only: before anything is built
         except ValueError as error:
             raise UsageError(f"--run: {error}") from error
+        try:  # else loading the agent fails, and the message blames the run's files
+            resolve_device(args.device)
+        except ValueError as error:
+            raise UsageError(f"--device: {error}") from error
     torch.set_num_threads(args.threads)
     progress = not args.no_progress
     name = args.analysis
