@@ -110,6 +110,24 @@ def test_bad_arguments_exit_2_with_a_clear_message(extra, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["pretrain", "MuscleFinger"],
+        ["train", "MuscleFinger", "--algo", "sac"],
+        ["eval", "runs/none"],
+        ["video", "MuscleFinger"],
+        ["check", "MuscleFinger", "--pretrained"],
+        ["analyze", "contact", "MuscleFinger"],
+    ],
+    ids=lambda argv: argv[0],
+)
+def test_more_threads_than_cores_exit_2_before_torch_sees_them(argv, capsys):
+    """``torch.set_num_threads(100000)`` segfaulted the process; every verb refuses it."""
+    assert main([*argv, "--threads", "100000"]) == 2
+    assert "--threads: must be at most" in capsys.readouterr().err
+
+
 def test_non_muscle_and_non_mujoco_envs(capsys):
     assert main(["pretrain", "InvertedPendulum-v5", "--play-steps", "20"]) == 2
     assert "--actuators all" in capsys.readouterr().err

@@ -7,6 +7,7 @@ import contextlib
 import copy
 import difflib
 import math
+import os
 import sys
 from collections.abc import Iterator, Sequence
 from typing import Any, NoReturn
@@ -21,6 +22,7 @@ __all__ = [
     "positive_int",
     "rank",
     "rank_or_task",
+    "thread_count",
 ]
 
 
@@ -166,6 +168,19 @@ def positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def thread_count(text: str) -> int:
+    """``--threads``: 1 to this machine's CPU cores (``torch.set_num_threads(100000)``
+    crashed the process with a segfault in torch's thread pool, in every verb that had the
+    option)."""
+    value = positive_int(text)
+    cores = os.cpu_count() or 1
+    if value > cores:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {cores}, the CPU cores of this machine, got {value}"
+        )
     return value
 
 

@@ -36,7 +36,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -47,7 +46,7 @@ import gymnasium
 import torch
 
 from jose_gym import __version__
-from jose_gym.cli._common import UsageError, positive_int
+from jose_gym.cli._common import UsageError, positive_int, thread_count
 
 __all__ = ["ANALYSES", "add_parser", "run"]
 
@@ -94,17 +93,6 @@ def _mc_samples(text: str) -> int:
     value = positive_int(text)
     if value < 2:
         raise argparse.ArgumentTypeError(f"must be at least 2 (a variance needs two), got {value}")
-    return value
-
-
-def _threads(text: str) -> int:
-    """``--threads``: 1 to the machine's CPU cores (far more crash torch's thread pool)."""
-    value = positive_int(text)
-    cores = os.cpu_count() or 1
-    if value > cores:
-        raise argparse.ArgumentTypeError(
-            f"must be at most {cores}, the CPU cores of this machine, got {value}"
-        )
     return value
 
 
@@ -197,7 +185,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
                 help="episode drawn in the line plots",
             )
         parser.add_argument("--out", type=Path, required=True, help="output folder")
-        parser.add_argument("--threads", type=_threads, default=1, help="torch threads")
+        parser.add_argument("--threads", type=thread_count, default=1, help="torch threads")
         parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
         parser.set_defaults(run=run)
 

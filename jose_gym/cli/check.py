@@ -32,7 +32,7 @@ from typing import Any
 
 import torch
 
-from jose_gym.cli._common import UsageError, positive_float, positive_int
+from jose_gym.cli._common import UsageError, positive_float, positive_int, thread_count
 
 __all__ = ["DEFAULT_OUT", "add_parser", "load_env_class", "run"]
 
@@ -99,7 +99,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--rollout-seed", type=int, default=1000, help="seed of the first rollout (play used 0)"
     )
     parser.add_argument("--out", type=Path, default=None, help="output folder; unset: checks/<env>")
-    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    parser.add_argument("--threads", type=thread_count, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(run=run)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from jose_gym.cli._common import UsageError, positive_int
+from jose_gym.cli._common import UsageError, positive_int, thread_count
 from jose_gym.experiments.evaluation import evaluate
 from jose_gym.experiments.plan import EVALUATION_SEED_OFFSET
 from jose_gym.experiments.run import RunError, load_trained
@@ -34,7 +34,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--seed", type=int, default=None, help="episode seed (default: the run's evaluation seed)"
     )
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--threads", type=positive_int, default=1)
+    parser.add_argument("--threads", type=thread_count, default=1)
     parser.set_defaults(run=run)
 
 

@@ -44,6 +44,7 @@ from jose_gym.cli._common import (
     positive_float,
     positive_int,
     rank,
+    thread_count,
 )
 from jose_gym.dynamics import TABLE_II, evaluate_nll, resolve_device, save_dynamics
 from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
@@ -159,7 +160,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     pretrain.add_argument(
         "--threads",
-        type=positive_int,
+        type=thread_count,
         default=1,
         help="torch threads (more gain little at these sizes and slow down a lot on busy cores)",
     )

@@ -39,6 +39,7 @@ from jose_gym.cli._common import (
     positive_float,
     positive_int,
     rank_or_task,
+    thread_count,
 )
 from jose_gym.dynamics import (
     TABLE_II,
@@ -222,7 +223,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     synergy.add_argument("--sdsar-steps", type=positive_int, default=5_000)
     parser.add_argument("--device", default="auto", help='torch device ("auto": CUDA if present)')
     parser.add_argument(
-        "--threads", type=positive_int, default=1, help="torch threads (1 is fastest on 2 cores)"
+        "--threads", type=thread_count, default=1, help="torch threads (1 is fastest on 2 cores)"
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(run=run)

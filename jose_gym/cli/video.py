@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from jose_gym.cli._common import UsageError, positive_float, positive_int
+from jose_gym.cli._common import UsageError, positive_float, positive_int, thread_count
 
 __all__ = ["add_parser", "run"]
 
@@ -100,7 +100,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="draw shadows and reflections (about 3x slower where EGL renders in software)",
     )
     parser.add_argument("--device", default="auto", help="RUN only: torch device of the agent")
-    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    parser.add_argument("--threads", type=thread_count, default=1, help="torch threads")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(run=run)
 
