@@ -1,45 +1,9 @@
-"""Moved to :mod:`jose_gym.rendering`; this module re-exports its names so that old imports work."""
+"""Moved to :mod:`jose_gym.rendering`; this module re-exports its names so that old imports work.
 
-from jose_gym.rendering import (
-    DEFAULT_CAMERAS,
-    DEFAULT_MAX_FPS,
-    GIF_MAX_FPS,
-    VIDEO_SUFFIXES,
-    CameraView,
-    FrameRenderer,
-    Policy,
-    RenderingError,
-    VideoSummary,
-    agent_policy,
-    default_camera,
-    default_fps,
-    draw_overlay,
-    gl_backend,
-    overlay_box,
-    parse_camera,
-    random_policy,
-    record_video,
-    video_format,
-)
+The names are read from the package's ``__all__``, so that the two lists cannot drift apart.
+"""
 
-__all__ = [
-    "DEFAULT_CAMERAS",
-    "DEFAULT_MAX_FPS",
-    "GIF_MAX_FPS",
-    "VIDEO_SUFFIXES",
-    "CameraView",
-    "FrameRenderer",
-    "Policy",
-    "RenderingError",
-    "VideoSummary",
-    "agent_policy",
-    "default_camera",
-    "default_fps",
-    "draw_overlay",
-    "gl_backend",
-    "overlay_box",
-    "parse_camera",
-    "random_policy",
-    "record_video",
-    "video_format",
-]
+from jose_gym import rendering as _rendering
+
+__all__ = list(_rendering.__all__)
+globals().update({name: getattr(_rendering, name) for name in __all__})
