@@ -16,7 +16,14 @@ import jose_gym  # noqa: F401  (registers the JoSE ids)
 from jose_gym import JoSEActionWrapper
 from jose_gym.body.finite_difference import finite_difference_input_matrix
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
-from jose_gym.check import check_manifold, measures, restore_state, visit_states
+from jose_gym.check import (
+    ROWS,
+    check_manifold,
+    measures,
+    restore_state,
+    visit_policy_states,
+    visit_states,
+)
 from jose_gym.cli import main
 from jose_gym.dynamics import ControlAffineDynamics, save_dynamics
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
@@ -165,6 +172,86 @@ def test_the_check_is_reproducible_and_its_reports_are_complete(finger_check, tm
     text = check.markdown()
     assert "| the manifold (its basis at each state) |" in text and "Manifold − static" in text
     assert check.plot(tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_policy_states_are_the_states_a_rollout_of_the_policy_passes_through():
+    env = gym.make(FINGER, pretrained=True)
+    raw = env.unwrapped.raw_env
+    layout = BodyLayout.from_env(raw)
+    rng = np.random.default_rng(4)
+    latents = rng.uniform(-1, 1, (500, 3)).astype(np.float32)
+    steps = iter(range(10**6))
+
+    def act(obs):  # an open-loop policy, replayed below by hand
+        return latents[next(steps)]
+
+    visited = visit_policy_states(env, act, layout, episodes=2, stride=7, seed=5)
+    assert visited.episode.tolist() == [0] * 14 + [1] * 14  # steps 7 ... 98 of 100
+    assert visited.step.tolist() == list(range(7, 99, 7)) * 2
+    expected, t = [], 0
+    for episode in range(2):
+        env.reset(seed=5 + episode)
+        for step in range(100):
+            if step and step % 7 == 0:
+                expected.append(find_mujoco(raw)[1].qpos.copy())
+            env.step(latents[t])
+            t += 1
+    assert np.array_equal(visited.physics[:, :3], np.stack(expected))
+    restore_state(raw, visited, 20)
+    assert np.array_equal(find_mujoco(raw)[1].qpos, expected[20])
+
+
+def test_the_check_at_given_states_equals_the_check_at_the_same_states_of_play(finger_check):
+    env, check = finger_check
+    layout = BodyLayout.from_env(env.unwrapped.raw_env)
+    states = visit_states(env.unwrapped.raw_env, layout, 4, stride=6, seed=1000, horizon=100)
+    again = check_manifold(env, visited=states, ls_samples=30, reach_samples=24, seed=3)
+    assert np.array_equal(again.states.physics, check.states.physics)
+    for row in check.distance:
+        assert np.array_equal(check.distance[row], again.distance[row], equal_nan=True)
+    assert np.array_equal(check.spectra["static"], again.spectra["static"])
+    assert "given states (1 episode(s) given by the caller)" in again.markdown()
+
+
+def test_a_static_basis_is_scored_like_the_manifold_frozen_there(finger_check):
+    env, check = finger_check
+    frozen = check.subspaces["manifold"][1]  # the manifold's own basis at state 1
+    again = check_manifold(
+        env,
+        visited=check.states,
+        static_bases={"frozen": frozen},
+        ls_samples=30,
+        reach_samples=24,
+        seed=3,
+    )
+    assert list(again.rows)[-1] == "frozen" and "frozen" in again.summary()
+    assert again.distance["frozen"][1] == pytest.approx(again.distance["manifold"][1], abs=1e-9)
+    assert again.energy["frozen"][1] == pytest.approx(again.energy["manifold"][1], abs=1e-9)
+    assert np.allclose(again.spectra["frozen"][1], again.spectra["manifold"][1], rtol=1e-9)
+    assert not np.allclose(again.spectra["frozen"][0], again.spectra["manifold"][0], rtol=1e-3)
+    assert "| static: frozen (given) |" in again.markdown()
+    assert set(json.loads(again.to_json())["summary"]) == set(ROWS) | {"frozen"}
+
+
+def test_given_states_and_static_bases_are_checked():
+    finger = gym.make(FINGER, pretrained=True)
+    layout = BodyLayout.from_env(finger.unwrapped.raw_env)
+    states = visit_states(finger.unwrapped.raw_env, layout, 3, stride=5)
+    small = {"ls_samples": 30, "reach_samples": 8}
+    with pytest.raises(ValueError, match="not both"):
+        check_manifold(finger, states=3, visited=states, **small)
+    with pytest.raises(ValueError, match=r"pass an \[7, 3\] basis"):
+        check_manifold(finger, visited=states, static_bases={"x": np.eye(7)[:, :2]}, **small)
+    with pytest.raises(ValueError, match="non-finite"):
+        check_manifold(finger, visited=states, static_bases={"x": np.full((7, 3), np.nan)}, **small)
+    with pytest.raises(ValueError, match="rename it"):
+        check_manifold(finger, visited=states, static_bases={"static": np.eye(7)[:, :3]}, **small)
+    pen = gym.make("JoSE-PenTwirl-Muscles-v0")
+    pen_states = visit_states(pen, BodyLayout.from_env(pen), 3, stride=3)
+    with pytest.raises(ValueError, match="record them on this env"):
+        check_manifold(finger, visited=pen_states, **small)
+    with pytest.raises(ValueError, match="smaller stride"):
+        visit_policy_states(finger, lambda obs: np.zeros(3, np.float32), layout, stride=500)
 
 
 def test_check_errors_say_what_to_do():

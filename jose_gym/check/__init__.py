@@ -12,7 +12,7 @@ experiment matrix on the MyoHand bodies.
 | module | what it holds |
 |---|---|
 | :mod:`~jose_gym.check.measures` | the per-state reference, distance, energy and reach |
-| :mod:`~jose_gym.check.states` | held-out states of pink-noise rollouts, recorded and restored |
+| :mod:`~jose_gym.check.states` | states of pink-noise (or policy) rollouts, recorded and restored |
 | :mod:`~jose_gym.check.physics_check` | :func:`check_manifold` and :class:`PhysicsCheck` |
 
 Example:
@@ -26,7 +26,12 @@ Example:
 """
 
 from jose_gym.check.physics_check import REACHED, ROWS, PhysicsCheck, check_manifold
-from jose_gym.check.states import VisitedStates, restore_state, visit_states
+from jose_gym.check.states import (
+    VisitedStates,
+    restore_state,
+    visit_policy_states,
+    visit_states,
+)
 
 __all__ = [
     "REACHED",
@@ -35,5 +40,6 @@ __all__ = [
     "VisitedStates",
     "check_manifold",
     "restore_state",
+    "visit_policy_states",
     "visit_states",
 ]

@@ -12,6 +12,12 @@ subspace (the Fréchet mean of the other states' oracles, leave-one-out: is a fi
 good?), a random subspace and, for distance and energy, an independent refit of the reference
 on fresh commands (the reference's own floor: no manifold can be judged nearer than that).
 
+Two arguments widen it. ``visited`` checks at given states instead of pink-noise play, e.g.
+those a trained agent visits (:func:`~jose_gym.check.states.visit_policy_states`): is the
+manifold right where the policy goes? ``static_bases`` adds fixed ``m x k`` bases as rows of
+their own (the Fréchet-mean or PCA subspace an agent was compared against), scored by the
+same three figures through the same map.
+
 The definitions, seeds and numerics are those of ``benchmarks/manifold_physics.py`` (which
 calls the same measures), so a shipped manifold's check agrees with its benchmark rows.
 ``jose check`` (:mod:`jose_gym.cli.check`) runs it from the shell.
@@ -32,14 +38,16 @@ import json
 import math
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import mujoco
 import numpy as np
 
 from jose_gym.atomic import atomic_write
-from jose_gym.body.finite_difference import actuator_env
+from jose_gym.body.finite_difference import STATE_SPEC, actuator_env
 from jose_gym.body.mujoco_access import find_mujoco, physics_state
 from jose_gym.check import measures
 from jose_gym.check.states import STATE_SEED, VisitedStates, restore_state, visit_states
@@ -79,7 +87,8 @@ class PhysicsCheck:
         label: What was checked (env and manifold), for the headings.
         rank: ``k``.
         settings: The check's arguments (states, stride, ls_samples, reach_samples,
-            reach_floor, seed, rollout_seed) and the wrapper's ``latent_scale``.
+            reach_floor, seed, rollout_seed, where the states came from) and the wrapper's
+            ``latent_scale``.
         states: The visited states (:class:`~jose_gym.check.states.VisitedStates`).
         references: Float64 ``[S, n, m]`` least-squares input matrices.
         refits: Float64 ``[S, n, m]`` their refits on fresh commands.
@@ -89,6 +98,8 @@ class PhysicsCheck:
         spectra: ``[S, n]`` eigenvalues of the reached velocities' covariance, per row of
             :data:`REACHED`.
         seconds: Wall time of the check.
+        rows: The rows scored, ``{name: description}``: :data:`ROWS`, then any
+            ``static_bases`` of :func:`check_manifold`.
     """
 
     label: str
@@ -102,6 +113,7 @@ class PhysicsCheck:
     energy: dict[str, np.ndarray]
     spectra: dict[str, np.ndarray]
     seconds: float = field(default=0.0)
+    rows: dict[str, str] = field(default_factory=lambda: dict(ROWS))
 
     def reach(self, row: str, floor: float | None = None) -> np.ndarray:
         """``[S]`` reach of ``row`` in nats at ``floor`` (default the check's)."""
@@ -118,7 +130,7 @@ class PhysicsCheck:
         """``{row: {figure: [S]}}``: distance, energy, and for :data:`REACHED` the reach and
         the normalised reach."""
         out = {}
-        for row in ROWS:
+        for row in self.rows:
             figures = {"distance": self.distance[row], "energy": self.energy[row]}
             if row in self.spectra:
                 figures["reach"] = self.reach(row)
@@ -153,7 +165,7 @@ class PhysicsCheck:
             "target_dim": int(self.references.shape[1]),
             "settings": self.settings,
             "seconds": self.seconds,
-            "rows": dict(ROWS),
+            "rows": dict(self.rows),
             "summary": self.summary(),
             "manifold_minus_static": self.versus_static(),
             "per_state": self.per_state(),
@@ -170,8 +182,7 @@ class PhysicsCheck:
         lines = [
             f"# Physics check: {self.label}",
             "",
-            f"- {len(self.states)} held-out states of pink-noise rollouts (seeds "
-            f"{s['rollout_seed']}+episode, one every {s['stride']} steps); LS reference over "
+            f"- {len(self.states)} {_states_source(s)}; LS reference over "
             f"{s['ls_samples']} play-like commands per state; reach over {s['reach_samples']} "
             f"latents per state, floor {s['reach_floor']:g}; manifold rank {k}, latent scale "
             f"{s['latent_scale']:.3g}; seed {s['seed']}; {self.seconds:.0f} s.",
@@ -183,7 +194,7 @@ class PhysicsCheck:
             "| subspace | distance | energy kept | reach (nats) | reach normalised |",
             "|---|---|---|---|---|",
         ]
-        for row, label in ROWS.items():
+        for row, label in self.rows.items():
             figures = summary[row]
             cells = [
                 _cell(figures.get("distance"), 3),
@@ -218,7 +229,7 @@ class PhysicsCheck:
         from matplotlib.figure import Figure
 
         summary = self.summary()
-        rows = list(ROWS)
+        rows = list(self.rows)
         figure = Figure(figsize=(12, 3.6), layout="constrained")
         axes = figure.subplots(1, 3, sharey=True)
         panels = (
@@ -244,6 +255,16 @@ class PhysicsCheck:
         """Write :meth:`figure` as a PNG to ``path`` (atomically); returns the path."""
         figure = self.figure()
         return atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
+
+
+def _states_source(settings: dict[str, Any]) -> str:
+    """Where a check's states came from, for its report."""
+    if settings.get("states_from", "play") != "play":
+        return f"given states ({settings['states_from']})"
+    return (
+        f"held-out states of pink-noise rollouts (seeds {settings['rollout_seed']}+episode, "
+        f"one every {settings['stride']} steps)"
+    )
 
 
 def _cell(value: tuple[float, float] | None, digits: int) -> str:
@@ -382,7 +403,9 @@ def check_manifold(
     env: Any,
     manifold: Any = None,
     *,
-    states: int = 20,
+    states: int | None = None,
+    visited: VisitedStates | None = None,
+    static_bases: Mapping[str, np.ndarray] | None = None,
     stride: int = 6,
     ls_samples: int = 1500,
     reach_samples: int = 256,
@@ -408,8 +431,15 @@ def check_manifold(
         manifold: A :class:`~jose_gym.manifold.LatentManifold` of this body, or a
             :class:`~jose_gym.JoSEActionWrapper` (or an env wrapped in one) whose manifold
             to check; default ``env``'s.
-        states: Held-out states, at least 3.
-        stride: Steps between two states of a rollout.
+        states: Held-out states of pink-noise play, at least 3 (default 20).
+        visited: Check at these states instead of play's, at least 3 (e.g.
+            :func:`~jose_gym.check.states.visit_policy_states`: where a trained agent goes);
+            give ``states`` or ``visited``, not both. They must be states of ``env``'s body.
+        static_bases: Fixed bases to score beside the manifold, ``{row name: [m, k]}`` (e.g.
+            the shipped Fréchet-mean subspace,
+            :func:`jose_gym.pretrained.load_static_basis`); each becomes a row of every
+            figure, reach through the same map included.
+        stride: Steps between two states of a rollout (pink-noise play only).
         ls_samples: Play-like commands per least-squares reference, more than the actuators.
         reach_samples: Latents per state for the reach.
         reach_floor: ``(rad/s)^2`` added to the reached velocities' covariance.
@@ -428,17 +458,32 @@ def check_manifold(
         TypeError: If the env is not MuJoCo-based, or no manifold is given or found.
         ValueError: If the manifold is of another body, its rank leaves nothing to compare
             (``k`` must be below the actuators and at most the DoFs), there are fewer than 3
-            states or too few commands, or rollouts end too early (a smaller ``stride``).
+            states or too few commands, rollouts end too early (a smaller ``stride``), both
+            ``states`` and ``visited`` are given, ``visited`` is of another body, or a static
+            basis has the wrong shape, a non-finite entry or a name of :data:`ROWS`.
     """
     start = time.perf_counter()
     raw, manifold = _resolve(env, manifold)
     _check_body(raw, manifold)
-    _check_sizes(manifold, states, ls_samples, reach_samples, stride)
+    if visited is not None and states is not None:
+        raise ValueError("give states (pink-noise play) or visited (given states), not both")
+    n_states = len(visited) if visited is not None else 20 if states is None else states
+    _check_sizes(manifold, n_states, ls_samples, reach_samples, stride)
     layout, k = manifold.layout, manifold.latent_dim
     m = layout.action_dim
+    statics = _static_bases(static_bases, m, k)
     scale = manifold.action_map.latent_scale
-    horizon = _episode_length(env, raw)
-    visited = visit_states(raw, layout, states, stride=stride, seed=rollout_seed, horizon=horizon)
+    if visited is None:
+        horizon = _episode_length(env, raw)
+        visited = visit_states(
+            raw, layout, n_states, stride=stride, seed=rollout_seed, horizon=horizon
+        )
+        states_from = "play"
+    else:
+        _check_visited(visited, raw, layout)
+        states_from = f"{len(np.unique(visited.episode))} episode(s) given by the caller"
+    states = n_states
+    reached = (*REACHED, *statics)
     references, refits, thetas = [], [], []
     with progress_bar(total=2 * states, desc="physics check", disable=not progress) as bar:
         bar.set_postfix_str("references", refresh=False)
@@ -464,6 +509,7 @@ def check_manifold(
             "static": measures.leave_one_out_static(oracle),
             "random": measures.random_subspaces(states, m, k, measures.random_generator(seed)),
             "oracle": oracle,
+            **{name: np.repeat(basis[None], states, 0) for name, basis in statics.items()},
         }
         if refit:
             subspaces["refit"] = measures.top_subspaces(again, k)
@@ -475,12 +521,12 @@ def check_manifold(
         if not refit:
             subspaces["refit"] = np.full_like(oracle, np.nan)
             distance["refit"] = energy["refit"] = np.full(states, np.nan)
-        spectra: dict[str, list[np.ndarray]] = {row: [] for row in REACHED}
+        spectra: dict[str, list[np.ndarray]] = {row: [] for row in reached}
         bar.set_postfix_str("reach", refresh=False)
         for index in range(states):
             restore_state(raw, visited, index)
             latents = measures.latent_generator(seed, index).uniform(-1.0, 1.0, (reach_samples, k))
-            for row in REACHED:
+            for row in reached:
                 units = measures.wrapper_commands(latents, subspaces[row][index], scale)
                 targets = measures.next_targets(raw, layout, units)
                 spectra[row].append(measures.velocity_spectrum(targets))
@@ -495,6 +541,7 @@ def check_manifold(
         "rollout_seed": rollout_seed,
         "refit": refit,
         "latent_scale": float(scale),
+        "states_from": states_from,
     }
     return PhysicsCheck(
         label=_label(raw) if label is None else label,
@@ -508,4 +555,35 @@ def check_manifold(
         energy=energy,
         spectra={row: np.stack(values) for row, values in spectra.items()},
         seconds=time.perf_counter() - start,
+        rows={**ROWS, **{name: f"static: {name} (given)" for name in statics}},
     )
+
+
+def _static_bases(bases: Mapping[str, np.ndarray] | None, m: int, k: int) -> dict[str, np.ndarray]:
+    """The ``static_bases`` of :func:`check_manifold` as float64 ``[m, k]``, checked."""
+    out = {}
+    for name, basis in (bases or {}).items():
+        if name in ROWS:
+            raise ValueError(f"static basis name {name!r} is a row of the check already; rename it")
+        array = np.asarray(basis, dtype=np.float64)
+        if array.shape != (m, k):
+            raise ValueError(
+                f"static basis {name!r} has shape {array.shape}, but the manifold spans "
+                f"{k} directions of {m} actuators: pass an [{m}, {k}] basis"
+            )
+        if not np.isfinite(array).all():
+            raise ValueError(f"static basis {name!r} has non-finite entries")
+        out[name] = array
+    return out
+
+
+def _check_visited(visited: VisitedStates, raw: Any, layout: Any) -> None:
+    """Given states must be of the body: the physics state and MuJoCo state sizes fit."""
+    model, _ = find_mujoco(raw)
+    sizes = (visited.physics.shape[1], visited.mujoco.shape[1])
+    wanted = (layout.state_dim, mujoco.mj_stateSize(model, STATE_SPEC))
+    if sizes != wanted:
+        raise ValueError(
+            f"the given states have physics and MuJoCo state sizes {sizes}, but this body's "
+            f"are {wanted}: record them on this env (visit_policy_states)"
+        )

@@ -7,6 +7,9 @@ one state every ``stride`` steps until each episode ends (terminates, truncates 
 MuJoCo's full integration state (:data:`jose_gym.body.finite_difference.STATE_SPEC`), which
 :func:`restore_state` writes back into the env so that measures at that state
 (:mod:`jose_gym.check.measures`) are exact, in any order and as often as needed.
+:func:`visit_policy_states` keeps the same record along the episodes of a policy instead (a
+trained agent acting on a latent env, say), to check a manifold where an agent goes rather
+than where play goes.
 
 Example:
     >>> from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
@@ -22,17 +25,18 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
-from jose_gym.body.finite_difference import STATE_SPEC
+from jose_gym.body.finite_difference import STATE_SPEC, actuator_env
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.body.play import DEFAULT_HORIZON, PINK_STD, colored_noise
 
-__all__ = ["STATE_SEED", "VisitedStates", "restore_state", "visit_states"]
+__all__ = ["STATE_SEED", "VisitedStates", "restore_state", "visit_policy_states", "visit_states"]
 
 STATE_SEED = 1000
 """Seed of the first rollout (``seed + episode`` for the others): not play's 0."""
@@ -130,11 +134,7 @@ def visit_states(
             if per_episode and taken >= per_episode:
                 break
             if t and t % stride == 0 and len(physics) < n_states:
-                model, data = find_mujoco(env)
-                physics.append(physics_state(model, data, layout.actuator_ids))
-                saved = np.empty(mujoco.mj_stateSize(model, STATE_SPEC))
-                mujoco.mj_getState(model, data, saved, STATE_SPEC)
-                states.append(saved)
+                _record(env, layout, physics, states)
                 episodes.append(episode)
                 steps.append(t)
                 taken += 1
@@ -144,6 +144,95 @@ def visit_states(
             if terminated or truncated:
                 break
         episode += 1
+    return _visited(physics, states, episodes, steps)
+
+
+def visit_policy_states(
+    env: Any,
+    act: Callable[[Any], Any],
+    layout: BodyLayout,
+    *,
+    episodes: int = 1,
+    stride: int = 6,
+    seed: int = STATE_SEED,
+    horizon: int | None = None,
+) -> VisitedStates:
+    """Roll ``env`` out with a policy and keep one state every ``stride`` steps of each episode.
+
+    The same record as :func:`visit_states` (physics state and MuJoCo integration state of
+    the env below any action map, :func:`~jose_gym.body.finite_difference.actuator_env`), so
+    that :func:`~jose_gym.check.check_manifold` can measure a manifold where an agent goes:
+    a trained policy's grasp, say, rather than the spread of pink-noise play.
+
+    Args:
+        env: The env the policy acts on (a latent env, or a raw one), reset with seed
+            ``seed + episode``.
+        act: ``act(observation) -> action`` for ``env`` (e.g. a trained agent's
+            deterministic action).
+        layout: The body's actuators and DoFs (:class:`~jose_gym.body.mujoco_access.BodyLayout`
+            of the raw env).
+        episodes: Episodes to roll out; each runs until it terminates, truncates or reaches
+            ``horizon`` steps.
+        stride: Steps between two kept states (states at steps ``stride, 2 stride, ...``).
+        seed: Seed of the first episode's reset.
+        horizon: Steps per episode at most; default the env's ``max_episode_steps``, else
+            :data:`~jose_gym.body.play.DEFAULT_HORIZON`.
+
+    Returns:
+        The states, in visiting order. The env is left where the last episode stopped.
+
+    Raises:
+        ValueError: On a bad size, or if no episode lasts ``stride`` steps.
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> env = gym.make("JoSE-MuscleFinger-v0", pretrained=True)
+        >>> layout = BodyLayout.from_env(env.unwrapped.raw_env)
+        >>> hold = lambda obs: np.zeros(3, np.float32)  # a policy: the latent origin
+        >>> visited = visit_policy_states(env, hold, layout, episodes=2, stride=40)
+        >>> visited.episode.tolist(), visited.step.tolist()
+        ([0, 0, 1, 1], [40, 80, 40, 80])
+    """
+    if episodes < 1 or stride < 1:
+        raise ValueError(f"need episodes >= 1 and stride >= 1, got {episodes} and {stride}")
+    length = _horizon(env, horizon)
+    raw = actuator_env(env)
+    physics: list[np.ndarray] = []
+    states: list[np.ndarray] = []
+    kept_episodes: list[int] = []
+    steps: list[int] = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        for t in range(length):
+            if t and t % stride == 0:
+                _record(raw, layout, physics, states)
+                kept_episodes.append(episode)
+                steps.append(t)
+            obs, _, terminated, truncated, _ = env.step(act(obs))
+            if terminated or truncated:
+                break
+    if not physics:
+        raise ValueError(
+            f"no episode of the policy lasted {stride} steps, so no state was kept: pass a "
+            "smaller stride"
+        )
+    return _visited(physics, states, kept_episodes, steps)
+
+
+def _record(
+    env: Any, layout: BodyLayout, physics: list[np.ndarray], states: list[np.ndarray]
+) -> None:
+    """Append the env's physics state and MuJoCo integration state to the lists."""
+    model, data = find_mujoco(env)
+    physics.append(physics_state(model, data, layout.actuator_ids))
+    saved = np.empty(mujoco.mj_stateSize(model, STATE_SPEC))
+    mujoco.mj_getState(model, data, saved, STATE_SPEC)
+    states.append(saved)
+
+
+def _visited(
+    physics: list[np.ndarray], states: list[np.ndarray], episodes: list[int], steps: list[int]
+) -> VisitedStates:
     return VisitedStates(
         np.stack(physics),
         np.stack(states),
