@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import inspect
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -26,7 +27,17 @@ from jose_gym.body.finite_difference import actuator_env
 from jose_gym.envs.keywords import GYMNASIUM_MAKE_KEYWORDS, check_keywords, env_keywords
 from jose_gym.manifold.config import unknown_setting_error
 
-__all__ = ["SUBSPACES", "LatentTaskEnv", "make_latent_env", "pretrained_settings", "raw_task_env"]
+__all__ = [
+    "NEW_MODEL_SETTINGS",
+    "ONLINE_LEARNING_SETTINGS",
+    "SUBSPACES",
+    "LatentTaskEnv",
+    "make_latent_env",
+    "pretrained_settings",
+    "raw_task_env",
+    "resolve_manifold_settings",
+    "uses_shipped_manifold",
+]
 
 
 class LatentTaskEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -48,7 +59,7 @@ class LatentTaskEnv(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Example:
         >>> import gymnasium as gym, jose_gym
-        >>> env = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> env = gym.make("JoSE-MuscleFinger-v0", seed=0)
         >>> env.unwrapped.action_space.shape, env.unwrapped.raw_env.action_space.shape
         ((3,), (7,))
         >>> env.unwrapped.model.nu, type(env.unwrapped.raw_env).__name__
@@ -124,7 +135,7 @@ def raw_task_env(env: gym.Env) -> gym.Env:
 
     Example:
         >>> import gymnasium as gym, jose_gym
-        >>> latent = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> latent = gym.make("JoSE-MuscleFinger-v0", seed=0)
         >>> raw = gym.make("JoSE-MuscleFinger-Muscles-v0")
         >>> raw_task_env(latent).action_space.shape, raw_task_env(raw) is raw.unwrapped
         ((7,), True)
@@ -143,17 +154,43 @@ def make_latent_env(
     raw_id: str,
     pretrained_name: str | None = None,
     *,
-    pretrained: bool = False,
+    pretrained: bool | None = None,
     subspace: str = "state",
     **kwargs: Any,
 ) -> gym.Env:
     """Make the raw task ``raw_id`` on the latent action of :class:`jose_gym.JoSEActionWrapper`.
 
-    ``pretrained=True`` acts on the manifold that ships for the task's body
+    By default a latent id acts on the manifold that ships for its task's body
     (``pretrained_name``, set by the registration; :mod:`jose_gym.pretrained`), frozen and
-    deterministic: ``learn=False`` and ``thompson="off"`` unless given. ``subspace="frechet"``
-    (or ``"pca"``) acts instead on one fixed subspace shipped beside that manifold (its
-    Fréchet mean over play states, or the play's principal directions) through the same map
+    deterministic: ``learn=False`` and ``thompson="off"`` unless given. Why: measured on the
+    simulator (``REFERENCE.md`` §9, ``JoSE-PenTwirl-v0``), a manifold learned online from
+    scratch reaches less of a per-state oracle's gain than a random subspace for its first 10k
+    steps (-0.15 at step 0, -0.08 at 10k, 0.16 at 30k), while the shipped model reaches 0.98
+    of it at step 0; fine-tuning the shipped model online kept 0.97-1.01, no gain on the
+    healthy body, at the cost of speed and determinism. :func:`resolve_manifold_settings` is
+    the one resolution of ``pretrained`` (shared with
+    :func:`jose_gym.wrappers.vector.make_jose_vector_env`):
+
+    - ``pretrained=None`` (default): the shipped manifold where one ships and no
+      ``dynamics=PATH`` is given; else (``dynamics=PATH``, or a task with no shipped
+      manifold, such as the Adroit ids) what ``pretrained=False`` gives.
+    - ``pretrained=True``: the shipped manifold (an error where none ships);
+      ``learn=True`` fine-tunes it online, ``thompson="step"`` samples it by MC dropout.
+    - ``pretrained=False``: a new model learned online from scratch (the
+      :class:`~jose_gym.manifold.ManifoldConfig` defaults), or the checkpoint
+      ``dynamics=PATH``.
+
+    With the shipped manifold, the settings of a new model (:data:`NEW_MODEL_SETTINGS`,
+    ``dofs``, other ``actuators``) are an error that names the fix, ``pretrained=False``, and
+    so are online learning's (:data:`ONLINE_LEARNING_SETTINGS`) unless ``learn`` is given.
+    ``rank`` (any ``k`` up to the body's DoFs, ``None`` or ``"auto"``: the shipped models are
+    full rank, so the manifold is their top-``k`` row space), ``seed``, ``learn``,
+    ``thompson``, ``basis``, ``latent_scale``, ``device`` and ``precoder_every`` work as
+    with any model.
+
+    ``subspace="frechet"`` (or ``"pca"``) acts instead on one fixed subspace shipped beside
+    that manifold (its Fréchet mean over play states, or the play's principal directions)
+    through the same map
     (:class:`~jose_gym.baselines.static_subspace.StaticSubspaceActionWrapper`): the same
     latent box and squash, without the state dependence.
 
@@ -166,7 +203,9 @@ def make_latent_env(
     Args:
         raw_id: A raw id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``.
         pretrained_name: The shipped checkpoint of the task's body (from the registration).
-        pretrained: Act on that checkpoint.
+        pretrained: ``True``: act on that checkpoint; ``False``: not (a new model, or
+            ``dynamics``); ``None``: that checkpoint where one ships and no ``dynamics`` is
+            given.
         subspace: ``"state"`` (the manifold ``theta(s)``), ``"frechet"`` or ``"pca"``
             (:data:`SUBSPACES`).
         **kwargs: Wrapper and env keyword arguments, as given to ``gymnasium.make``.
@@ -177,7 +216,8 @@ def make_latent_env(
 
     Raises:
         ValueError: If ``pretrained=True`` (or a static ``subspace``) but no manifold ships
-            for the task, or ``subspace`` is unknown.
+            for the task, ``subspace`` is unknown, or a static ``subspace`` is given
+            ``pretrained=False``.
         DynamicsCheckpointError: If the ``dynamics`` checkpoint is unreadable, damaged or
             made for another body: its metadata names a task outside
             :func:`~jose_gym.envs.registration.same_body_ids` of ``raw_id`` (to transfer a
@@ -185,17 +225,22 @@ def make_latent_env(
             dynamics=PATH)`` checks only the sizes), or its sizes differ.
         TypeError: If a keyword is neither the wrapper's nor one the raw env accepts
             (:func:`jose_gym.envs.keywords.env_keywords`: a typo that MyoSuite's envs would
-            swallow); the message names the nearest valid keyword of either. Also if ``dynamics``
-            is a model object: ``gymnasium.make`` records its kwargs in
-            ``env.spec``, which must stay rebuildable; save the model and pass its path.
+            swallow); the message names the nearest valid keyword of either. If a setting
+            does not apply to the shipped manifold (see above), or ``pretrained=True`` comes
+            with ``dynamics``. Also if ``dynamics`` is a model object: ``gymnasium.make``
+            records its kwargs in ``env.spec``, which must stay rebuildable; save the model
+            and pass its path.
 
     Example:
         >>> import gymnasium as gym, jose_gym
-        >>> env = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
-        >>> env.action_space.shape, env.unwrapped.action_space.shape
-        ((3,), (3,))
+        >>> env = gym.make("JoSE-MuscleFinger-v0", seed=0)  # the shipped manifold, frozen
+        >>> env.action_space.shape, env.get_wrapper_attr("config").learn
+        ((3,), False)
         >>> type(env.unwrapped.raw_env).__name__, env.get_wrapper_attr("latent_dim")
         ('MuscleFingerReachEnv', 3)
+        >>> online = gym.make("JoSE-MuscleFinger-v0", pretrained=False, hidden_sizes=(32, 32))
+        >>> online.get_wrapper_attr("config").learn
+        True
     """
     from jose_gym.manifold import ManifoldConfig
     from jose_gym.wrappers.action import JoSEActionWrapper
@@ -203,9 +248,14 @@ def make_latent_env(
     if subspace not in SUBSPACES:
         raise ValueError(f"unknown subspace {subspace!r}; use one of {', '.join(SUBSPACES)}")
     if subspace != "state":
+        if pretrained is False:
+            raise ValueError(
+                f"subspace={subspace!r} acts on a basis shipped beside the task's manifold: "
+                "drop pretrained=False"
+            )
         return _static_subspace_env(raw_id, pretrained_name, subspace, kwargs)
-    if pretrained:
-        kwargs = pretrained_settings(raw_id, pretrained_name, kwargs)
+    user_dynamics = kwargs.get("dynamics")
+    kwargs = resolve_manifold_settings(raw_id, pretrained_name, pretrained, kwargs)
 
     accepted = set(inspect.signature(JoSEActionWrapper).parameters) - {"env", "settings"}
     accepted |= set(ManifoldConfig.names())
@@ -223,19 +273,18 @@ def make_latent_env(
         for name in kwargs:
             if difflib.get_close_matches(name, sorted(accepted), n=1, cutoff=0.75):
                 raise unknown_setting_error(name, sorted(accepted), "JoSE manifold setting")
-    dynamics = wrapper_kwargs.get("dynamics")
     if (
-        dynamics is not None
-        and not isinstance(dynamics, str | bytes)
-        and not hasattr(dynamics, "__fspath__")
+        user_dynamics is not None
+        and not isinstance(user_dynamics, str | bytes)
+        and not hasattr(user_dynamics, "__fspath__")
     ):
         raise TypeError(
             "gymnasium.make records its keyword arguments in env.spec, so dynamics= must be a "
             "checkpoint path here: save the model with jose_gym.dynamics.save_dynamics and "
             "pass the path, or wrap the raw env yourself: JoSEActionWrapper(env, dynamics=model)"
         )
-    if dynamics is not None and not pretrained:
-        _check_checkpoint_task(dynamics, raw_id)
+    if user_dynamics is not None:
+        _check_checkpoint_task(user_dynamics, raw_id)
     spec = dataclasses.replace(gym.spec(raw_id), max_episode_steps=None)
     env = gym.make(spec, disable_env_checker=True, **kwargs)
     return LatentTaskEnv(JoSEActionWrapper(env, **wrapper_kwargs))
@@ -277,15 +326,138 @@ def _static_subspace_env(
     return LatentTaskEnv(StaticSubspaceActionWrapper(env, basis, latent_scale=scale))
 
 
+NEW_MODEL_SETTINGS = ("hidden_sizes", "dropout")
+"""The :class:`~jose_gym.manifold.ManifoldConfig` fields that shape a new model's network and
+so cannot apply to a shipped one (nor to any checkpoint): with the shipped manifold they are an
+error (:func:`resolve_manifold_settings`)."""
+
+ONLINE_LEARNING_SETTINGS = (
+    "buffer_size",
+    "learning_starts",
+    "train_every",
+    "gradient_steps",
+    "batch_size",
+    "lr",
+)
+"""The :class:`~jose_gym.manifold.ManifoldConfig` fields of online learning: with the shipped
+manifold, frozen by default, they need ``learn`` given (``learn=True`` fine-tunes it)."""
+
+
+def uses_shipped_manifold(
+    pretrained: bool | None, pretrained_name: str | None, settings: Mapping[str, Any]
+) -> bool:
+    """Whether a latent env acts on its body's shipped manifold: the meaning of ``pretrained``.
+
+    ``True`` acts on it, ``False`` does not (a new model, or ``settings["dynamics"]``), and
+    ``None`` (the default of the latent ids) acts on it where one ships (``pretrained_name``)
+    and ``settings`` gives no ``dynamics``.
+
+    Raises:
+        TypeError: If ``pretrained`` is not ``True``, ``False`` or ``None``.
+
+    Example:
+        >>> uses_shipped_manifold(None, "pentwirl_rank15", {})
+        True
+        >>> uses_shipped_manifold(None, "pentwirl_rank15", {"dynamics": "mine.pt"})
+        False
+        >>> uses_shipped_manifold(None, None, {})  # no manifold ships (the Adroit ids)
+        False
+        >>> uses_shipped_manifold(False, "pentwirl_rank15", {})
+        False
+    """
+    if pretrained is not None and not isinstance(pretrained, bool | np.bool_):
+        raise TypeError(f"pretrained must be True, False or None, got {pretrained!r}")
+    if pretrained is None:
+        return pretrained_name is not None and settings.get("dynamics") is None
+    return bool(pretrained)
+
+
+def resolve_manifold_settings(
+    raw_id: str,
+    pretrained_name: str | None,
+    pretrained: bool | None,
+    settings: Mapping[str, Any],
+) -> dict[str, Any]:
+    """``settings`` of a latent env of ``raw_id``, with ``pretrained`` resolved.
+
+    The one resolution of ``pretrained`` for :func:`make_latent_env` and
+    :func:`jose_gym.wrappers.vector.make_jose_vector_env`: where the env acts on the shipped
+    manifold (:func:`uses_shipped_manifold`), :func:`pretrained_settings` after checking that
+    every setting applies to it; otherwise ``settings`` unchanged.
+
+    Args:
+        raw_id: The task's raw id.
+        pretrained_name: The shipped checkpoint of the task's body, ``None`` if none ships.
+        pretrained: ``True``, ``False`` or ``None`` (:func:`uses_shipped_manifold`).
+        settings: The wrapper's keyword arguments (the env's may be among them).
+
+    Returns:
+        A new dict of the settings.
+
+    Raises:
+        TypeError: With the shipped manifold, for a setting of a new model
+            (:data:`NEW_MODEL_SETTINGS`, ``dofs``, ``actuators`` other than ``"muscles"``)
+            or of online learning (:data:`ONLINE_LEARNING_SETTINGS`) without ``learn``; the
+            message names the fix. Also as :func:`pretrained_settings`.
+        ValueError: As :func:`pretrained_settings`.
+
+    Example:
+        >>> resolve_manifold_settings(
+        ...     "JoSE-PenTwirl-Muscles-v0", "pentwirl_rank15", None, {"rank": 8}
+        ... )["learn"]
+        False
+        >>> resolve_manifold_settings("JoSE-PenTwirl-Muscles-v0", "pentwirl_rank15", False, {})
+        {}
+        >>> resolve_manifold_settings(
+        ...     "JoSE-PenTwirl-Muscles-v0", "pentwirl_rank15", None, {"hidden_sizes": (32,)}
+        ... )  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        TypeError: JoSE-PenTwirl-v0 acts on its shipped manifold pentwirl_rank15 by default, ...
+    """
+    if not uses_shipped_manifold(pretrained, pretrained_name, settings):
+        return dict(settings)
+    if pretrained_name is not None:
+        _check_shipped_settings(raw_id, pretrained_name, pretrained, settings)
+    return pretrained_settings(raw_id, pretrained_name, settings)
+
+
+def _check_shipped_settings(
+    raw_id: str, name: str, pretrained: bool | None, settings: Mapping[str, Any]
+) -> None:
+    """Refuse settings that would be ignored, or cannot fit, with the shipped manifold."""
+    how = "by default" if pretrained is None else "with pretrained=True"
+    where = f"{_latent_id(raw_id)} acts on its shipped manifold {name} {how}"
+    scratch = "pass pretrained=False to learn a new model from scratch"
+    new_model = [key for key in NEW_MODEL_SETTINGS if key in settings]
+    if settings.get("dofs") is not None:
+        new_model.append("dofs")
+    if settings.get("actuators", "muscles") != "muscles":
+        new_model.append("actuators")
+    if new_model:
+        raise TypeError(
+            f"{where}, which {', '.join(new_model)} cannot apply to (they set a new model's "
+            f"network or body layout): {scratch}"
+        )
+    online = [key for key in ONLINE_LEARNING_SETTINGS if key in settings]
+    if online and "learn" not in settings:
+        raise TypeError(
+            f"{where}, frozen (learn=False), so {', '.join(online)} (online learning's "
+            f"settings) would do nothing: pass learn=True to fine-tune the shipped model "
+            f"online, or {scratch}"
+        )
+
+
 def pretrained_settings(
-    raw_id: str, pretrained_name: str | None, kwargs: dict[str, Any]
+    raw_id: str, pretrained_name: str | None, kwargs: Mapping[str, Any]
 ) -> dict[str, Any]:
     """``kwargs`` for acting on the shipped manifold ``pretrained_name`` of ``raw_id``'s body.
 
     Frozen and deterministic (``learn=False``, ``thompson="off"``) unless ``kwargs`` says
-    otherwise, with ``dynamics`` set to the shipped checkpoint; the one meaning of
-    ``pretrained=True`` for :func:`make_latent_env` and
-    :func:`jose_gym.wrappers.vector.make_jose_vector_env`.
+    otherwise, with ``dynamics`` set to the shipped checkpoint: what the shipped manifold
+    means for :func:`make_latent_env` and
+    :func:`jose_gym.wrappers.vector.make_jose_vector_env`, both through
+    :func:`resolve_manifold_settings` (which also checks that the settings apply to it).
 
     Raises:
         TypeError: If ``kwargs`` also gives a ``dynamics``.

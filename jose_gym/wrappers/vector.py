@@ -9,8 +9,7 @@ controlled velocities through ``info`` (:class:`PhysicsStateInfo`), so the path 
 Gymnasium's ``SyncVectorEnv`` and ``AsyncVectorEnv`` alike.
 
 Example:
-    >>> envs = make_jose_vector_env("JoSE-MuscleFinger-Muscles-v0", 3, rank=2,
-    ...                             hidden_sizes=(32, 32), seed=0)
+    >>> envs = make_jose_vector_env("JoSE-MuscleFinger-Muscles-v0", 3, rank=2, seed=0)
     >>> envs.action_space.shape
     (3, 2)
     >>> obs, info = envs.reset(seed=0)
@@ -33,7 +32,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from jose_gym.body.mujoco_access import STATE_KEY, VELOCITY_KEY, BodyLayout, LayoutReader
 from jose_gym.dynamics import ControlAffineDynamics
-from jose_gym.envs.latent import pretrained_settings
+from jose_gym.envs.latent import resolve_manifold_settings
 from jose_gym.envs.registration import pretrained_name, split_latent_id
 from jose_gym.manifold import DynamicsSource, LatentManifold, ManifoldConfig
 
@@ -194,13 +193,18 @@ def make_jose_vector_env(
     *,
     vectorization_mode: Literal["sync", "async"] = "sync",
     vector_kwargs: dict[str, Any] | None = None,
-    actuators: Literal["muscles", "all"] = "muscles",
+    actuators: Literal["muscles", "all"] | None = None,
     dofs: Sequence[int | str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
-    pretrained: bool = False,
+    pretrained: bool | None = None,
     **wrapper_kwargs: Any,
 ) -> JoSEVectorActionWrapper:
     """A vector of ``num_envs`` raw envs ``env_id`` behind one batched JoSE latent action.
+
+    The manifold follows the latent ids' default (:func:`jose_gym.envs.latent.make_latent_env`,
+    through the same :func:`~jose_gym.envs.latent.resolve_manifold_settings`): the one that
+    ships for the task's body, frozen and deterministic, unless ``pretrained=False`` (a new
+    model learned online from scratch) or ``dynamics=PATH`` is given, or none ships.
 
     Args:
         env_id: A raw (muscle-action) id, e.g. ``"JoSE-PenTwirl-Muscles-v0"``, or a latent id
@@ -209,21 +213,37 @@ def make_jose_vector_env(
         num_envs: Number of sub-envs.
         vectorization_mode: ``"sync"`` or ``"async"``.
         vector_kwargs: Passed to the vector env (e.g. ``{"context": "spawn"}``).
-        actuators: As for :class:`PhysicsStateInfo`.
+        actuators: As for :class:`PhysicsStateInfo`; ``None``: the latent id's (the Adroit
+            ids': ``"all"``), else ``"muscles"``.
         dofs: As for :class:`PhysicsStateInfo`.
         env_kwargs: Keyword arguments of the raw env.
-        pretrained: Act on the manifold that ships for the task's body, frozen and
-            deterministic unless given otherwise, as ``gymnasium.make(latent_id,
-            pretrained=True)`` does (:func:`jose_gym.envs.latent.pretrained_settings`).
+        pretrained: ``None`` (default): the task's shipped manifold where one ships and no
+            ``dynamics`` is given; ``True``: that manifold (an error where none ships);
+            ``False``: not (a new model, or ``dynamics``). As ``gymnasium.make(latent_id,
+            pretrained=...)``.
         **wrapper_kwargs: Keyword arguments of :class:`JoSEVectorActionWrapper`.
 
     Raises:
         ValueError: If ``pretrained=True`` but no manifold ships for the task.
+        TypeError: If a setting does not apply to the shipped manifold (a new model's, such
+            as ``hidden_sizes``, or online learning's without ``learn``); the message names
+            the fix, ``pretrained=False``.
+
+    Example:
+        >>> envs = make_jose_vector_env("JoSE-MuscleFinger-v0", 2)  # the shipped manifold
+        >>> envs.config.learn, envs.config.thompson
+        (False, 'off')
+        >>> make_jose_vector_env("JoSE-MuscleFinger-v0", 2, pretrained=False).config.learn
+        True
     """
     env_id, latent_defaults = split_latent_id(env_id)
-    wrapper_kwargs = {**latent_defaults, **wrapper_kwargs}
-    if pretrained:
-        wrapper_kwargs = pretrained_settings(env_id, pretrained_name(env_id), wrapper_kwargs)
+    latent_defaults = dict(latent_defaults)
+    default_actuators = latent_defaults.pop("actuators", "muscles")
+    layout = {"actuators": default_actuators if actuators is None else actuators, "dofs": dofs}
+    settings = resolve_manifold_settings(
+        env_id, pretrained_name(env_id), pretrained, {**latent_defaults, **wrapper_kwargs, **layout}
+    )
+    actuators, dofs = settings.pop("actuators"), settings.pop("dofs")
     envs = gym.make_vec(
         env_id,
         num_envs=num_envs,
@@ -232,4 +252,4 @@ def make_jose_vector_env(
         wrappers=[lambda env: PhysicsStateInfo(env, actuators=actuators, dofs=dofs)],
         **(env_kwargs or {}),
     )
-    return JoSEVectorActionWrapper(envs, **wrapper_kwargs)
+    return JoSEVectorActionWrapper(envs, **settings)
