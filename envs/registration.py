@@ -8,7 +8,9 @@ kwargs). :func:`register_jose_envs` registers each task twice:
 ``JoSE-<name>-Muscles-v0`` on the raw action of the body's actuators, and ``JoSE-<name>-v0``
 on the k-dimensional latent action of :class:`jose_gym.JoSEActionWrapper` around it, whose
 keyword arguments pass through ``gymnasium.make`` (see
-:func:`jose_gym.envs.latent.make_latent_env`). Entry points are strings, so registering imports
+:func:`jose_gym.envs.latent.make_latent_env`). A latent id acts on its body's shipped manifold,
+frozen and deterministic, where one ships (every task but the Adroit ones), and otherwise learns
+one online from scratch. Entry points are strings, so registering imports
 neither MyoSuite, Gymnasium-Robotics, MuJoCo nor torch; ``gymnasium.make`` does. Like
 MyoSuite's own ids, each MyoHand id ends in MyoSuite's ``MjInstabilityTerminationWrapper``
 (MuJoCo divergence terminates the episode).
@@ -105,7 +107,9 @@ class MyoHandTask(NamedTuple):
         wrappers: Extra wrappers of the raw id.
         pretrained: Name of the shipped manifold for the task's body
             (:func:`jose_gym.pretrained.pretrained_path`), which
-            ``gymnasium.make("JoSE-<name>-v0", pretrained=True)`` acts on; ``None`` if none.
+            ``gymnasium.make("JoSE-<name>-v0")`` acts on by default, frozen
+            (``pretrained=False``: a new model learned online); ``None`` if none ships, and
+            the latent id learns one online.
     """
 
     name: str

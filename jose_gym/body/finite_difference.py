@@ -83,7 +83,7 @@ def actuator_env(env: Any) -> Any:
 
     Example:
         >>> import gymnasium as gym, jose_gym
-        >>> latent = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(32, 32), seed=0)
+        >>> latent = gym.make("JoSE-MuscleFinger-v0", seed=0)
         >>> latent.action_space.shape, actuator_env(latent).action_space.shape
         ((3,), (7,))
     """

@@ -70,10 +70,14 @@ class ManifoldConfig:
             from its normaliser statistics (:func:`jose_gym.dynamics.rank_choice.choose_rank`,
             :mod:`jose_gym.math.rank_selection`); a new or low-rank model raises ``ValueError``.
         learn: Train the model online from the env's own transitions. Default ``True``, so
-            that ``gymnasium.make`` gives a working manifold with no pretraining step.
+            that a wrapper around an env with no checkpoint gives a manifold that improves
+            with no pretraining step. A registered latent id on its body's shipped manifold
+            (its default) acts with ``learn=False`` instead, unless given
+            (:func:`jose_gym.envs.latent.make_latent_env`).
         thompson: ``"step"`` (a fresh MC-dropout sample of the manifold every step, as
             JoSEPi acts), ``"episode"`` (one per episode) or ``"off"`` (the deterministic
-            manifold, for evaluation). Default ``"step"``: the paper's Thompson sampling.
+            manifold, for evaluation). Default ``"step"``: the paper's Thompson sampling (a
+            latent id on its shipped manifold: ``"off"`` unless given).
         basis: The basis of the manifold that latents weight: ``"symmetric"`` (the nearest
             orthonormal basis of the model's subspace) or ``"rows"`` (the unit-norm rows of
             ``R(s)``, the paper's). Default ``"symmetric"``: with the same model and the same
@@ -82,8 +86,11 @@ class ManifoldConfig:
         latent_scale: Gain before the squash ``tanh``. Default ``None``, i.e.
             ``sqrt(3 m / k)``: for a latent uniform in the box and unit-norm precoder
             columns, pre-activations have unit root-mean-square (strong, unsaturated muscles).
-        hidden_sizes: Hidden layers of a new model. Default ``(400, 300)``: Table II.
-        dropout: MC-dropout rate after each hidden layer. Default ``(0.5, 0.5)``: Table II.
+        hidden_sizes: Hidden layers of a new model. Default ``(400, 300)``: Table II. (A latent
+            id makes a new model only with ``pretrained=False``; on its shipped manifold this
+            setting is an error that says so.)
+        dropout: MC-dropout rate after each hidden layer of a new model. Default
+            ``(0.5, 0.5)``: Table II.
         buffer_size: Replay memory of online learning. Default 100 000 transitions (about
             10 MB of float32 on MyoHand).
         learning_starts: Transitions stored before the first update. Default 1000: a few

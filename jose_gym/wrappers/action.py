@@ -38,7 +38,9 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     The dynamics model ``p(qvel'[dofs] | s, u)`` is either learned online from the wrapper's
     own transitions (``dynamics=None``, the default: usable from the first step, where the
     manifold is random but valid), or loaded from a checkpoint (``dynamics="model.pt"``) and
-    frozen (``learn=False``) or fine-tuned (``learn=True``). MC dropout gives a posterior over
+    frozen (``learn=False``) or fine-tuned (``learn=True``). The registered latent ids pass
+    their body's shipped checkpoint, frozen, unless given ``pretrained=False``
+    (:func:`jose_gym.envs.latent.make_latent_env`). MC dropout gives a posterior over
     manifolds; ``thompson`` chooses a fresh sample every step, one per episode, or none (the
     deterministic manifold, for evaluation).
 
