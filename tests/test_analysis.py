@@ -72,6 +72,21 @@ def test_episode_bootstrap_is_wider_when_episodes_share_offsets():
     assert episodes["high"] - episodes["low"] > 2 * (pairs["high"] - pairs["low"])
 
 
+def test_episode_bootstrap_of_one_episode_gives_no_interval():
+    # one cluster: every resample is the sample itself; [r, r] would claim certainty
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=200)
+    y = x + rng.normal(size=200)
+    one = bootstrap_pearson(x, y, groups=np.zeros(200), n_boot=50, seed=0)
+    assert one["r"] == pytest.approx(pearson_r(x, y))
+    assert math.isnan(one["low"]) and math.isnan(one["high"])
+    two = bootstrap_pearson(x, y, groups=np.arange(200) // 100, n_boot=50, seed=0)
+    assert two["low"] < two["high"]
+    numbers = calibration_numbers(x**2, y**2, x**2, np.zeros(200), n_boot=20)
+    assert json_ready(numbers["pearson_episodes"])["low"] is None  # null in the JSON
+    assert math.isfinite(numbers["pearson"]["low"])  # the transitions' interval stays
+
+
 def test_group_summary_and_welch_against_closed_forms():
     rng = np.random.default_rng(0)
     a, b = rng.normal(1.0, 2.0, 40), rng.normal(0.0, 1.0, 60)
@@ -722,6 +737,46 @@ def test_analyses_of_a_trained_policy_write_png_md_and_json(
         assert numbers["n"] == 120
     else:
         assert numbers["movement"]["count"] == 198 and numbers["rank"] == 3
+
+
+@pytest.mark.parametrize("name", ["contact", "calibration"])
+def test_copies_of_one_trained_episode_are_analysed_once(
+    name, finger_runs, finger_rollouts, tmp_path, monkeypatch, one_torch_thread
+):
+    # a deterministic policy on a fixed-start task (KeyTurnFixed) repeats one episode: its
+    # copies are not independent transitions, so the CLI keeps one (was: all 3, Welch's t
+    # sqrt(3) too large and the episode bootstrap's interval [r, r])
+    import dataclasses
+
+    from jose_gym.analysis import trained
+    from jose_gym.analysis.rollouts import _PER_TRANSITION
+
+    one = dataclasses.replace(finger_rollouts.first_episodes(1), policy="run")
+    copies = {n: np.concatenate([getattr(one, n)] * 3) for n in _PER_TRANSITION}
+    copies["episodes"] = np.repeat(np.arange(3), len(one))
+    copies["steps"] = np.tile(one.steps, 3)
+    repeated = dataclasses.replace(one, **copies)
+    monkeypatch.setattr(trained, "collect_run_rollouts", lambda *args, **kwargs: repeated)
+    out = tmp_path / name
+    run = str(finger_runs["latent"])
+    size = ["--rollouts", "3", "--samples", "4"]
+    code, text, err = _analyze(
+        [name, "MuscleFinger", "--policy", "run", "--run", run, *size, "--out", str(out)]
+    )
+    assert code == 0, err
+    assert "the 3 episodes are one episode repeated" in err
+    assert f"analysed once ({len(one)} transitions)" in err
+    numbers = json.loads((out / f"{name}.json").read_text())
+    assert f"{len(one)} transitions in 1 episodes" in numbers["context"]["rollouts"]
+    if name == "contact":
+        groups = numbers["groups"]
+        assert groups["switch"]["count"] + groups["no_switch"]["count"] == len(one)
+    else:
+        assert numbers["n"] == len(one) and numbers["episodes"] == 1
+        assert numbers["pearson_episodes"]["low"] is None
+        assert "[nan" not in text and "n/a (episodes resampled)" in text
+        markdown = (out / f"{name}.md").read_text()
+        assert "n/a (one episode: nothing to resample)" in markdown
 
 
 def test_repeats_one_episode_finds_copies_of_an_episode(finger_rollouts):

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from jose_gym.analysis.predictive import PAPER_SAMPLES, predictive_stats
-from jose_gym.analysis.report import AnalysisReport, format_number
+from jose_gym.analysis.report import AnalysisReport, format_interval, format_number
 from jose_gym.analysis.rollouts import Rollouts
 from jose_gym.analysis.stats import bootstrap_pearson, pearson_r
 from jose_gym.dynamics import ControlAffineDynamics
@@ -112,7 +112,7 @@ def calibration_figure(u: np.ndarray, e: np.ndarray, numbers: dict[str, Any], ti
     ax.grid(alpha=0.3, which="both")
     p = numbers["pearson_episodes"]
     ax.set_title(
-        f"Pearson r = {p['r']:.3f} [{p['low']:.3f}, {p['high']:.3f}] "
+        f"Pearson r = {p['r']:.3f} {format_interval(p['low'], p['high'])} "
         f"({100 * p['level']:.0f} % CI, episodes resampled)",
         fontsize="small",
     )
@@ -170,17 +170,18 @@ def analyze_calibration(
     p, pe, pv = numbers["pearson"], numbers["pearson_episodes"], numbers["pearson_epistemic"]
     paper = ", ".join(f"{k} {v[0]:.3f} ± {v[1]:.3f}" for k, v in PAPER_TABLE_V.items())
     level = f"{100 * p['level']:.0f} %"
+    one = " (one episode: nothing to resample)" if numbers["episodes"] < 2 else ""
     text = "\n".join(
         [
             "| measure | value |",
             "|---|---|",
             f"| Pearson r(u, e) | {p['r']:.3f} |",
             f"| {level} CI, episodes resampled ({numbers['episodes']} episodes) | "
-            f"[{pe['low']:.3f}, {pe['high']:.3f}] |",
+            f"{format_interval(pe['low'], pe['high'])}{one} |",
             f"| {level} CI, transitions resampled ({numbers['n']:,}) | "
-            f"[{p['low']:.3f}, {p['high']:.3f}] |",
+            f"{format_interval(p['low'], p['high'])} |",
             f"| Pearson r(epistemic part of u, e) [{level} CI, episodes resampled] | "
-            f"{pv['r']:.3f} [{pv['low']:.3f}, {pv['high']:.3f}] |",
+            f"{pv['r']:.3f} {format_interval(pv['low'], pv['high'])} |",
             f"| Pearson r(log u, log e) | {numbers['pearson_log']:.3f} |",
             f"| Spearman rho(u, e) | {numbers['spearman']:.3f} |",
             f"| mean e | {format_number(numbers['mean_error'])} |",

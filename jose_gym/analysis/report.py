@@ -32,7 +32,14 @@ from jose_gym.atomic import atomic_write
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["AnalysisReport", "format_number", "json_ready", "mean_sem", "write_report"]
+__all__ = [
+    "AnalysisReport",
+    "format_interval",
+    "format_number",
+    "json_ready",
+    "mean_sem",
+    "write_report",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +94,19 @@ def format_number(value: float | None, digits: int = 4) -> str:
     if value is None or not math.isfinite(float(value)):
         return "n/a"
     return f"{float(value):.{digits}g}"
+
+
+def format_interval(low: float | None, high: float | None, digits: int = 3) -> str:
+    """``"[low, high]"`` with ``digits`` decimals; ``"n/a"`` when either end is missing or NaN
+    (e.g. the episode bootstrap of one episode, :func:`~jose_gym.analysis.stats.bootstrap_pearson`).
+
+    Example:
+        >>> format_interval(0.25, 0.5), format_interval(float("nan"), 0.5), format_interval(None, 1)
+        ('[0.250, 0.500]', 'n/a', 'n/a')
+    """
+    if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
+        return "n/a"
+    return f"[{low:.{digits}f}, {high:.{digits}f}]"
 
 
 def mean_sem(mean: float | None, sem: float | None, digits: int = 4) -> str:

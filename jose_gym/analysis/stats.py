@@ -83,6 +83,8 @@ def bootstrap_pearson(
 
     Resamples pairs with replacement, or whole groups (a cluster bootstrap, e.g. one group
     per episode: transitions of one episode are not independent) when ``groups`` is given.
+    With fewer than two groups the interval is NaN: every resample of one group is the sample
+    itself, so a zero-width interval would claim a certainty the data cannot give.
 
     Args:
         x: Sample ``[n]``.
@@ -94,7 +96,8 @@ def bootstrap_pearson(
 
     Returns:
         ``{"r", "low", "high", "level", "n_boot", "resampled"}`` (``resampled``:
-        ``"pairs"`` or ``"groups"``).
+        ``"pairs"`` or ``"groups"``); ``low`` and ``high`` are NaN when no resample has a
+        finite r, or when ``groups`` holds fewer than two groups.
 
     Example:
         >>> rng = np.random.default_rng(0)
@@ -122,12 +125,12 @@ def bootstrap_pearson(
             raise ValueError("groups must give one label per pair")
         _, inverse = np.unique(labels, return_inverse=True)
         members = [np.flatnonzero(inverse == g) for g in range(inverse.max() + 1)]
-        for _ in range(n_boot):
+        for _ in range(n_boot if len(members) > 1 else 0):  # one group: no spread to measure
             pick = rng.integers(0, len(members), size=len(members))
             idx = np.concatenate([members[g] for g in pick])
             values.append(_rows_pearson(a[idx][None], b[idx][None]))
         resampled = "groups"
-    r_boot = np.concatenate(values)
+    r_boot = np.concatenate(values) if values else np.empty(0)
     r_boot = r_boot[np.isfinite(r_boot)]
     tail = (1 - level) / 2
     low, high = np.quantile(r_boot, [tail, 1 - tail]) if r_boot.size else (np.nan, np.nan)

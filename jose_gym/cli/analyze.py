@@ -19,8 +19,9 @@ task's shipped checkpoint is analysed (the one ``pretrained=True`` acts on). The
 ``jose train`` run instead, as the paper did: its agent acts with its deterministic policy, as
 ``jose eval`` runs it, on the run's own task, which must have TASK's body, and the rollouts
 record the muscle commands the env received (:mod:`jose_gym.analysis.trained`). On a
-fixed-start task the deterministic policy repeats one episode (a warning says so);
-``--stochastic`` samples its actions instead.
+fixed-start task the deterministic policy repeats one episode: it is analysed once (copies
+would count as independent transitions and overstate every test and interval; a warning says
+so); ``--stochastic`` samples its actions instead.
 
 Example:
     From a shell: ``jose analyze calibration PenTwirl --steps 5000 --out analysis/pen``, or
@@ -208,7 +209,8 @@ def _add_policy_options(parser: argparse.ArgumentParser) -> None:
         help="--policy run: a jose train run directory; its latest checkpoint's agent acts (as "
         "jose eval runs it) on the run's own task, which must have TASK's body. Its episodes "
         "are seeded from --seed; on a fixed-start task (e.g. KeyTurnFixed) the deterministic "
-        "policy repeats one episode, so --rollouts N gives N copies of it unless --stochastic",
+        "policy repeats one episode, so --rollouts N gives N copies of it, analysed once, "
+        "unless --stochastic",
     )
     parser.add_argument(
         "--stochastic",
@@ -355,10 +357,12 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     finally:
         env.close()
     if from_run and not args.stochastic and trained.repeats_one_episode(rollouts):
+        copies = rollouts.n_episodes
+        rollouts = rollouts.first_episodes(1)  # copies would overstate every test and interval
         note = (
-            f"the {rollouts.n_episodes} episodes are one episode repeated (the deterministic "
-            "policy on a task that starts alike each time): pass --stochastic for different "
-            "episodes"
+            f"the {copies} episodes are one episode repeated (the deterministic policy on a "
+            f"task that starts alike each time), so it is analysed once ({len(rollouts)} "
+            "transitions): pass --stochastic for different episodes"
         )
         print(f"jose analyze {name}: warning: {note}", file=sys.stderr)
 
@@ -471,7 +475,7 @@ def _run_rollouts(
 
 
 def _headline(name: str, numbers: dict[str, Any]) -> str:
-    from jose_gym.analysis.report import format_number, mean_sem
+    from jose_gym.analysis.report import format_interval, format_number, mean_sem
 
     if name == "contact":
         g = numbers["groups"]
@@ -482,7 +486,8 @@ def _headline(name: str, numbers: dict[str, Any]) -> str:
         )
     if name == "calibration":
         p = numbers["pearson_episodes"]
-        return f"Pearson r = {p['r']:.3f} [{p['low']:.3f}, {p['high']:.3f}] (episodes resampled)"
+        ci = format_interval(p["low"], p["high"])
+        return f"Pearson r = {p['r']:.3f} {ci} (episodes resampled)"
     if name == "episode":
         mv = numbers["movement"]
         return (
