@@ -163,12 +163,12 @@ def make_latent_env(
     By default a latent id acts on the manifold that ships for its task's body
     (``pretrained_name``, set by the registration; :mod:`jose_gym.pretrained`), frozen and
     deterministic: ``learn=False`` and ``thompson="off"`` unless given. Why: measured on the
-    simulator (``REFERENCE.md`` §9, ``JoSE-PenTwirl-v0``), a manifold learned online from
-    scratch reaches less of a per-state oracle's gain than a random subspace for its first 10k
-    steps (-0.15 at step 0, -0.08 at 10k, 0.16 at 30k), while the shipped model reaches 0.98
-    of it at step 0; fine-tuning the shipped model online kept 0.97-1.01, no gain on the
-    healthy body, at the cost of speed and determinism. :func:`resolve_manifold_settings` is
-    the one resolution of ``pretrained`` (shared with
+    simulator (``JoSE-PenTwirl-v0``; the table in ``docs/guide/tasks.md``), a manifold learned
+    online from scratch does worse than a random subspace for its first 10k steps (its share of
+    a per-state oracle's gain over a random subspace: -0.15 at step 0, -0.08 at 10k, 0.16 at
+    30k), while the shipped model reaches 0.98 at step 0; fine-tuning the shipped model online
+    kept 0.97-1.01, no gain on the healthy body, at the cost of speed and determinism.
+    :func:`resolve_manifold_settings` is the one resolution of ``pretrained`` (shared with
     :func:`jose_gym.wrappers.vector.make_jose_vector_env`):
 
     - ``pretrained=None`` (default): the shipped manifold where one ships and no

@@ -177,7 +177,9 @@ def test_an_explicit_cpu_wrapper_run_is_bitwise_the_default():
 def test_the_vector_wrapper_takes_the_device_too():
     runs = []
     for extra in ({}, {"device": "cpu"}):
-        envs = make_jose_vector_env("JoSE-MuscleFinger-v0", 2, **SMALL_WRAPPER, **extra)
+        envs = make_jose_vector_env(
+            "JoSE-MuscleFinger-v0", 2, pretrained=False, **SMALL_WRAPPER, **extra
+        )
         envs.reset(seed=0)
         envs.action_space.seed(0)
         for _ in range(20):
@@ -196,11 +198,19 @@ def test_a_wrapper_on_a_missing_gpu_fails_when_it_is_built():
     with pytest.raises(ValueError, match=CUDA_FIX):
         JoSEActionWrapper(MuscleFingerReachEnv(), **SMALL_WRAPPER, device="cuda")
     with pytest.raises(ValueError, match=CUDA_FIX):
-        gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(16,), dropout=(0.1,), device="cuda")
+        gym.make(
+            "JoSE-MuscleFinger-v0",
+            pretrained=False,
+            hidden_sizes=(16,),
+            dropout=(0.1,),
+            device="cuda",
+        )
 
 
 def test_gymnasium_make_records_the_device_in_a_rebuildable_spec():
-    env = gym.make("JoSE-MuscleFinger-v0", hidden_sizes=(16,), dropout=(0.1,), device="cpu")
+    env = gym.make(
+        "JoSE-MuscleFinger-v0", pretrained=False, hidden_sizes=(16,), dropout=(0.1,), device="cpu"
+    )
     assert env.spec.kwargs["device"] == "cpu"
     assert gym.make(env.spec).get_wrapper_attr("config") == env.get_wrapper_attr("config")
 

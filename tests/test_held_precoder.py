@@ -97,7 +97,7 @@ def test_the_default_is_exact_and_recorded():
         env.step(env.action_space.sample())
         np.testing.assert_array_equal(env.manifold.acting_precoders[0], expected)
         assert env.manifold.precoder_age.tolist() == [0]
-    made = gym.make("JoSE-MuscleFinger-v0", **SMALL)
+    made = gym.make("JoSE-MuscleFinger-v0", pretrained=False, **SMALL)
     assert made.get_wrapper_attr("config").precoder_every == 1
 
 
@@ -129,7 +129,7 @@ def test_precoder_every_1_is_bitwise_the_code_before_the_setting(settings):
 
 def test_precoder_every_1_is_bitwise_the_code_before_the_setting_vectorised():
     def make(legacy: bool) -> JoSEVectorActionWrapper:
-        envs = make_jose_vector_env(FINGER, 3, rank=2, seed=0, **SMALL, **ONLINE)
+        envs = make_jose_vector_env(FINGER, 3, pretrained=False, rank=2, seed=0, **SMALL, **ONLINE)
         if legacy:
             envs.manifold.act = legacy_act(envs.manifold)
         return envs
@@ -304,9 +304,9 @@ def test_bad_values_are_named(bad):
     with pytest.raises(ValueError, match=message):
         ManifoldConfig(precoder_every=bad)
     with pytest.raises(ValueError, match=message):
-        gym.make("JoSE-MuscleFinger-v0", precoder_every=bad, **SMALL)
+        gym.make("JoSE-MuscleFinger-v0", pretrained=False, precoder_every=bad, **SMALL)
     with pytest.raises(ValueError, match=message):
-        make_jose_vector_env(FINGER, 2, rank=2, precoder_every=bad, **SMALL)
+        make_jose_vector_env(FINGER, 2, pretrained=False, rank=2, precoder_every=bad, **SMALL)
 
 
 def test_numpy_ints_are_taken_and_the_setting_round_trips():
@@ -314,7 +314,7 @@ def test_numpy_ints_are_taken_and_the_setting_round_trips():
     assert config.precoder_every == 8 and type(config.precoder_every) is int
     assert ManifoldConfig.from_kwargs(config.as_kwargs()) == config
     assert config.replace(precoder_every=2).precoder_every == 2
-    env = gym.make("JoSE-MuscleFinger-v0", precoder_every=8, **SMALL)
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=False, precoder_every=8, **SMALL)
     again = gym.make(env.spec)  # the recorded constructor arguments rebuild it
     assert again.get_wrapper_attr("config").precoder_every == 8
     again.reset(seed=0)

@@ -47,8 +47,10 @@ def test_bad_settings_are_named(bad, message):
     "make",
     [
         lambda **kw: JoSEActionWrapper(MuscleFingerReachEnv(), rank=2, **SMALL, **kw),
-        lambda **kw: gym.make("JoSE-MuscleFinger-v0", **SMALL, **kw),
-        lambda **kw: make_jose_vector_env("JoSE-MuscleFinger-v0", 1, **SMALL, **kw),
+        lambda **kw: gym.make("JoSE-MuscleFinger-v0", pretrained=False, **SMALL, **kw),
+        lambda **kw: make_jose_vector_env(
+            "JoSE-MuscleFinger-v0", 1, pretrained=False, **SMALL, **kw
+        ),
     ],
     ids=["wrapper", "gymnasium.make", "vector"],
 )
@@ -70,14 +72,16 @@ def test_config_and_keywords_combine_and_reach_every_layer():
 
 
 def test_gymnasium_make_records_a_rebuildable_spec():
-    env = gym.make("JoSE-MuscleFinger-v0", learn=False, thompson="off", seed=3, **SMALL)
+    env = gym.make(
+        "JoSE-MuscleFinger-v0", pretrained=False, learn=False, thompson="off", seed=3, **SMALL
+    )
     again = gym.make(env.spec)
     assert again.get_wrapper_attr("config") == env.get_wrapper_attr("config")
     assert env.get_wrapper_attr("config").rank == 3  # the id's own rank
 
 
 def test_vector_env_takes_the_latent_ids_rank():
-    envs = make_jose_vector_env("JoSE-MuscleFinger-v0", 2, **SMALL)
+    envs = make_jose_vector_env("JoSE-MuscleFinger-v0", 2, pretrained=False, **SMALL)
     assert isinstance(envs, JoSEVectorActionWrapper)
     assert envs.config.rank == 3 and envs.single_action_space.shape == (3,)
     envs.reset(seed=0)

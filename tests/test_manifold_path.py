@@ -203,7 +203,13 @@ def test_josepi_acts_through_its_latent_scale():
 def test_one_physics_state_capture_for_observation_and_info():
     obs_env = PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))
     vec = make_jose_vector_env(
-        "JoSE-MuscleFinger-Muscles-v0", 1, rank=2, hidden_sizes=(8,), dropout=(0.0,), learn=False
+        "JoSE-MuscleFinger-Muscles-v0",
+        1,
+        pretrained=False,
+        rank=2,
+        hidden_sizes=(8,),
+        dropout=(0.0,),
+        learn=False,
     )
     obs, _ = obs_env.reset(seed=3)
     _, info = vec.env.reset(seed=3)

@@ -17,7 +17,7 @@ import jose_gym
 from jose_gym.envs import CUSTOM_TASKS, MYOHAND_TASKS, latent_env_id, raw_env_id
 
 LATENT_IDS = [latent_env_id(task.name) for task in MYOHAND_TASKS + CUSTOM_TASKS]
-SMALL = {"hidden_sizes": (64, 64)}
+SMALL = {"pretrained": False, "hidden_sizes": (64, 64)}  # a small model learned online
 
 
 def test_import_registers_every_id():

@@ -37,7 +37,7 @@ def _jose(env):
 
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
 def test_a_copied_env_reads_its_own_live_physics(how):
-    env = gym.make("JoSE-MuscleFinger-v0", seed=0, **SMALL)
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=False, seed=0, **SMALL)
     env.reset(seed=0)
     for _ in range(3):
         env.step(env.action_space.sample())
@@ -70,7 +70,7 @@ def test_latents_beyond_float32_or_the_box_are_clipped_not_infinite():
 
 
 def test_a_seed_past_64_bits_reseeds_without_error():
-    env = gym.make("JoSE-MuscleFinger-v0", **SMALL)
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=False, **SMALL)
     runs = []
     for _ in range(2):
         env.reset(seed=2**70)
@@ -91,7 +91,7 @@ def test_a_frozen_wrapper_acts_on_the_model_after_refresh():
 
 
 def test_every_info_value_is_typed_and_finite_from_the_first_step():
-    env = gym.make("JoSE-MuscleFinger-v0", seed=0, **SMALL)
+    env = gym.make("JoSE-MuscleFinger-v0", pretrained=False, seed=0, **SMALL)
     env.reset(seed=0)
     _, _, _, _, info = env.step(env.action_space.sample())
     jose = info["jose"]

@@ -19,7 +19,9 @@ def sub_envs(envs: JoSEVectorActionWrapper):
 
 
 def test_batched_precoders_and_actions_match_the_single_env_maps():
-    envs = make_jose_vector_env(FINGER, 3, rank=2, thompson="off", learn=False, seed=0, **SMALL)
+    envs = make_jose_vector_env(
+        FINGER, 3, pretrained=False, rank=2, thompson="off", learn=False, seed=0, **SMALL
+    )
     envs.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(10):
@@ -44,7 +46,7 @@ def test_batched_precoders_and_actions_match_the_single_env_maps():
 
 
 def test_vector_path_agrees_with_wrapped_sub_envs(tmp_path):
-    envs = make_jose_vector_env(FINGER, 2, rank=2, seed=0, **SMALL)
+    envs = make_jose_vector_env(FINGER, 2, pretrained=False, rank=2, seed=0, **SMALL)
     path = tmp_path / "finger.pt"
     envs.save_dynamics(path)
     frozen = make_jose_vector_env(FINGER, 2, rank=2, dynamics=path, learn=False, thompson="off")
@@ -65,6 +67,7 @@ def test_online_learning_records_every_sub_env_but_not_autoresets():
     envs = make_jose_vector_env(
         FINGER,
         2,
+        pretrained=False,
         rank=2,
         seed=0,
         learning_starts=40,
@@ -88,6 +91,7 @@ def test_async_vector_env_and_bad_input():
         2,
         vectorization_mode="async",
         vector_kwargs={"context": "spawn"},
+        pretrained=False,
         rank=2,
         seed=0,
         **SMALL,
