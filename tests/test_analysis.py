@@ -565,8 +565,17 @@ def test_analyze_usage_errors_exit_2(finger_checkpoint, tmp_path):
     assert code == 2 and "--rank 9" in err
 
 
-def test_replaying_the_training_play_warns(finger_checkpoint, tmp_path):
+@pytest.mark.parametrize("key", ["seed", "play_seed"])
+def test_replaying_the_training_play_warns(key, finger_checkpoint, tmp_path):
+    # jose pretrain records "seed", the shipped MyoHand checkpoints "play_seed" (was: read as
+    # None, so "checkpoint play seed: None" and no warning)
     checkpoint, _ = finger_checkpoint
+    if key == "play_seed":
+        checkpoint = save_dynamics(
+            _model(rank=None),
+            tmp_path / "shipped.pt",
+            metadata={"task": FINGER, "play_seed": 0, "play_noise": "pink"},
+        )
     code, _, err = _analyze(
         [
             "contact",
@@ -584,7 +593,8 @@ def test_replaying_the_training_play_warns(finger_checkpoint, tmp_path):
         ]
     )
     assert code == 0 and "training states" in err
-    assert "warning" in json.loads((tmp_path / "contact.json").read_text())["context"]
+    context = json.loads((tmp_path / "contact.json").read_text())["context"]
+    assert "warning" in context and context["checkpoint play seed"] == 0
 
 
 # ----------------------------------------------------------------------------- trained runs

@@ -264,8 +264,14 @@ def _load(path: Path, raw: str, layout: Any):
         raise UsageError(f"--dynamics: {error}") from error
 
 
+def _play_seed(metadata: dict) -> Any:
+    """The checkpoint's play seed: ``jose pretrain`` records ``seed``, the shipped MyoHand
+    checkpoints (``benchmarks/manifold_physics.py``) ``play_seed``."""
+    return metadata.get("seed", metadata.get("play_seed"))
+
+
 def _held_out_note(metadata: dict, seed: int, policy: str) -> str | None:
-    if metadata.get("seed") == seed and metadata.get("play_noise") == policy:
+    if _play_seed(metadata) == seed and metadata.get("play_noise") == policy:
         return (
             f"the rollouts replay the model's own play (seed {seed}, {policy} noise): its "
             "training states; pass another --seed for held-out transitions"
@@ -417,7 +423,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     else:
         context["checkpoint"] = str(path)
         context["checkpoint task"] = metadata.get("task")
-        context["checkpoint play seed"] = metadata.get("seed")
+        context["checkpoint play seed"] = _play_seed(metadata)
     context["manifold rank"] = rank if rank is not None else model.rank
     described = rollouts.describe()
     context["rollouts"] = (
