@@ -56,6 +56,16 @@ thread was runnable in 72 to 83 %, two or three in the rest, the PJRT and pool t
 them (hand-offs or some overlap; Stable-Baselines3's SAC: one thread in 96 %, never two). For a
 strict single core, pin the whole run: ``taskset -c 0 python benchmarks/agent_throughput.py``.
 
+Candidates: ``--candidate NAME`` (repeatable) adds JoSEPi with one of the settings of
+:data:`CANDIDATES` as ``josepi-NAME``, in the same alternation, and prints its ratio to the
+default ``josepi`` (of the medians, and the per-round median and range) beside its ratio to
+``sac``: ``bits`` (``dropout_masks="bits"``: MC dropout masks from random bits, opt-in, another
+random stream) and ``loop-adam`` (``fused_adam=False``, Stable-Baselines3's Adam loop).
+``--cpu-time`` times each round by the process's CPU time (``time.process_time``) instead of
+the wall clock, for a machine shared with other jobs: the ratios then compare the work each
+agent does, not the share of the cores it got (it counts a worker thread's time too, so
+``--overlap`` then shows the work, not the overlap's saving).
+
 Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5 --overlap``
 (``--overlap`` adds JoSEPi with ``overlap_dynamics=True``), and with sbx's SAC (needs
 ``make bench-deps``, requirements/sbx.txt):
@@ -81,11 +91,17 @@ from jose_gym.experiments.factory import build_agent, default_rank, make_vec_env
 
 SBX = "sbx-sac"
 
+CANDIDATES: dict[str, dict[str, Any]] = {
+    "bits": {"dropout_masks": "bits"},
+    "loop-adam": {"fused_adam": False},
+}
+"""JoSEPi settings ``--candidate`` compares with the default, by name."""
 
-def _time_round(agent, steps: int) -> float:
-    start = time.perf_counter()
+
+def _time_round(agent, steps: int, clock=time.perf_counter) -> float:
+    start = clock()
     agent.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - start)
+    return steps / (clock() - start)
 
 
 def set_jax_threads(threads: int) -> str:
@@ -182,7 +198,20 @@ def main() -> None:
     parser.add_argument(
         "--sbx", action="store_true", help="also sbx's SAC (JAX; needs `make bench-deps`)"
     )
+    parser.add_argument(
+        "--candidate",
+        action="append",
+        default=[],
+        choices=sorted(CANDIDATES),
+        help="also JoSEPi with this setting, as josepi-NAME, with its ratio to josepi",
+    )
+    parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time rounds by process CPU time, not the wall clock (a loaded machine)",
+    )
     args = parser.parse_args()
+    args.candidate = list(dict.fromkeys(args.candidate))  # each once
     torch.set_num_threads(args.threads)
     jax_threads = set_jax_threads(args.threads) if args.sbx else None
 
@@ -191,6 +220,8 @@ def main() -> None:
     configs = {"sac": ("sac", {}), "josepi": ("josepi", rank)}
     if args.overlap:
         configs["josepi-overlap"] = ("josepi", {**rank, "overlap_dynamics": True})
+    for name in args.candidate:
+        configs[f"josepi-{name}"] = ("josepi", {**rank, **CANDIDATES[name]})
     agents = {}
     for name, (algo, extra) in configs.items():
         env = make_vec_env(args.task, algo, seed=0)
@@ -202,18 +233,20 @@ def main() -> None:
         agent.learn(args.learning_starts + 10)  # fill the buffer, first updates: JIT compiles
         agents[SBX] = agent
 
+    clock = time.process_time if args.cpu_time else time.perf_counter
     rates: dict[str, list[float]] = {algo: [] for algo in agents}
     for round_index in range(args.rounds):
         for algo, agent in agents.items():
-            rate = _time_round(agent, args.steps)
+            rate = _time_round(agent, args.steps, clock)
             rates[algo].append(rate)
-            print(f"round {round_index}: {algo:14s} {rate:6.1f} env steps/s", flush=True)
+            print(f"round {round_index}: {algo:16s} {rate:6.1f} env steps/s", flush=True)
 
     median = {algo: statistics.median(values) for algo, values in rates.items()}
     print(
         f"\n{date.today()} {platform.processor() or platform.machine()}, "
         f"{torch.get_num_threads()} torch thread(s), task {args.task}, "
         f"{args.rounds} rounds x {args.steps} steps"
+        + (", timed by process CPU time" if args.cpu_time else "")
     )
     if jax_threads is not None:
         import jax
@@ -221,8 +254,9 @@ def main() -> None:
 
         print(f"sbx {sbx.__version__}, jax {jax.__version__} on CPU: {jax_threads}")
     for algo, value in median.items():
-        print(f"median {algo:14s} {value:6.1f} env steps/s")
+        print(f"median {algo:16s} {value:6.1f} env steps/s")
     pairs = [(algo, "sac") for algo in median if algo != "sac"]
+    pairs += [(f"josepi-{name}", "josepi") for name in args.candidate]
     if SBX in median:
         pairs += [(algo, SBX) for algo in median if algo.startswith("josepi")]
     print("ratios: of the medians; then the median and range of the per-round ratios (each")

@@ -144,8 +144,9 @@ def instrumented(agent: Any, timer: PartTimer) -> Iterator[None]:
             "draw_masks",
             timer.wrap("dynamics: dropout masks", policy.dynamics.draw_masks),
         ),
-        (actor, "precoder", timer.wrap("precoder at s' (no grad)", actor.precoder)),
-        (actor, "guard", timer.wrap("precoder health check", actor.guard)),
+        # JoSEPi.train takes theta(s') by _raw_precoder and guard_wide (with its float64 copy)
+        (actor, "_raw_precoder", timer.wrap("precoder at s' (no grad)", actor._raw_precoder)),
+        (actor, "guard_wide", timer.wrap("precoder health check", actor.guard_wide)),
         (
             actor,
             "action_log_prob",

@@ -169,6 +169,14 @@ class JoSEPi(SAC):
             uses. Learning curves with and without it agree within seed noise (measured in
             the same section). Where ``policy_kwargs`` name their own optimiser or its
             kwargs, those are used.
+        dropout_masks: How the dynamics model draws its MC dropout masks
+            (:class:`~jose_gym.dynamics.ControlAffineDynamics`'s ``mask_sampler``):
+            ``"uniform"`` (the default; one float uniform per unit) or ``"bits"`` (a few
+            random bits per unit: one bit at the paper's rate 0.5). **Opt-in, not bitwise:**
+            the same Bernoulli masks in distribution, exactly, but another random stream, so
+            another run; rates must be multiples of 1/256. It saved about 0.6 ms of CPU
+            time of a 60 ms PenTwirl step on one thread (two mask draws; measured on a loaded
+            machine; ``benchmarks/agent_throughput.py --candidate bits`` compares).
         policy_kwargs: Further :class:`JoSEPiPolicy` kwargs (``net_arch`` ...).
         **kwargs: Further :class:`stable_baselines3.SAC` kwargs (``seed``, ``device``,
             ``verbose``, ``tensorboard_log``, ``replay_buffer_kwargs`` ...). ``device``
@@ -222,6 +230,7 @@ class JoSEPi(SAC):
         latent_scale: float | None = FROM_MANIFOLD,
         overlap_dynamics: bool = False,
         fused_adam: bool = True,
+        dropout_masks: str = "uniform",
         policy_kwargs: dict[str, Any] | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
@@ -250,11 +259,13 @@ class JoSEPi(SAC):
             "rank": self.manifold.rank,
             "hidden_sizes": self.manifold.hidden_sizes,
             "dropout": self.manifold.dropout,
+            "mask_sampler": dropout_masks,
         }
         if dynamics is not None:
             pretrained = load_dynamics(dynamics)
             architecture = ("rank", "hidden_sizes", "dropout", "clip", "min_std")
             dynamics_kwargs = {key: pretrained.config[key] for key in architecture}
+            dynamics_kwargs["mask_sampler"] = dropout_masks
             self.manifold = self.manifold.replace(
                 **{key: dynamics_kwargs[key] for key in ("rank", "hidden_sizes", "dropout")}
             )
@@ -346,14 +357,17 @@ class JoSEPi(SAC):
         else:
             self.dynamics_skipped += 1
 
-    def _manifold_samples(self, batch: DictReplayBufferSamples) -> tuple[Tensor, Tensor]:
+    def _manifold_samples(
+        self, batch: DictReplayBufferSamples
+    ) -> tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor]]:
         """``theta(s)`` and ``theta(s')`` of a batch, and the dynamics update started.
 
         The dynamics training pass at ``s`` gives ``theta(s)`` (its MC dropout sample); a
         second pass without gradient gives ``theta(s')``; both see the parameters before this
         round's update, whose backward pass and Adam step then run while SAC updates
         (in a worker thread with ``overlap_dynamics``; the values are the same either way:
-        every random draw and the normaliser update happen here, in order).
+        every random draw and the normaliser update happen here, in order). Each comes with
+        its float64 copy (:meth:`ManifoldActor.guard_wide`).
         """
         model, actor = self.policy.dynamics, self.actor
         obs, next_obs = batch.observations, batch.next_observations
@@ -376,12 +390,13 @@ class JoSEPi(SAC):
                 forward = self._pool().submit(job) if self.overlap_dynamics else job()
             else:
                 self.dynamics_skipped += 1
-        next_theta = actor.precoder(next_obs, stochastic=actor.thompson)
+        next_theta = actor.guard_wide(actor._raw_precoder(next_obs, stochastic=actor.thompson))
         if isinstance(forward, Future):
             forward = forward.result()
         if forward is None or forward.params is None:
-            return actor.precoder(obs, stochastic=actor.thompson), next_theta
-        theta = actor.guard(precoder_of(forward.params).to(actor.mu.weight.dtype))
+            theta = actor.guard_wide(actor._raw_precoder(obs, stochastic=actor.thompson))
+            return theta, next_theta
+        theta = actor.guard_wide(precoder_of(forward.params).to(actor.mu.weight.dtype))
         step = partial(nll_step, model, self.dynamics_optimizer, forward)
         if self.overlap_dynamics:
             self._pending_dynamics = self._pool().submit(step)
@@ -455,7 +470,7 @@ class JoSEPi(SAC):
             self._finish_dynamics()  # the previous round's Adam step, before reading the model
             theta, next_theta = self._manifold_samples(batch)
 
-            actions_pi, log_prob = self.actor.action_log_prob(obs, precoder=theta)
+            actions_pi, log_prob = self.actor.action_log_prob(obs, *theta)
             log_prob = log_prob.reshape(-1, 1)
             if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
                 ent_coef = torch.exp(self.log_ent_coef.detach())
@@ -468,9 +483,7 @@ class JoSEPi(SAC):
             ent_coefs.append(ent_coef.item())
 
             with torch.no_grad():
-                next_actions, next_log_prob = self.actor.action_log_prob(
-                    next_obs, precoder=next_theta
-                )
+                next_actions, next_log_prob = self.actor.action_log_prob(next_obs, *next_theta)
                 next_q = torch.cat(self.critic_target(next_obs, next_actions), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values
                 next_q = next_q - ent_coef * next_log_prob.reshape(-1, 1)

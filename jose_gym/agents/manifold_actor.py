@@ -130,19 +130,38 @@ class ManifoldActor(BasePolicy):
             obs: Observation batch with a ``"physics_state"`` entry.
             stochastic: One MC dropout sample per state (else the deterministic network).
         """
+        return self.guard(self._raw_precoder(obs, stochastic=stochastic))
+
+    def _raw_precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
         dynamics = self._dynamics
         states = obs[STATE_KEY].to(dynamics.dtype)
         with torch.no_grad():
             theta = dynamics.precoder(states, stochastic=stochastic)
-        return self.guard(theta.to(self.mu.weight.dtype))
+        return theta.to(self.mu.weight.dtype)
 
     def guard(self, theta: Tensor) -> Tensor:
         """Replace the unhealthy precoders of a batch ``(B, m, k)`` by the fallback; count them."""
-        healthy = healthy_precoders(theta)
+        return self.guard_wide(theta)[0]
+
+    def guard_wide(self, theta: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`guard`, and the guarded precoders in float64 for the log-density.
+
+        The guard's test forms its Gram matrices in float64 and the log-density its own; each
+        cast ``theta`` to float64 (a ``(256, 39, 15)`` copy, twice a gradient step at
+        PenTwirl's sizes). Both casts are of the same tensor, so the guard's serves the
+        log-density too (:meth:`action_log_prob`'s ``precoder64``): the same values.
+
+        Returns:
+            ``(theta, theta64)``: the guarded batch, and the same values in float64.
+        """
+        wide = theta.detach().to(torch.float64)
+        healthy = healthy_precoders(wide)  # its own float64 cast is then a no-op
         if bool(healthy.all()):
-            return theta
+            return theta, wide
         self._fallback_counter += (~healthy).sum()
-        return torch.where(healthy[..., None, None], theta, self._fallback.to(theta))
+        fallback = self._fallback.to(theta)
+        guarded = torch.where(healthy[..., None, None], theta, fallback)
+        return guarded, torch.where(healthy[..., None, None], wide, fallback.to(wide))
 
     def forward(self, obs: dict[str, Tensor], deterministic: bool = False) -> Tensor:
         """Muscle actions in ``(-1, 1)^m``; deterministic: latent mean, dropout-free manifold."""
@@ -152,23 +171,36 @@ class ManifoldActor(BasePolicy):
         return torch.tanh(manifold_pre_activation(z, self.latent_scale * theta))
 
     def action_log_prob(
-        self, obs: dict[str, Tensor], precoder: Tensor | None = None
+        self,
+        obs: dict[str, Tensor],
+        precoder: Tensor | None = None,
+        precoder64: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Reparameterised muscle actions and their log-density on the manifold, ``(B,)``.
 
         Args:
             obs: Observation batch.
             precoder: ``theta(s)`` of the batch if already computed; else it is sampled here.
+            precoder64: ``precoder`` in float64 (:meth:`guard_wide`), which the log-density
+                then need not cast again; used where it gives the same values (no gradient
+                to ``precoder``, gain 1), else ignored.
         """
         mean, log_std = self.latent_distribution(obs)
         std = log_std.exp()
         noise = torch.randn_like(mean)
         z = mean + std * noise
         log_prob_z = (-0.5 * noise.square() - log_std - _HALF_LOG_2PI).sum(-1)
-        theta = self.precoder(obs, stochastic=self.thompson) if precoder is None else precoder
-        theta = self.latent_scale * theta  # the Jacobian of the map includes the gain
+        if precoder is None:
+            precoder, precoder64 = self.guard_wide(
+                self._raw_precoder(obs, stochastic=self.thompson)
+            )
+        theta = self.latent_scale * precoder  # the Jacobian of the map includes the gain
         pre_activation = manifold_pre_activation(z, theta)
-        log_prob = squashed_manifold_log_prob(log_prob_z, theta, pre_activation, self.jitter)
+        exact = precoder64 is not None and self.latent_scale == 1.0 and not theta.requires_grad
+        density_theta = precoder64 if exact else theta  # 1.0 * x is x: the same float64 values
+        log_prob = squashed_manifold_log_prob(
+            log_prob_z, density_theta, pre_activation, self.jitter
+        )
         return torch.tanh(pre_activation), log_prob
 
     def _predict(self, observation: dict[str, Tensor], deterministic: bool = False) -> Tensor:

@@ -107,6 +107,18 @@ class HeadLayout:
         return cls(slice(0, n), left, right, None, *_tail(right.stop, n))
 
     @property
+    def part_sizes(self) -> list[int]:
+        """Widths of the head's parts in head order (``f, L, R, q~`` or ``f, G, q~``).
+
+        ``torch.split`` of the head by these sizes gives the parts that slicing by the fields
+        gives, the same values; its backward pass is one concatenation of the parts'
+        gradients, where four slices of a ``(256, 976)`` head cost four zero-filled
+        ``(256, 976)`` gradients and three sums of them in every JoSEPi update.
+        """
+        parts = (self.drift, self.left, self.right, self.gain, self.noise)
+        return [part.stop - part.start for part in parts if part is not None]
+
+    @property
     def precoder_rows(self) -> slice:
         """The head rows whose row space is the manifold: ``R`` (low rank), else ``G``."""
         return self.right if self.right is not None else self.gain  # type: ignore[return-value]
@@ -139,6 +151,50 @@ def precoder_of(
     return precoding.normalized_row_basis(whitened)
 
 
+MASK_SAMPLERS = ("uniform", "bits")
+"""The ways :class:`ControlAffineDynamics` draws its MC dropout masks (its ``mask_sampler``)."""
+
+
+def _mask_bits(p: float) -> int:
+    """The fewest bits ``b`` in (1, 2, 4, 8) with ``p 2^b`` an integer (0 for ``p = 0``).
+
+    Raises:
+        ValueError: No 8 bits give the rate exactly (``p = 0.1``: use ``"uniform"``).
+    """
+    if p == 0.0:
+        return 0
+    for bits in (1, 2, 4, 8):
+        if (p * 2**bits).is_integer():
+            return bits
+    raise ValueError(
+        f"mask_sampler='bits' draws dropout rates that are multiples of 1/256 (0.5, 0.25, "
+        f"...), got {p}; use mask_sampler='uniform'"
+    )
+
+
+def _bit_mask(rows: int, width: int, p: float, like: Tensor) -> Tensor:
+    """An inverted-dropout mask ``[rows, width]`` from random bits (``mask_sampler="bits"``).
+
+    ``b`` bits per unit (:func:`_mask_bits`) read as an integer ``c``, uniform on
+    ``0 .. 2^b - 1``; the unit is kept where ``c >= p 2^b``, with probability exactly ``1 - p``,
+    and scaled by ``1 / (1 - p)``. The bits come from int32 words of torch's generator
+    (``random_`` over the whole int32 range), ``32 / b`` units a word, where the uniform
+    sampler's ``torch.rand`` takes one generator output per unit: on PenTwirl's batch (256
+    states, 700 hidden units, ``p = 0.5``) a draw of the masks took 0.54 ms of CPU time
+    against 0.85 ms (medians of interleaved rounds on a loaded machine).
+    """
+    bits = _mask_bits(p)
+    per_word = 32 // bits
+    n = rows * width
+    words = torch.empty((-(-n // per_word), 1), dtype=torch.int32, device=like.device).random_(
+        -(2**31), 2**31
+    )
+    shifts = torch.arange(0, 32, bits, dtype=torch.int32, device=like.device)
+    codes = ((words >> shifts) & (2**bits - 1)).view(-1)[:n]  # >> keeps the sign: masked off
+    kept = codes >= round(p * 2**bits)
+    return kept.view(rows, width).to(like.dtype).div_(1.0 - p)  # the uniform masks' values
+
+
 def _as_int(name: str, value: Any, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
@@ -162,6 +218,12 @@ class ControlAffineDynamics(nn.Module):
         dropout: Dropout rate after each hidden layer, one per layer (paper: ``(0.5, 0.5)``).
         clip: Clip of the normalised state (see :class:`RunningNormalizer`).
         min_std: Floor added to ``softplus(q~)``.
+        mask_sampler: How MC dropout masks are drawn: ``"uniform"`` (a float uniform per unit,
+            kept where ``u >= p``) or ``"bits"`` (``b`` random bits per unit, ``b`` the fewest
+            of 1, 2, 4 or 8 that make ``p 2^b`` an integer, kept where they read at least
+            ``p 2^b``): the same Bernoulli masks in distribution, from another random stream,
+            with 32 / ``b`` units to one 32-bit draw instead of one (:data:`MASK_SAMPLERS`).
+            A sampling choice, not part of the architecture: not in :attr:`config`.
 
     Example:
         >>> model = ControlAffineDynamics(4, 6, 10, rank=3, hidden_sizes=(32, 32))
@@ -178,6 +240,8 @@ class ControlAffineDynamics(nn.Module):
         (torch.Size([5, 6]), True)
     """
 
+    mask_sampler: str = "uniform"  # models pickled before the setting existed
+
     def __init__(
         self,
         state_dim: int,
@@ -189,6 +253,7 @@ class ControlAffineDynamics(nn.Module):
         dropout: Sequence[float] = TABLE_II.dropout,
         clip: float | None = 10.0,
         min_std: float = 1e-6,
+        mask_sampler: str = "uniform",
     ) -> None:
         super().__init__()
         self.state_dim = _as_int("state_dim", state_dim)
@@ -218,6 +283,12 @@ class ControlAffineDynamics(nn.Module):
         self.hidden_sizes = tuple(hidden)
         self.dropout = tuple(rates)
         self.min_std = float(min_std)
+        if mask_sampler not in MASK_SAMPLERS:
+            raise ValueError(f"mask_sampler must be one of {MASK_SAMPLERS}, got {mask_sampler!r}")
+        if mask_sampler == "bits":
+            for p in rates:
+                _mask_bits(p)  # raises for a rate no 8 bits can draw
+        self.mask_sampler = mask_sampler
 
         self.normalizer = RunningNormalizer(state_dim, clip=clip)
         self.linears = nn.ModuleList()
@@ -273,15 +344,37 @@ class ControlAffineDynamics(nn.Module):
         self.normalizer.update(states)
 
     def _masks(self, n_passes: int, rows: int, like: Tensor) -> list[Tensor | None]:
-        """Inverted-dropout masks ``[n_passes * rows, h]`` per layer, drawn pass by pass."""
+        """Inverted-dropout masks ``[n_passes * rows, h]`` per layer, drawn pass by pass.
+
+        On the CPU each pass draws the uniforms of all its layers in one ``torch.rand`` call,
+        split into the layers' masks: the same numbers as one call per layer (the CPU
+        generator fills a tensor element by element, so one draw of ``a + b`` numbers is a
+        draw of ``a`` and then of ``b``; ``tests/test_josepi_exact_savings.py`` checks it), one
+        call fewer a layer. CUDA's generator advances by a per-launch offset, so there each
+        layer keeps its own call (the same stream as before). One pass needs no
+        concatenation (it copied both masks in every JoSEPi update).
+        """
+        layers = [i for i, p in enumerate(self.dropout) if p > 0.0]
+        sizes = [(rows, self.hidden_sizes[i]) for i in layers]
         per_pass: list[list[Tensor]] = [[] for _ in self.dropout]
-        for _ in range(n_passes):
-            for i, (p, h) in enumerate(zip(self.dropout, self.hidden_sizes, strict=True)):
-                if p > 0.0:
-                    # in place, the values of ``(u >= p).to(dtype) / (1 - p)``
-                    u = torch.rand(rows, h, dtype=like.dtype, device=like.device)
-                    per_pass[i].append(u.ge_(p).div_(1.0 - p))
-        return [torch.cat(ms, dim=0) if ms else None for ms in per_pass]
+        for _ in range(n_passes if layers else 0):
+            if self.mask_sampler == "bits":
+                for i, (r, h) in zip(layers, sizes, strict=True):
+                    per_pass[i].append(_bit_mask(r, h, self.dropout[i], like))
+                continue
+            if like.device.type == "cpu":
+                widths = [r * h for r, h in sizes]
+                uniforms = torch.rand(sum(widths), dtype=like.dtype, device=like.device)
+                parts = uniforms.split(widths)
+                draws = [u.view(size) for u, size in zip(parts, sizes, strict=True)]
+            else:
+                draws = [torch.rand(size, dtype=like.dtype, device=like.device) for size in sizes]
+            for i, u in zip(layers, draws, strict=True):
+                p = self.dropout[i]
+                per_pass[i].append(u.ge_(p).div_(1.0 - p))  # (u >= p).to(dtype) / (1 - p)
+        return [
+            None if not ms else ms[0] if len(ms) == 1 else torch.cat(ms, dim=0) for ms in per_pass
+        ]
 
     def _hidden(self, flat: Tensor, masks: Sequence[Tensor | None]) -> Tensor:
         h = self.normalizer(flat)
@@ -300,14 +393,15 @@ class ControlAffineDynamics(nn.Module):
 
     def _params(self, flat: Tensor, masks: Sequence[Tensor | None]) -> DynamicsParams:
         out = self.head(self._hidden(flat, masks))
-        layout, n, m, k = self.head_layout, self.target_dim, self.action_dim, self.rank
-        f = out[:, layout.drift]
-        noise_std = F.softplus(out[:, layout.noise]) + self.min_std
+        n, m, k = self.target_dim, self.action_dim, self.rank
+        parts = out.split(self.head_layout.part_sizes, dim=1)  # HeadLayout.part_sizes
         if k is None:
-            return DynamicsParams(f, out[:, layout.gain].reshape(-1, n, m), noise_std)
-        left = out[:, layout.left].reshape(-1, n, k)
-        right = out[:, layout.right].reshape(-1, k, m)
-        return DynamicsParams(f, left @ right, noise_std, left, right)
+            f, gain, q = parts
+            return DynamicsParams(f, gain.reshape(-1, n, m), F.softplus(q) + self.min_std)
+        f, left, right, q = parts
+        left = left.reshape(-1, n, k)
+        right = right.reshape(-1, k, m)
+        return DynamicsParams(f, left @ right, F.softplus(q) + self.min_std, left, right)
 
     @staticmethod
     def _reshape(params: DynamicsParams, lead: Sequence[int]) -> DynamicsParams:
