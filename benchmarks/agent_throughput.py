@@ -66,6 +66,13 @@ the wall clock, for a machine shared with other jobs: the ratios then compare th
 agent does, not the share of the cores it got (it counts a worker thread's time too, so
 ``--overlap`` then shows the work, not the overlap's saving).
 
+``--baseline-commit REF`` adds ``josepi@REF``: JoSEPi built by this checkout, then run by
+the ``JoSEPi``, ``ManifoldActor`` and ``ControlAffineDynamics`` classes of commit ``REF``
+(their modules read by ``git show``, loaded under other names, and swapped in as the objects'
+classes), and prints ``josepi / josepi@REF``: the in-process ratio of changes made to those
+three modules since ``REF``. It holds only while ``REF``'s classes can run objects that this
+checkout built (the same attributes; true for ``a5d380e``, before issue 20 §4's savings).
+
 Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --rounds 5 --overlap``
 (``--overlap`` adds JoSEPi with ``overlap_dynamics=True``), and with sbx's SAC (needs
 ``make bench-deps``, requirements/sbx.txt):
@@ -75,10 +82,13 @@ Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --round
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from datetime import date
 from typing import Any
@@ -96,6 +106,39 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "loop-adam": {"fused_adam": False},
 }
 """JoSEPi settings ``--candidate`` compares with the default, by name."""
+
+
+_SWAPPED = {
+    "agent": ("jose_gym/agents/josepi.py", "JoSEPi"),
+    "actor": ("jose_gym/agents/manifold_actor.py", "ManifoldActor"),
+    "dynamics": ("jose_gym/dynamics/network.py", "ControlAffineDynamics"),
+}
+
+
+def run_as_of(agent: Any, ref: str, folder: str) -> Any:
+    """``agent`` (a JoSEPi) run by the classes of commit ``ref`` (module docs); returns it."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    classes = {}
+    tag = "".join(c if c.isalnum() else "_" for c in ref)
+    for part, (path, name) in _SWAPPED.items():
+        source = subprocess.run(
+            ["git", "-C", root, "show", f"{ref}:{path}"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+        file = os.path.join(folder, f"{part}_{tag}.py")
+        with open(file, "w") as handle:
+            handle.write(source)
+        spec = importlib.util.spec_from_file_location(f"_baseline_{part}_{tag}", file)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # dataclasses and pickling look modules up by name
+        spec.loader.exec_module(module)
+        classes[part] = getattr(module, name)
+    agent.__class__ = classes["agent"]
+    agent.actor.__class__ = classes["actor"]
+    agent.policy.dynamics.__class__ = classes["dynamics"]
+    return agent
 
 
 def _time_round(agent, steps: int, clock=time.perf_counter) -> float:
@@ -206,6 +249,11 @@ def main() -> None:
         help="also JoSEPi with this setting, as josepi-NAME, with its ratio to josepi",
     )
     parser.add_argument(
+        "--baseline-commit",
+        metavar="REF",
+        help="also JoSEPi run by commit REF's classes, with the ratio josepi / josepi@REF",
+    )
+    parser.add_argument(
         "--cpu-time",
         action="store_true",
         help="time rounds by process CPU time, not the wall clock (a loaded machine)",
@@ -222,10 +270,16 @@ def main() -> None:
         configs["josepi-overlap"] = ("josepi", {**rank, "overlap_dynamics": True})
     for name in args.candidate:
         configs[f"josepi-{name}"] = ("josepi", {**rank, **CANDIDATES[name]})
+    baseline = None if args.baseline_commit is None else f"josepi@{args.baseline_commit}"
+    if baseline is not None:
+        configs[baseline] = ("josepi", rank)
+    folder = tempfile.TemporaryDirectory()
     agents = {}
     for name, (algo, extra) in configs.items():
         env = make_vec_env(args.task, algo, seed=0)
         agent = build_agent(algo, env, seed=0, learning_starts=args.learning_starts, **extra)
+        if name == baseline:
+            agent = run_as_of(agent, args.baseline_commit, folder.name)
         agent.learn(args.learning_starts + 10)  # fill the buffer, first updates
         agents[name] = agent
     if args.sbx:
@@ -257,6 +311,8 @@ def main() -> None:
         print(f"median {algo:16s} {value:6.1f} env steps/s")
     pairs = [(algo, "sac") for algo in median if algo != "sac"]
     pairs += [(f"josepi-{name}", "josepi") for name in args.candidate]
+    if baseline is not None:
+        pairs.append(("josepi", baseline))
     if SBX in median:
         pairs += [(algo, SBX) for algo in median if algo.startswith("josepi")]
     print("ratios: of the medians; then the median and range of the per-round ratios (each")
