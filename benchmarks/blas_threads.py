@@ -48,7 +48,9 @@ def main() -> None:
     torch.set_num_threads(1)
     raw_id = raw_env_id(args.task)
     raw = gym.make_vec(raw_id, num_envs=args.num_envs, vectorization_mode="sync")
-    batched = make_jose_vector_env(raw_id, args.num_envs, rank=15, learn=False, seed=0)
+    batched = make_jose_vector_env(  # a new frozen model, as before the shipped default
+        raw_id, args.num_envs, pretrained=False, rank=15, learn=False, seed=0
+    )
     for envs in (raw, batched):
         envs.reset(seed=0)
         envs.action_space.seed(0)

@@ -2,11 +2,12 @@
 
 Three soaks, each on one task (default the small seven-muscle ``MuscleFinger``):
 
-- ``online``: ``gymnasium.make("JoSE-<task>-v0", buffer_size=...)``, the wrapper with its
-  default online learning, stepped with random latent actions; default 1M env steps, a row
-  every 5000.
-- ``vector``: ``make_jose_vector_env("JoSE-<task>-v0", 8, buffer_size=...)``, one shared model
-  for 8 sub-envs, random latent actions; default 8 x 125k env steps, a row every 5000.
+- ``online``: ``gymnasium.make("JoSE-<task>-v0", pretrained=False, buffer_size=...)``, the
+  wrapper learning a new model online (the ``ManifoldConfig`` defaults), stepped with random
+  latent actions; default 1M env steps, a row every 5000.
+- ``vector``: ``make_jose_vector_env("JoSE-<task>-v0", 8, pretrained=False, buffer_size=...)``,
+  one shared model learning online for 8 sub-envs, random latent actions; default 8 x 125k env
+  steps, a row every 5000.
 - ``josepi``: JoSEPi built as ``jose train TASK --algo josepi`` builds it (``make_vec_env`` and
   ``build_agent``, Table I and II defaults), trained by ``agent.learn(...)`` with a callback
   that records; default 200k env steps, a row every 2000.
@@ -508,7 +509,9 @@ def run_online(
     from jose_gym.experiments.factory import resolve_task
 
     resolve_task(task)  # registers the ids, names an unknown task
-    env = gym.make(f"JoSE-{_task_name(task)}-v0", buffer_size=buffer_size, seed=seed)
+    env = gym.make(  # a new model learning online: the soak's subject is the replay memory
+        f"JoSE-{_task_name(task)}-v0", pretrained=False, buffer_size=buffer_size, seed=seed
+    )
     manifold = _find_wrapper(env, jose_gym.JoSEActionWrapper).manifold
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -540,7 +543,7 @@ def run_vector(
         raise SoakError(f"--steps {steps} is not a multiple of --n-envs {n_envs}")
     resolve_task(task)
     envs = make_jose_vector_env(
-        f"JoSE-{_task_name(task)}-v0", n_envs, buffer_size=buffer_size, seed=seed
+        f"JoSE-{_task_name(task)}-v0", n_envs, pretrained=False, buffer_size=buffer_size, seed=seed
     )
     envs.reset(seed=seed)
     schedule = _Schedule(recorder, every, steps)

@@ -100,7 +100,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     raw, latent, n = raw_env_id(args.task), latent_env_id(args.task), args.num_envs
-    model = {"rank": 15, "learn": False, "seed": 0}  # a new rank-15 model, frozen
+    model = {"pretrained": False, "rank": 15, "learn": False, "seed": 0}  # new rank-15, frozen
     variants: dict[str, tuple[str, Runner]] = {
         "raw": ("raw", single(raw)),
         "frozen, pretrained": ("raw", single(latent, pretrained=True)),
@@ -109,7 +109,10 @@ def main() -> None:
             "raw",
             single(latent, **model, basis="rows", thompson="off"),
         ),
-        "online, rank-15 (default cadence)": ("raw", single(latent, rank=15, seed=0)),
+        "online, rank-15 (default cadence)": (
+            "raw",
+            single(latent, pretrained=False, rank=15, seed=0),
+        ),
         f"raw x{n} (sync vector)": (f"raw x{n} (sync vector)", vector(raw, n, False)),
         f"batched x{n}, frozen, pretrained": (
             f"raw x{n} (sync vector)",
@@ -121,7 +124,7 @@ def main() -> None:
         ),
         f"batched x{n}, online, rank-15": (
             f"raw x{n} (sync vector)",
-            vector(raw, n, True, rank=15, seed=0),
+            vector(raw, n, True, pretrained=False, rank=15, seed=0),
         ),
     }
     held: list[tuple[str, str, float]] = []  # (variant, baseline, target) of the held rows

@@ -104,6 +104,10 @@ def test_latent_run_settings_are_checked(finger_manifold):
     with pytest.raises(RunError, match="manifold settings apply to"):
         RunSpec("MuscleFinger", "sac", manifold={"pretrained": True})
     assert RunSpec(LATENT, "sac").manifold == {"pretrained": True}  # the shipped one by default
+    with pytest.raises(RunError, match="pretrained=False learns a manifold online"):
+        RunSpec(LATENT, "sac", manifold={"pretrained": False})  # not turned into True
+    untrained = {"pretrained": False, "learn": False}  # frozen at its random initialisation
+    assert RunSpec(LATENT, "sac", manifold=dict(untrained)).manifold == untrained
     assert RunSpec(LATENT, "josepi").env_id == "JoSE-MuscleFinger-Muscles-v0"  # its own path
 
 

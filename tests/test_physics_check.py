@@ -277,8 +277,10 @@ def _jose(*argv: str) -> tuple[int, str]:
     return code, out.getvalue()
 
 
-def test_jose_check_on_a_registered_id_with_its_shipped_manifold(tmp_path):
-    code, text = _jose(FINGER, "--pretrained", *SMALL, "--out", str(tmp_path))
+@pytest.mark.parametrize("source", [(), ("--pretrained",)], ids=["default", "--pretrained"])
+def test_jose_check_on_a_registered_id_with_its_shipped_manifold(tmp_path, source):
+    """The shipped manifold is the default; ``--pretrained`` (the old way to ask) still works."""
+    code, text = _jose(FINGER, *source, *SMALL, "--out", str(tmp_path))
     assert code == 0
     assert "| per-state oracle (top-k row space of the LS reference) | 0.000 ± 0.000 |" in text
     payload = json.loads((tmp_path / "check.json").read_text())
@@ -305,7 +307,7 @@ def test_jose_check_refuses_bad_command_lines_with_a_reason(tmp_path, capsys):
     cases = [
         ((FINGER, "--env", CUSTOM, "--pretrained"), "not both"),
         (("--pretrained",), "give a TASK"),
-        ((FINGER,), "needs a fitted manifold"),
+        (("CartPole-v1",), "no pretrained manifold ships"),
         (("--env", CUSTOM, "--pretrained"), "--pretrained needs a registered TASK"),
         (("--env", "no_such_module:Env", "--dynamics", str(full_path)), "cannot import"),
         (("--env", CUSTOM, "--dynamics", str(full_path)), "--rank K"),

@@ -19,7 +19,8 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 
-FAST_LEARNING = {
+FAST_LEARNING = {  # a small model learned online from scratch
+    "pretrained": False,
     "hidden_sizes": (32, 32),
     "learning_starts": 20,
     "train_every": 10,
@@ -77,7 +78,8 @@ _FORKED_VECTOR_ENV = textwrap.dedent(
     if torch.get_num_threads() < 2:
         raise SystemExit("one thread: nothing to deadlock")  # one core
     torch.randn(1500, 1500) @ torch.randn(1500, 1500)  # the parent's pool has run
-    kwargs = dict(hidden_sizes=(32, 32), learning_starts=20, train_every=10, batch_size=16)
+    kwargs = dict(pretrained=False, hidden_sizes=(32, 32), learning_starts=20, train_every=10,
+                  batch_size=16)
     if "{how}" == "AsyncVectorEnv":
         envs = gym.vector.AsyncVectorEnv(
             [lambda: gym.make("JoSE-MuscleFinger-v0", **kwargs)] * 2)

@@ -45,11 +45,14 @@ def test_gif_and_mp4_of_random_latents_decode_to_their_frames_and_size(tmp_path)
     frames = imageio.imread(gif, index=None)
     assert frames.shape[:3] == (2 * (4 + 1), 48, 64)  # per episode: the reset frame, 4 steps
     assert "random latents (seed 0)" in out and "10 frames, 64x48 at 30 fps" in out
+    assert "JoSE-MuscleFinger-v0, shipped manifold, random latents" in out  # the default
 
     code, out, err = run_cli(
-        "video", "JoSE-MuscleFinger-v0", "--steps", "5", "--fps", "12", "--out", str(mp4), *SMALL
-    )
+        "video", "JoSE-MuscleFinger-v0", "--steps", "5", "--fps", "12", "--from-scratch",
+        "--out", str(mp4), *SMALL,
+    )  # fmt: skip
     assert code == 0, err
+    assert "JoSE-MuscleFinger-v0, manifold learning online, random latents" in out
     frames = np.stack(imageio_v2.mimread(mp4, memtest=False))
     assert frames.shape == (5 + 1, 48, 64, 3)
     assert frames.std() > 1  # a picture, not a blank frame
@@ -115,9 +118,10 @@ def test_a_run_directory_renders_the_episodes_jose_eval_runs(sac_run, tmp_path):
         (["JoSE-MuscleFinger-Muscles-v0", "--camera", "1,2"], "AZIMUTH,ELEVATION,DISTANCE"),
         (["JoSE-MuscleFinger-Muscles-v0", "--pretrained"], "needs a latent task"),
         (["JoSE-AdroitPen-v0", "--pretrained"], "no pretrained manifold ships"),
+        (["JoSE-MuscleFinger-Muscles-v0", "--from-scratch"], "needs a latent task"),
     ],
     ids=["bad-path", "unknown-task", "unwritable", "suffix", "odd-mp4", "camera", "angles",
-         "pretrained-raw", "pretrained-none"],
+         "pretrained-raw", "pretrained-none", "from-scratch-raw"],
 )  # fmt: skip
 def test_bad_inputs_are_one_line_usage_errors(tmp_path, argv, message):
     (tmp_path / "a_file").write_text("not a folder")

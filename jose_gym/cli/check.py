@@ -1,7 +1,8 @@
 """``jose check``: is a manifold right on the simulator? The physics check, from the shell.
 
-``jose check TASK --pretrained`` checks the manifold that ships for a registered task (a name
-such as ``MuscleFinger`` or any id :func:`~jose_gym.envs.registration.resolve_task` knows);
+``jose check TASK`` checks the manifold that ships for a registered task (a name such as
+``MuscleFinger`` or any id :func:`~jose_gym.envs.registration.resolve_task` knows), the one its
+latent id acts on by default (``--pretrained`` says the same, as before);
 ``--dynamics PATH`` checks a checkpoint of ``jose pretrain`` (or a shipped name). ``--env
 module:Class`` checks a custom env instead, a class made without arguments (``jose_gym.envs.
 muscle_finger:MuscleFingerReachEnv``), with ``--dynamics PATH``. The manifold is the one
@@ -11,7 +12,7 @@ it at held-out states against the simulator's own input matrix, prints the table
 ``check.json``, ``check.md`` and ``check.png`` into ``--out`` (default ``checks/<env>``).
 
 Example:
-    From a shell: ``jose check MuscleFinger --pretrained --states 10``, or for your own env
+    From a shell: ``jose check MuscleFinger --states 10``, or for your own env
     ``jose check --env mypackage.arm:ArmEnv --dynamics arm.dynamics.pt --rank 8``.
     A task and ``--env`` together are a usage error (exit code 2):
 
@@ -65,7 +66,10 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     )
     source = parser.add_mutually_exclusive_group()
     source.add_argument(
-        "--pretrained", action="store_true", help="TASK only: the manifold that ships for it"
+        "--pretrained",
+        action="store_true",
+        help="TASK only: the manifold that ships for it (the default without --dynamics; "
+        "kept for older command lines)",
     )
     source.add_argument(
         "--dynamics",
@@ -176,11 +180,6 @@ def _registered(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], st
         task_names,
     )
 
-    if args.dynamics is None and not args.pretrained:
-        raise UsageError(
-            "the check needs a fitted manifold: --pretrained (the one that ships for "
-            f"{args.task}) or --dynamics PATH (jose pretrain {args.task} writes one)"
-        )
     try:
         raw = resolve_task(args.task)
     except UnknownTaskError as error:

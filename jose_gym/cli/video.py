@@ -3,15 +3,16 @@
 ``jose video RUN`` runs a ``jose train`` run's deterministic policy (loaded as ``jose eval``
 loads it, on the same episodes for the same ``--seed``: by default the run's evaluation
 seed); ``jose video TASK`` runs seeded random actions on a task's env: random latents on a
-latent env (a task name such as ``PenTwirl`` means its latent id, ``JoSE-PenTwirl-v0``;
-``--pretrained`` acts on the manifold that ships for it), random muscle commands on a raw id.
+latent env (a task name such as ``PenTwirl`` means its latent id, ``JoSE-PenTwirl-v0``, which
+acts on the manifold that ships for it, as ``gymnasium.make`` does; ``--from-scratch`` on a new
+model learning online instead), random muscle commands on a raw id.
 The format follows ``--out``'s suffix, ``.mp4`` or ``.gif``; ``--overlay`` draws the latent
 action as bars, the step and the running fraction solved onto each frame. Rendering is
 offscreen (:mod:`jose_gym.rendering`): EGL unless ``MUJOCO_GL`` names another backend,
 and each task starts from a camera that shows the hand (``--camera`` changes it).
 
 Example:
-    From a shell: ``jose video JoSE-PenTwirl-v0 --pretrained --overlay --out pen.gif``.
+    From a shell: ``jose video JoSE-PenTwirl-v0 --overlay --out pen.gif``.
     An unknown task is a usage error (exit code 2):
 
     >>> from jose_gym.cli import main
@@ -88,11 +89,18 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         action="store_true",
         help="draw the latent action as bars, the step and the running fraction solved",
     )
-    parser.add_argument(
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument(
         "--pretrained",
         action="store_true",
-        help="TASK only: act on the manifold that ships for the task (pretrained=True); "
-        "without it the latent env has its registered defaults (a manifold learned online)",
+        help="TASK only: act on the manifold that ships for the task (pretrained=True); the "
+        "default of a latent id, kept for older command lines",
+    )
+    source.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="TASK only: act on a new manifold that learns online from scratch "
+        "(pretrained=False), as the latent ids did before the shipped one became the default",
     )
     parser.add_argument(
         "--shadows",
@@ -154,8 +162,9 @@ def _from_run(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     from jose_gym.experiments.run import EVALUATION_SEED_OFFSET, RunError, load_trained
     from jose_gym.rendering import agent_policy
 
-    if args.pretrained:
-        raise UsageError("--pretrained applies to a TASK; a run acts on its own manifold")
+    if args.pretrained or args.from_scratch:
+        flag = "--pretrained" if args.pretrained else "--from-scratch"
+        raise UsageError(f"{flag} applies to a TASK; a run acts on its own manifold")
     try:
         agent, spec, vec_env = load_trained(args.target, device=args.device)
     except RunError as error:
@@ -175,9 +184,11 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video TASK``."""
     import gymnasium
 
+    from jose_gym.envs.latent import uses_shipped_manifold
     from jose_gym.envs.registration import (
         UnknownTaskError,
         latent_env_id,
+        pretrained_name,
         resolve_task,
         split_latent_id,
         task_names,
@@ -190,16 +201,19 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
         raise UsageError(f"{error} (and {args.target} is no run directory)") from error
     env_id = latent_env_id(args.target) if args.target in task_names() else args.target
     latent = split_latent_id(env_id)[0] != env_id
-    if args.pretrained and not latent:
-        raise UsageError(f"--pretrained needs a latent task (JoSE-<task>-v0), not {env_id}")
+    if (args.pretrained or args.from_scratch) and not latent:
+        flag = "--pretrained" if args.pretrained else "--from-scratch"
+        raise UsageError(f"{flag} needs a latent task (JoSE-<task>-v0), not {env_id}")
+    pretrained = True if args.pretrained else False if args.from_scratch else None
     try:
-        env = gymnasium.make(env_id, **({"pretrained": True} if args.pretrained else {}))
+        env = gymnasium.make(env_id, **({} if pretrained is None else {"pretrained": pretrained}))
     except (ValueError, TypeError) as error:
         raise UsageError(f"{env_id}: {' '.join(str(error).split())}") from error
     seed = 0 if args.seed is None else args.seed
     policy = random_policy(env, seed, label="latent z" if latent else "action")
     kind = "random latents" if latent else "random actions"
-    manifold = ", shipped manifold" if args.pretrained else ""
+    shipped = latent and uses_shipped_manifold(pretrained, pretrained_name(env_id), {})
+    manifold = ", shipped manifold" if shipped else ", manifold learning online" if latent else ""
     return env, policy, f"{env_id}{manifold}, {kind} (seed {seed})", seed, env
 
 

@@ -142,8 +142,18 @@ class RunSpec:
                 "jose train acts on a frozen manifold (an online one cannot resume exactly): "
                 "drop learn=True, or train JoSEPi, which learns its manifold as it goes"
             )
-        if not manifold.get("pretrained") and manifold.get("dynamics") is None:
-            manifold["pretrained"] = True
+        if (
+            manifold.get("pretrained") is False
+            and manifold.get("dynamics") is None
+            and manifold.get("learn", True)
+        ):
+            raise RunError(
+                "pretrained=False learns a manifold online from scratch, which jose train "
+                "cannot resume exactly: drop it (the task's shipped manifold, frozen), give "
+                "dynamics=PATH, or add learn=False for a frozen untrained one"
+            )
+        if manifold.get("pretrained") is None and manifold.get("dynamics") is None:
+            manifold["pretrained"] = True  # the latent ids' default, written out in run.json
         if manifold.get("dynamics") is not None:
             manifold["learn"] = False
         return manifold
