@@ -59,7 +59,8 @@ import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.wrappers.vector import make_jose_vector_env
 
 INSTALL = "pip install -r requirements/interop.txt -c requirements/lock.txt, as make test does"
-FINGER = {  # the online learner trains within a few hundred steps
+FINGER = {  # a small model learned online from scratch trains within a few hundred steps
+    "pretrained": False,
     "seed": 0,
     "hidden_sizes": (32, 32),
     "learning_starts": 50,
@@ -384,7 +385,7 @@ _SKRL_RENDERING = textwrap.dedent(
     frames, raised = [], []
     for mode in (None, "rgb_array"):
         env = gym.wrappers.DtypeObservation(
-            gym.make("JoSE-MuscleFinger-v0", render_mode=mode, hidden_sizes=(16, 16)), np.float32
+            gym.make("JoSE-MuscleFinger-v0", render_mode=mode), np.float32
         )
         render = env.render
         env.render = lambda: frames.append(render())
@@ -613,7 +614,8 @@ _GYMNASIUM_AFTER_TORCHRL = textwrap.dedent(
 
     assert multiprocessing.get_start_method() == "spawn", multiprocessing.get_start_method()
     envs = gym.make_vec("JoSE-MuscleFinger-v0", 2, vectorization_mode="async", seed=0,
-                        hidden_sizes=(32, 32), learning_starts=20, train_every=10, batch_size=16)
+                        pretrained=False, hidden_sizes=(32, 32), learning_starts=20,
+                        train_every=10, batch_size=16)
     envs.reset(seed=0)
     for _ in range(40):
         *_, info = envs.step(envs.action_space.sample())
