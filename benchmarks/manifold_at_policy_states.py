@@ -49,7 +49,7 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.analysis.trained import load_run_policy
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.body.finite_difference import actuator_env
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
 from jose_gym.check import PhysicsCheck, check_manifold, measures, visit_policy_states
@@ -270,10 +270,6 @@ def summary_plot(results: list[dict[str, Any]], path: Path) -> None:
     atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
 
 
-def _write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda file: file.write(text.encode()))
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -295,11 +291,11 @@ def main(argv: list[str] | None = None) -> int:
             result = play_check(manifold_env, statics, args)
         else:
             result = policy_check(run, manifold_env, statics, args)
-        _write_text(path, json.dumps(result, indent=1) + "\n")
+        atomic_write_text(path, json.dumps(result, indent=1) + "\n")
         results.append(result)
         print(f"{label}: {time.perf_counter() - began:.0f} s", flush=True)
     text = summary_markdown(results, args, time.perf_counter() - start)
-    _write_text(args.out / "summary.md", text)
+    atomic_write_text(args.out / "summary.md", text)
     summary_plot(results, args.out / "summary.png")
     print(text)
     return 0

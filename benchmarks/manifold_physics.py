@@ -106,7 +106,7 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the JoSE ids)
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.body.finite_difference import least_squares_input_matrix, next_qvel
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco, physics_state
 from jose_gym.body.play import PINK_STD, PlayData, collect_play_data, colored_noise
@@ -309,10 +309,6 @@ def fmt(values, digits: int = 3) -> str:
 def write_json(path: Path, payload) -> None:
     text = json.dumps(payload, indent=1, sort_keys=True, default=float).encode()
     atomic_write(path, lambda file: file.write(text))
-
-
-def write_text(path: Path, text: str) -> None:
-    atomic_write(path, lambda file: file.write(text.encode()))
 
 
 def write_npz(path: Path, **arrays) -> None:
@@ -1364,7 +1360,7 @@ def write_summary(folder: Path) -> None:
                 f"{static['reach'][0]:.2f} / {oracle['reach'][0]:.2f} | "
                 f"{'met' if check['reach_target_met'] else 'not met'} |"
             )
-    write_text(folder / "summary.md", "\n".join(lines) + "\n")
+    atomic_write_text(folder / "summary.md", "\n".join(lines) + "\n")
 
 
 # --------------------------------------------------------------------------- main
@@ -1462,7 +1458,7 @@ def main(argv: list[str] | None = None) -> None:
             result = run_held(body, args, command)
             write_json(folder / f"held_{body}.json", result)
             text = held_markdown(result)
-            write_text(folder / f"held_{body}.md", text)
+            atomic_write_text(folder / f"held_{body}.md", text)
             print(text, flush=True)
             log(f"{body}: done in {result['seconds']:.0f} s")
         return
@@ -1473,10 +1469,10 @@ def main(argv: list[str] | None = None) -> None:
         name = f"{body}_cap{args.per_episode}" if args.per_episode else body
         write_json(folder / f"{name}.json", result)
         text = markdown(result)
-        write_text(folder / f"{name}.md", text)
+        atomic_write_text(folder / f"{name}.md", text)
         ablation = ablation_table(result)
         if ablation:
-            write_text(
+            atomic_write_text(
                 folder / f"ablation_{name}.md",
                 f"# Ablations: {body}\n\n- Command: `{command}`\n- Machine: "
                 f"{result['machine']}\n- Date: {result['date']}\n\n" + "\n".join(ablation) + "\n",

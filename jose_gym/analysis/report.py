@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -152,6 +152,6 @@ def write_report(
         "json": out / f"{report.name}.json",
     }
     atomic_write(paths["png"], lambda f: report.figure.savefig(f, format="png", dpi=150))
-    atomic_write(paths["md"], lambda f: f.write(text.encode()))
-    atomic_write(paths["json"], lambda f: f.write(encoded.encode()))
+    atomic_write_text(paths["md"], text)
+    atomic_write_text(paths["json"], encoded)
     return paths

@@ -244,7 +244,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     import json
 
     from jose_gym import __version__
-    from jose_gym.atomic import atomic_write
+    from jose_gym.atomic import atomic_write_text
     from jose_gym.body.mujoco_access import BodyLayout
     from jose_gym.check import check_manifold
     from jose_gym.envs.registration import same_body_ids
@@ -296,8 +296,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     encoded = json.dumps({"context": context, **payload}, indent=1, allow_nan=False) + "\n"
     try:
         paths = {
-            "json": atomic_write(out / "check.json", lambda f: f.write(encoded.encode())),
-            "md": atomic_write(out / "check.md", lambda f: f.write(text.encode())),
+            "json": atomic_write_text(out / "check.json", encoded),
+            "md": atomic_write_text(out / "check.md", text),
             "png": check.plot(out / "check.png"),
         }
     except OSError as error:

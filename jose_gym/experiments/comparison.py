@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.experiments.results import Evaluations, RunRecord
 from jose_gym.experiments.statistics import (
     CONFIDENCE,
@@ -185,8 +185,8 @@ def compare_runs(
     }
     text = json.dumps(data, indent=2, allow_nan=True)
     paths = [
-        atomic_write(out / FILES[0], lambda f: f.write(markdown.encode())),
-        atomic_write(out / FILES[1], lambda f: f.write(text.encode())),
+        atomic_write_text(out / FILES[0], markdown),
+        atomic_write_text(out / FILES[1], text),
         _figure(cells, scores, out / FILES[2], title, reps, seed),
     ]
     return Comparison(table, improvement, reference, backend, markdown, paths)

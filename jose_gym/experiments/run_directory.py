@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 
 __all__ = [
     "CHECKPOINT_DIR",
@@ -186,7 +186,7 @@ def run_directories_below(folder: str | Path) -> list[Path]:
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write ``run.json`` (or any JSON of the run) atomically, indented."""
-    atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+    atomic_write_text(path, json.dumps(data, indent=2))
 
 
 def append_row(path: Path, columns: Sequence[str], row: dict[str, Any]) -> None:

@@ -24,7 +24,7 @@ from typing import Any
 
 from stable_baselines3.common.logger import CSVOutputFormat, KVWriter, Logger
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write_text
 from jose_gym.experiments import checkpoint as ckpt
 from jose_gym.experiments.run_directory import (
     EPISODES_FILE,
@@ -77,7 +77,7 @@ def truncate_rows(path: Path, timesteps: int) -> None:
         if step <= timesteps:
             kept.append(row)
     text = csv_text(kept)
-    atomic_write(path, lambda f: f.write(text.encode()))
+    atomic_write_text(path, text)
 
 
 def checked_logs(run_dir: Path, folder: Path) -> dict[str, Any] | None:

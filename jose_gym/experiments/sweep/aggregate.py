@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.experiments.run_directory import PLOT_FILE, csv_text
 from jose_gym.experiments.sweep.matrix import SweepError, Trial
 from jose_gym.experiments.sweep.status import FINISHED, trial_status
@@ -206,9 +206,9 @@ def aggregate_sweep(
         "missing": missing,
     }
     paths = [
-        _write_text(root / SUMMARY_FILES[0], markdown),
-        _write_text(root / SUMMARY_FILES[1], _csv(rows)),
-        _write_text(root / SUMMARY_FILES[2], json.dumps(data, indent=2, allow_nan=True)),
+        atomic_write_text(root / SUMMARY_FILES[0], markdown),
+        atomic_write_text(root / SUMMARY_FILES[1], _csv(rows)),
+        atomic_write_text(root / SUMMARY_FILES[2], json.dumps(data, indent=2, allow_nan=True)),
         _figure(records, root / SUMMARY_FILES[3], title),
     ]
     return SweepSummary(rows, backend, missing, markdown, paths)
@@ -257,10 +257,6 @@ def _markdown(
     if missing:
         lines += ["", f"Not finished, left out: {', '.join(missing)}."]
     return "\n".join(lines) + "\n"
-
-
-def _write_text(path: Path, text: str) -> Path:
-    return atomic_write(path, lambda file: file.write(text.encode()))
 
 
 def _csv(rows: Sequence[Mapping[str, Any]]) -> str:
