@@ -22,8 +22,9 @@ their bounds (``|z_i| > 0.95``; muscle control below 0.02 or above 0.98).
 Output (``--out``, default ``benchmarks/results/manifold_at_policy_states``): one
 ``<run>.json`` per run and ``play.json`` (the checks), ``<run>.npz`` (the states, and the
 manifold's and oracle's subspaces there), ``summary.md`` (the tables) and
-``summary.png`` (distance and normalised reach per subspace, play against the policies'
-states), each written atomically; a run whose ``<run>.json`` exists is not checked again.
+``summary.png`` (distance and normalised reach per subspace, play's states against each
+cell's, mean ± s.e.m. over a cell's runs), each written atomically; a run whose
+``<run>.json`` exists is not checked again.
 
 Run (the runs need their local checkpoints; ``jose-s0`` ships one)::
 
@@ -242,31 +243,44 @@ def summary_markdown(
     return "\n".join(lines) + "\n"
 
 
+def _cell(run: str) -> str:
+    """A run's cell: its name without the seed (``jose-s5`` -> ``jose``)."""
+    head, _, seed = run.rpartition("-s")
+    return head if head and seed.isdigit() else run
+
+
 def summary_plot(results: list[dict[str, Any]], path: Path) -> None:
+    """Distance and normalised reach per subspace, play's states against each cell's: the
+    mean over a cell's runs of their per-state means, ± s.e.m. over runs."""
     from matplotlib.figure import Figure
 
+    cells: dict[str, list[dict[str, Any]]] = {}
+    for result in results:
+        cells.setdefault(_cell(result["run"]), []).append(result)
     figure = Figure(figsize=(11, 3.8), layout="constrained")
     axes = figure.subplots(1, 2)
-    width = 0.8 / len(results)
+    width = 0.8 / len(cells)
     ticks = np.arange(len(SHOWN))
-    for i, result in enumerate(results):
+    for i, (cell, members) in enumerate(cells.items()):
         for ax, name in zip(axes, ("distance", "reach_normalised"), strict=True):
-            values = [_row(result, row, name) for row in SHOWN]
+            stats = [measures.mean_sem([_row(r, row, name)[0] for r in members]) for row in SHOWN]
             ax.bar(
-                ticks + (i - (len(results) - 1) / 2) * width,
-                [v[0] for v in values],
+                ticks + (i - (len(cells) - 1) / 2) * width,
+                [mean for mean, _ in stats],
                 width,
-                yerr=[v[1] for v in values],
-                label=result["run"],
-                color="0.6" if result["run"] == "play" else None,
+                yerr=[0.0 if len(members) < 2 else sem for _, sem in stats],
+                label=f"{cell} ({len(members)})" if cell != "play" else "play",
+                color="0.6" if cell == "play" else None,
             )
     axes[0].set_title("distance to the per-state oracle (lower is nearer)", fontsize="medium")
     axes[1].set_title("reach, normalised (random 0, oracle 1)", fontsize="medium")
     for ax in axes:
         ax.set_xticks(ticks, SHOWN)
         ax.grid(axis="y", alpha=0.3)
-    axes[1].legend(fontsize="small", ncols=2)
-    figure.suptitle("The manifold at pink-noise play's states (grey) and trained policies' states")
+    axes[1].legend(fontsize="small", title="states of (runs)")
+    figure.suptitle(
+        "The shipped manifold and fixed subspaces at play's states and at trained policies' states"
+    )
     atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
 
 
