@@ -47,7 +47,7 @@ import gymnasium
 import torch
 
 from jose_gym import __version__
-from jose_gym.cli._common import UsageError, positive_int, thread_count
+from jose_gym.cli._common import UsageError, non_negative_int, positive_int, thread_count
 
 __all__ = ["ANALYSES", "add_parser", "run"]
 
@@ -75,17 +75,6 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a seed (an integer), got {text!r}") from None
     if not 0 <= value < _SEED_LIMIT:
         raise argparse.ArgumentTypeError(f"a seed lies in [0, 2**64 - 1], got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    """An index such as ``--episode``: 0, 1, 2 ..."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
     return value
 
 
@@ -181,7 +170,7 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         if name == "episode":
             parser.add_argument(
                 "--episode",
-                type=_non_negative_int,
+                type=non_negative_int,
                 default=0,
                 help="episode drawn in the line plots",
             )
