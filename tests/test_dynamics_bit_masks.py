@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import math
 
-import gymnasium as gym
 import pytest
 import torch
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.agents import JoSEPi, PhysicsStateObservation
+from jose_gym.agents import JoSEPi
 from jose_gym.dynamics import ControlAffineDynamics
 from jose_gym.dynamics.network import _bit_mask, _mask_bits
 
@@ -67,18 +65,11 @@ def test_bit_masks_drive_the_model_and_sample_params():
     assert model.sample_params(states, 3).drift.shape == (3, 6, 3)
 
 
-def test_josepi_carries_dropout_masks_to_its_model_and_through_save_and_load(tmp_path):
-    env = DummyVecEnv([lambda: PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))])
-    agent = JoSEPi(
-        env,
-        rank=2,
-        seed=0,
-        learning_starts=64,
-        batch_size=32,
-        policy_kwargs={"net_arch": [32, 32]},
-        dynamics_hidden_sizes=(32, 32),
-        dropout_masks="bits",
-    )
+def test_josepi_carries_dropout_masks_to_its_model_and_through_save_and_load(
+    tmp_path, finger_josepi
+):
+    agent = finger_josepi(dropout_masks="bits")
+    env = agent.get_env()
     assert agent.policy.dynamics.mask_sampler == "bits"
     agent.learn(80)
     assert agent.dynamics_updates > 0

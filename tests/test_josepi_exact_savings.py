@@ -9,14 +9,11 @@ log-density's own cast.
 
 from __future__ import annotations
 
-import gymnasium as gym
 import pytest
 import torch
-from stable_baselines3.common.vec_env import DummyVecEnv
 from torch.nn import functional as F
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.agents import JoSEPi, PhysicsStateObservation
 from jose_gym.dynamics import ControlAffineDynamics, DynamicsParams, gaussian_nll
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -86,21 +83,8 @@ def test_head_split_equals_slices_in_value_and_gradient(rank):
         assert torch.equal(new, old)
 
 
-def finger_agent() -> JoSEPi:
-    env = DummyVecEnv([lambda: PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))])
-    return JoSEPi(
-        env,
-        rank=2,
-        seed=0,
-        learning_starts=64,
-        batch_size=32,
-        policy_kwargs={"net_arch": [32, 32]},
-        dynamics_hidden_sizes=(32, 32),
-    )
-
-
-def test_guard_wide_and_the_shared_float64_precoder_give_the_old_log_density():
-    agent = finger_agent()
+def test_guard_wide_and_the_shared_float64_precoder_give_the_old_log_density(finger_josepi):
+    agent = finger_josepi()
     agent.learn(80)
     obs = agent.replay_buffer.sample(16).observations
     actor = agent.actor

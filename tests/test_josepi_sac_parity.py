@@ -14,16 +14,14 @@ import inspect
 import io
 import tokenize
 
-import gymnasium as gym
 import pytest
 import stable_baselines3
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.agents import JoSEPi, PhysicsStateObservation
+from jose_gym.agents import JoSEPi
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -46,27 +44,21 @@ def source_tokens_hash(function) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def frozen_agent(**overrides) -> JoSEPi:
-    """A small JoSEPi whose manifold is a fixed map (no dynamics update, no MC dropout)."""
-    env = DummyVecEnv([lambda: PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))])
-    agent = JoSEPi(
-        env,
-        rank=2,
-        seed=0,
-        learning_starts=64,
-        batch_size=32,
-        policy_kwargs={"net_arch": [32, 32]},
-        dynamics_hidden_sizes=(32, 32),
-        learn_dynamics=False,
-        thompson=False,
-        **overrides,
-    )
-    agent.set_logger(configure(None, []))
-    return agent
+@pytest.fixture(scope="session")
+def frozen_agent(finger_josepi):
+    """Builds a small JoSEPi whose manifold is a fixed map (no dynamics update, no MC
+    dropout): ``frozen_agent(**overrides)``."""
+
+    def build(**overrides) -> JoSEPi:
+        agent = finger_josepi(learn_dynamics=False, thompson=False, **overrides)
+        agent.set_logger(configure(None, []))
+        return agent
+
+    return build
 
 
 @pytest.fixture(scope="module")
-def batches():
+def batches(frozen_agent):
     """Replay batches of a short rollout of the finger (random muscle commands, no training)."""
     agent = frozen_agent()
     agent.learn(agent.learning_starts)
@@ -93,7 +85,9 @@ def train_state(agent: JoSEPi, train, batches) -> dict[str, torch.Tensor | float
     [(False, "auto"), (True, "auto"), (False, 0.05)],
     ids=["one-step", "n-step-discounts", "fixed-entropy-coefficient"],
 )
-def test_one_round_of_josepi_train_equals_sac_train_on_a_frozen_manifold(batches, n_step, ent_coef):
+def test_one_round_of_josepi_train_equals_sac_train_on_a_frozen_manifold(
+    batches, frozen_agent, n_step, ent_coef
+):
     if n_step:  # an n-step buffer's per-sample discounts (gamma ** n, less where episodes end)
         generator = torch.Generator().manual_seed(2)
         batches = [
