@@ -1,0 +1,131 @@
+"""How much the state dependence is worth at each rank ``k``: the screen for a learning cell.
+
+The learning comparison on KeyTurnFixed at ``k = 15`` showed that reach does not limit
+learning there: the Fréchet-mean subspace reaches 0.64-0.84 of a per-state oracle's gain and
+learns as fast as the manifold (``benchmarks/results/manifold_at_policy_states/``). A smaller
+``k`` leaves a fixed subspace less room to cover every state's controllable directions, so the
+gap between the manifold and its own Fréchet mean should widen as ``k`` falls. This script
+measures that gap on the simulator before any learning run is spent on it.
+
+For each ``k`` it builds the latent id at ``rank=k`` (the shipped full-rank model's top-``k``
+row space), fits the two static controls of ``benchmarks/ship_static_bases.py`` at that ``k``
+(the chordal Fréchet mean of the wrapper's precoders over play states, and the play's PCA
+directions), and runs :func:`jose_gym.check.check_manifold` with both as static rows. It
+prints, per ``k``, the normalised reach (share of the oracle's gain over a random subspace)
+and the distance to the oracle of the manifold and of each static basis, with their s.e.m.,
+and the manifold-minus-Fréchet reach gap in units of its paired s.e.m.
+
+Example:
+    ``python benchmarks/static_gap_by_rank.py --task JoSE-KeyTurnFixed-v0 --ranks 4 8 15``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from jose_gym.atomic import atomic_write_text
+from jose_gym.baselines.static_subspace import mean_subspace_basis, pca_basis
+from jose_gym.body.play import collect_play_data
+from jose_gym.check import check_manifold
+from jose_gym.check.measures import mean_sem
+
+RESULTS = Path(__file__).resolve().parent / "results" / "static_gap_by_rank"
+
+
+def static_bases(task: str, k: int, play, states: int, seed: int) -> dict[str, np.ndarray]:
+    """The Fréchet mean of the rank-``k`` manifold over ``states`` play states, and PCA's."""
+    env = gym.make(task, rank=k)
+    rows = np.sort(np.random.default_rng(seed).choice(len(play), min(states, len(play)), False))
+    spans = np.asarray(env.get_wrapper_attr("manifold").online.snapshot(play.states[rows], None))
+    env.close()
+    return {"frechet": mean_subspace_basis(spans), "pca": pca_basis(play.actions, k)}
+
+
+def screen(args: argparse.Namespace) -> dict:
+    raw_id = args.task.replace("-v0", "-Muscles-v0")
+    raw = gym.make(raw_id)
+    play = collect_play_data(raw, args.play_steps, seed=args.seed, progress=sys.stderr.isatty())
+    raw.close()
+    out: dict = {"task": args.task, "ranks": {}}
+    for k in args.ranks:
+        start = time.perf_counter()
+        bases = static_bases(args.task, k, play, args.frechet_states, args.seed)
+        env = gym.make(args.task, rank=k)
+        check = check_manifold(
+            env,
+            states=args.states,
+            static_bases=bases,
+            ls_samples=args.ls_samples,
+            reach_samples=args.reach_samples,
+            refit=False,
+            seed=args.seed,
+            progress=sys.stderr.isatty(),
+        )
+        env.close()
+        rows = {}
+        for row in ("manifold", "frechet", "pca"):
+            rows[row] = {
+                "reach_normalised": mean_sem(check.reach_normalised(row)),
+                "distance": mean_sem(check.distance[row]),
+            }
+        gap = check.reach_normalised("manifold") - check.reach_normalised("frechet")
+        gap_nats = check.reach("manifold") - check.reach("frechet")
+        rows["gap"] = {
+            "reach_normalised": mean_sem(gap),
+            "reach_nats": mean_sem(gap_nats),
+            "oracle_minus_random_nats": mean_sem(check.reach("oracle") - check.reach("random")),
+        }
+        rows["seconds"] = time.perf_counter() - start
+        out["ranks"][str(k)] = rows
+        print(report_line(k, rows), flush=True)
+    return out
+
+
+def report_line(k: int, rows: dict) -> str:
+    def cell(value: tuple[float, float]) -> str:
+        return f"{value[0]:+.2f} ± {value[1]:.2f}"
+
+    gap, sem = rows["gap"]["reach_normalised"]
+    return (
+        f"k={k:2d}  reach: manifold {cell(rows['manifold']['reach_normalised'])}, "
+        f"frechet {cell(rows['frechet']['reach_normalised'])}, "
+        f"pca {cell(rows['pca']['reach_normalised'])}; gap {gap:+.2f} ({gap / sem:.1f} s.e.m.), "
+        f"{rows['gap']['reach_nats'][0]:+.2f} nat of the oracle's "
+        f"{rows['gap']['oracle_minus_random_nats'][0]:.2f}; distance: manifold "
+        f"{cell(rows['manifold']['distance'])}, frechet {cell(rows['frechet']['distance'])}"
+        f"  ({rows['seconds']:.0f} s)"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="JoSE-KeyTurnFixed-v0", help="a latent id")
+    parser.add_argument("--ranks", type=int, nargs="+", default=[4, 8, 15])
+    parser.add_argument("--states", type=int, default=12, help="held-out check states")
+    parser.add_argument("--ls-samples", type=int, default=600)
+    parser.add_argument("--reach-samples", type=int, default=128)
+    parser.add_argument("--play-steps", type=int, default=5000, help="play for the static bases")
+    parser.add_argument("--frechet-states", type=int, default=2500)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    out = screen(args)
+    out["command"] = shlex.join(["python", "benchmarks/static_gap_by_rank.py", *sys.argv[1:]])
+    out["date"] = time.strftime("%Y-%m-%d")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    name = args.task.removeprefix("JoSE-").removesuffix("-v0")
+    atomic_write_text(RESULTS / f"{name}.json", json.dumps(out, indent=2, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
