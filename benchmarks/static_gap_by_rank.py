@@ -36,7 +36,11 @@ from jose_gym.atomic import atomic_write_text
 from jose_gym.baselines.static_subspace import mean_subspace_basis, pca_basis
 from jose_gym.body.play import collect_play_data
 from jose_gym.check import check_manifold
-from jose_gym.check.measures import mean_sem
+from jose_gym.check.measures import mean_sem, wrapper_commands
+
+SATURATED = 0.96
+"""A unit command beyond this magnitude counts as saturated (``tanh`` has lost 92 % of its
+slope there, so more latent moves the muscle little)."""
 
 RESULTS = Path(__file__).resolve().parent / "results" / "static_gap_by_rank"
 
@@ -48,6 +52,22 @@ def static_bases(task: str, k: int, play, states: int, seed: int) -> dict[str, n
     spans = np.asarray(env.get_wrapper_attr("manifold").online.snapshot(play.states[rows], None))
     env.close()
     return {"frechet": mean_subspace_basis(spans), "pca": pca_basis(play.actions, k)}
+
+
+def saturated_share(subspaces: np.ndarray, latent_scale: float, samples: int, seed: int) -> float:
+    """Share of the unit commands ``tanh(latent_scale theta z)`` beyond :data:`SATURATED`,
+    over ``samples`` uniform latents at each state's basis ``subspaces [S, m, k]``."""
+    rng = np.random.default_rng(seed)
+    shares = [
+        np.mean(
+            np.abs(
+                wrapper_commands(rng.uniform(-1, 1, (samples, basis.shape[1])), basis, latent_scale)
+            )
+            > SATURATED
+        )
+        for basis in subspaces
+    ]
+    return float(np.mean(shares))
 
 
 def screen(args: argparse.Namespace) -> dict:
@@ -72,10 +92,15 @@ def screen(args: argparse.Namespace) -> dict:
         )
         env.close()
         rows = {}
-        for row in ("manifold", "frechet", "pca"):
+        scale = check.settings["latent_scale"]
+        for row in ("manifold", "frechet", "pca", "oracle", "random"):
             rows[row] = {
                 "reach_normalised": mean_sem(check.reach_normalised(row)),
+                "reach_nats": mean_sem(check.reach(row)),
                 "distance": mean_sem(check.distance[row]),
+                "saturated": saturated_share(
+                    check.subspaces[row], scale, args.reach_samples, args.seed
+                ),
             }
         gap = check.reach_normalised("manifold") - check.reach_normalised("frechet")
         gap_nats = check.reach("manifold") - check.reach("frechet")
@@ -101,8 +126,13 @@ def report_line(k: int, rows: dict) -> str:
         f"pca {cell(rows['pca']['reach_normalised'])}; gap {gap:+.2f} ({gap / sem:.1f} s.e.m.), "
         f"{rows['gap']['reach_nats'][0]:+.2f} nat of the oracle's "
         f"{rows['gap']['oracle_minus_random_nats'][0]:.2f}; distance: manifold "
-        f"{cell(rows['manifold']['distance'])}, frechet {cell(rows['frechet']['distance'])}"
-        f"  ({rows['seconds']:.0f} s)"
+        f"{cell(rows['manifold']['distance'])}, frechet {cell(rows['frechet']['distance'])}; "
+        "saturated commands: "
+        + ", ".join(
+            f"{row} {rows[row]['saturated']:.2f}"
+            for row in ("manifold", "frechet", "oracle", "random")
+        )
+        + f"  ({rows['seconds']:.0f} s)"
     )
 
 
