@@ -28,13 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from jose_gym.dynamics.network import ControlAffineDynamics
 
 __all__ = ["PrecoderSnapshot", "one_blas_thread"]
 
 _ROW_NORM_FLOOR = 1e-12  # as jose_gym.math.precoding.normalized_row_basis
+_EIGH_QR_MAX = 25  # LAPACK's dstedc (inside dsyevd) runs dsteqr up to this size (SMLSIZ)
 
 
 @functools.cache
@@ -124,7 +125,8 @@ class PrecoderSnapshot:
         self._rows_weight, self._rows_bias = rows_weight, rows_bias
         self._noise_weight, self._noise_bias = noise_weight, noise_bias
         self._min_std = min_std
-        self._reference = reference
+        # float64 once here, not at every step (the values are the float32 frame's)
+        self._reference = None if reference is None else reference.astype(np.float64)
         self.state_dim = mean.shape[0]
         self.latent_dim = latent_dim
         self.action_dim = action_dim
@@ -270,32 +272,74 @@ class PrecoderSnapshot:
     def _aligned_top_subspace(self, gain: np.ndarray) -> np.ndarray:
         """:func:`jose_gym.math.precoding.aligned_top_subspace` of ``G`` ``(batch, n, m)``.
 
-        Per state, in float64 through LAPACK's symmetric eigensolver (as
-        :func:`jose_gym.manifold.basis.apply_basis`): ``V_k = G^T U_k / sqrt(lambda_k)`` from
-        the top eigenpairs of ``G G^T`` (``n x n``, smaller than the SVD of ``G``), then the
-        polar factor ``C (C^T C)^-1/2`` of ``C = V_k^T reference``. A rank-deficient ``G`` or
-        a span orthogonal to the reference gives non-finite entries, which the manifold's
-        guard replaces.
+        One state (acting's one env) goes through :meth:`_aligned_one`; a batch through
+        numpy's batched ``eigh`` (:meth:`_aligned_top_subspaces`), or state by state where a
+        non-finite ``G`` makes that raise. A rank-deficient ``G`` or a span orthogonal to the
+        reference gives non-finite entries, which the manifold's guard replaces.
         """
-        k = self.latent_dim
-        reference = self._reference.astype(np.float64)
-        if gain.shape[0] > 1:  # the vector path: numpy's batched eigh, one call per stage
-            try:
-                return self._aligned_top_subspaces(gain.astype(np.float64), reference)
-            except np.linalg.LinAlgError:  # a non-finite G: state by state, as below
-                pass
-        out = np.empty((gain.shape[0], self.action_dim, k), np.float32)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            for i, g in enumerate(gain.astype(np.float64)):
-                values, vectors, _ = lapack.dsyevd(g @ g.T, compute_v=1, lower=1)  # ascending
-                top = (g.T @ vectors[:, : -k - 1 : -1]) / np.sqrt(values[: -k - 1 : -1])
-                c = top.T @ reference
-                gram, rotation, _ = lapack.dsyevd(c.T @ c, compute_v=1, lower=1)
-                out[i] = top @ (c @ ((rotation / np.sqrt(gram)) @ rotation.T))
-        return out
+        if gain.shape[0] == 1:
+            return self._aligned_one(gain[0])[None]
+        try:
+            return self._aligned_top_subspaces(gain.astype(np.float64))
+        except np.linalg.LinAlgError:  # a non-finite G: state by state
+            return np.stack([self._aligned_one(g) for g in gain])
 
-    def _aligned_top_subspaces(self, gain: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """:meth:`_aligned_top_subspace` of a float64 batch, with numpy's batched ``eigh``."""
+    def _aligned_one(self, gain: np.ndarray) -> np.ndarray:
+        """The aligned top-``k`` basis ``(m, k)`` float32 of one float32 ``G`` ``(n, m)``.
+
+        ``V_k = G^T U_k Lambda_k^-1/2`` from the top ``k`` eigenpairs of ``G G^T`` (``n x n``,
+        smaller than the SVD of ``G``), then ``V_k C (C^T C)^-1/2`` with ``C = V_k^T
+        reference`` (the polar factor of ``C``, through the eigenpairs of ``C^T C``), all in
+        float64. It is computed as ``T D (C^T C)^-1/2`` with ``T = G^T U_k = V_k
+        Lambda_k^1/2``, ``B = T^T reference``, ``D = Lambda_k^-1 B = Lambda_k^-1/2 C`` and
+        ``C^T C = B^T D``: no square root of the eigenvalues, one scaling instead of two. The
+        span, and so the basis, does not depend on the order or the signs of the
+        eigenvectors, so ``U_k`` keeps LAPACK's ascending order.
+
+        Runs once per env step (PenTwirl: ``n = 23``, ``m = 39``, ``k = 15``), where the two
+        eigensolves take about 65 us and numpy's per-call overhead most of the rest. Measured
+        by CPU time per call over 400 states of a seeded PenTwirl episode, interleaved with
+        the version before (``benchmarks/acting_basis_cpu_time.py``), this costs about 0.8
+        of its time (about 110 against 136 us on a loaded 2-core machine). Hence:
+
+        - LAPACK's ``dsyev`` (implicit QL/QR), called directly: ``dsyevd`` runs the same
+          iteration below its divide-and-conquer cutoff (``n <= 25``) and cost about 7 us a
+          state more here for its larger workspace; beyond that, ``dsyevd``.
+        - The Gram matrices from BLAS's ``dsyrk``, read off transposed views so that no
+          operand is copied to the Fortran order, and written in the order and triangle
+          LAPACK reads and then overwrites in place. BLAS raises none of numpy's
+          floating-point warnings: a non-finite ``G`` gives non-finite eigenvalues (or a
+          LAPACK error), tested before numpy arithmetic touches it, instead of a
+          ``numpy.errstate`` around the whole pass.
+        - ``(C^T C)^-1/2 = S S^T`` with ``S = W E^-1/4`` (``C^T C = W E W^T``): one product
+          fewer than ``W E^-1/2 W^T``, the rotation scaled in place.
+
+        A rank-deficient ``G`` (the ``k``-th eigenvalue not positive), a span orthogonal to a
+        reference direction (``C^T C`` singular) or a failed eigensolve gives NaNs.
+        """
+        k, n = self.latent_dim, gain.shape[0]
+        gt = gain.T.astype(np.float64)  # (m, n), Fortran order for BLAS
+        eigh = lapack.dsyev if n <= _EIGH_QR_MAX else lapack.dsyevd
+        values, vectors, info = eigh(
+            blas.dsyrk(1.0, gt, trans=1), compute_v=1, lower=0, overwrite_a=1
+        )
+        top_values = values[n - k :]
+        if info != 0 or not top_values[0] > 0.0:  # also False for NaN
+            return np.full((self.action_dim, k), np.nan, np.float32)
+        top = gt @ vectors[:, n - k :]  # T = V_k Lambda_k^1/2
+        b = top.T @ self._reference
+        d = b / top_values[:, None]
+        eigh = lapack.dsyev if k <= _EIGH_QR_MAX else lapack.dsyevd
+        gram, rotation, info = eigh((b.T @ d).T, compute_v=1, lower=0, overwrite_a=1)
+        if info != 0 or not gram[0] > 0.0:
+            return np.full((self.action_dim, k), np.nan, np.float32)
+        rotation *= gram**-0.25
+        return (top @ (d @ (rotation @ rotation.T))).astype(np.float32)
+
+    def _aligned_top_subspaces(self, gain: np.ndarray) -> np.ndarray:
+        """:meth:`_aligned_one` of a float64 batch ``(batch, n, m)``, with numpy's batched
+        ``eigh`` (one call per stage for the vector path's states)."""
+        reference = self._reference
         k = self.latent_dim
         transposed = gain.transpose(0, 2, 1)
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -55,7 +55,7 @@ def precoder_is_healthy(precoder: np.ndarray, tol: float = RANK_COLLAPSE_TOL) ->
         if gram.dtype == np.float32
         else (lapack.dpotrf(gram, lower=1, clean=0))
     )
-    return info == 0 and bool(np.diagonal(factor).min() ** 2 > tol)
+    return info == 0 and bool(factor.diagonal().min() ** 2 > tol)
 
 
 def precoders_are_healthy(precoders: np.ndarray, tol: float = RANK_COLLAPSE_TOL) -> np.ndarray:
@@ -156,8 +156,13 @@ class PrecoderGuard:
 
     def __call__(self, precoders: np.ndarray) -> np.ndarray:
         """Guard precoders ``(batch, m, k)``; returns them with bad ones replaced."""
+        # One env, at every step: a healthy precoder builds no mask arrays (with the method
+        # diagonal() above, not np.diagonal: 14 -> 11 us a call on PenTwirl's 39 x 15).
         if len(precoders) == 1:
-            healthy = np.array([precoder_is_healthy(precoders[0])])
+            if precoder_is_healthy(precoders[0]):
+                self._last[...] = precoders
+                return precoders
+            healthy = np.zeros(1, bool)
         else:
             healthy = precoders_are_healthy(precoders)
         if healthy.all():
