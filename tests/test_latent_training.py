@@ -99,8 +99,9 @@ def test_a_resumed_ppo_run_on_a_latent_env_matches_the_uninterrupted_one(
 
 
 def test_latent_run_settings_are_checked(finger_manifold):
-    with pytest.raises(RunError, match="frozen manifold"):
-        RunSpec(LATENT, "sac", manifold={"dynamics": finger_manifold, "learn": True})
+    tuned = RunSpec(LATENT, "sac", manifold={"dynamics": finger_manifold, "learn": True})
+    assert tuned.manifold["learn"] is True  # fine-tuned online, checkpointed with the run
+    assert RunSpec(LATENT, "sac", manifold={"dynamics": finger_manifold}).manifold["learn"] is False
     with pytest.raises(RunError, match="manifold settings apply to"):
         RunSpec("MuscleFinger", "sac", manifold={"pretrained": True})
     assert RunSpec(LATENT, "sac").manifold == {"pretrained": True}  # the shipped one by default

@@ -10,6 +10,7 @@ import torch
 
 from jose_gym.cli._common import UsageError, positive_int, thread_count
 from jose_gym.experiments.evaluation import evaluate
+from jose_gym.experiments.online_manifold import manifold_record
 from jose_gym.experiments.plan import EVALUATION_SEED_OFFSET
 from jose_gym.experiments.run import RunError, load_trained
 
@@ -23,7 +24,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="evaluate a run: fraction solved (solved steps / episode length), return",
         description=(
             "Load the latest checkpoint of RUN and run whole episodes with its deterministic "
-            "policy (latent mean, dropout-free manifold for JoSEPi); print the fraction solved "
+            "policy (latent mean, dropout-free manifold for JoSEPi; a manifold fine-tuned "
+            "online as it stood at the checkpoint, frozen); print the fraction solved "
             "(solved steps / maximum episode length) and the return, mean ± s.e.m."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -54,4 +56,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         f"{spec.label} on {spec.env_id} (seed {spec.seed}) after {agent.num_timesteps} steps: "
         f"{result}"
     )
+    record = manifold_record(spec.task, spec.algo, spec.manifold)
+    if record is not None and record["learning"] == "online":
+        print(f"manifold: {record['summary']}, as it stood at step {agent.num_timesteps}, frozen")
     return 0

@@ -7,6 +7,11 @@ Example:
     before its first checkpoint has nothing to resume: the same command as the first starts
     it again, replacing it.
 
+``--learn-manifold`` (sac, lattice, td3, ppo on a latent id) fine-tunes the latent env's
+manifold online while the agent learns, with the ``--manifold-*`` settings; its whole state is
+part of every checkpoint and ``--resume`` continues it exactly
+(:mod:`~jose_gym.experiments.online_manifold`).
+
 ``--n-envs N`` steps N envs, each in its own worker process (one env: in this process, as
 before): ``--steps`` and the other step counts are env steps over all of them (``--steps``
 must be a multiple of N), an off-policy ``--train-freq`` counts vector steps (one step of each
@@ -36,6 +41,7 @@ from jose_gym.agents import josepi_manifold
 from jose_gym.cli._common import (
     UsageError,
     hidden_sizes,
+    non_negative_int,
     positive_float,
     positive_int,
     rank_or_task,
@@ -62,6 +68,7 @@ from jose_gym.experiments.run import (
     stopped_before_checkpoint,
 )
 from jose_gym.experiments.run_directory import EVALUATIONS_FILE, PLOT_FILE
+from jose_gym.manifold import ManifoldConfig
 
 __all__ = ["add_parser", "run"]
 
@@ -83,6 +90,21 @@ _AGENT_OPTIONS: dict[str, tuple[str, Any, str]] = {
 }
 """Agent settings every algorithm may take: option -> (agent kwarg, type, help)."""
 
+_MANIFOLD_OPTIONS: dict[str, tuple[str, Any, str]] = {
+    "--manifold-lr": ("lr", positive_float, "Adam learning rate of the online manifold"),
+    "--manifold-train-every": ("train_every", positive_int, "env steps between its rounds"),
+    "--manifold-gradient-steps": ("gradient_steps", non_negative_int, "updates a round"),
+    "--manifold-batch-size": ("batch_size", positive_int, "its batch size"),
+    "--manifold-buffer-size": ("buffer_size", positive_int, "transitions it keeps"),
+    "--manifold-learning-starts": (
+        "learning_starts",
+        non_negative_int,
+        "transitions stored before its first round",
+    ),
+}
+"""Online learning of a latent env's manifold (``--learn-manifold``): option -> (setting of
+:class:`~jose_gym.manifold.ManifoldConfig`, type, help); unset: its default."""
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     """Add ``jose train`` to the ``jose`` subcommands."""
@@ -94,9 +116,10 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
             "directory: run.json, episodes.csv, evaluations.csv, logs/ (CSV, TensorBoard), "
             "checkpoint/ and learning_curves.png. sac, lattice, td3 and ppo act in the task "
             "id's own action: on a latent id (JoSE-PenTwirl-v0) the JoSE latent space of a frozen "
-            "manifold (the task's shipped one, or --dynamics), on a raw id or bare name the "
-            "39 muscles. josepi, sar and sdsar bring their own action. --resume continues an "
-            "interrupted run exactly."
+            "manifold (the task's shipped one, or --dynamics; --learn-manifold fine-tunes it "
+            "online, checkpointed with the run), on a raw id or bare name the 39 muscles. "
+            "josepi, sar and sdsar bring their own action. --resume continues an interrupted "
+            "run exactly."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -170,6 +193,24 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "beside it (its Frechet mean over play states, the play's principal directions), "
         "through the same latent map",
     )
+    latent.add_argument(
+        "--learn-manifold",
+        action="store_true",
+        help="fine-tune the manifold (the shipped one, or --dynamics) online while the agent "
+        "learns, as gymnasium.make(..., learn=True) does; its model, Adam state and "
+        "transitions are saved with every checkpoint, --resume is exact, and evaluations act "
+        "on it as it stands, frozen (one env: not with --n-envs)",
+    )
+    for option, (key, kind, what) in _MANIFOLD_OPTIONS.items():
+        default = getattr(ManifoldConfig(), key)
+        latent.add_argument(
+            option,
+            type=kind,
+            default=argparse.SUPPRESS,  # unset: the manifold's default, named in the help
+            dest=f"manifold_{key}",
+            metavar="LR" if key == "lr" else "N",
+            help=f"{what} (with --learn-manifold; default {default})",
+        )
     jose = parser.add_argument_group("JoSEPi (paper Table II)")
     jose.add_argument(
         "--rank",
@@ -268,13 +309,37 @@ def _checkpoint(path: Path, task: str) -> str:
     return str(path)
 
 
+def _online_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """``--learn-manifold`` and the ``--manifold-*`` settings given, as latent env settings."""
+    given = {
+        option: getattr(args, f"manifold_{key}")
+        for option, (key, _, _) in _MANIFOLD_OPTIONS.items()
+        if hasattr(args, f"manifold_{key}")
+    }
+    if given and not args.learn_manifold:
+        raise UsageError(
+            f"{', '.join(given)} set the manifold's online learning: add --learn-manifold, "
+            "or drop them"
+        )
+    if not args.learn_manifold:
+        return {}
+    settings = {_MANIFOLD_OPTIONS[option][0]: value for option, value in given.items()}
+    return {"learn": True, **settings}
+
+
 def _manifold(args: argparse.Namespace) -> dict[str, Any]:
     """The latent env's settings of a run that acts on a latent id (else empty)."""
+    online = _online_settings(args)
     if latent_task(args.task, args.algo) is None:
-        if args.pretrained or args.subspace != "state":
+        if args.pretrained or args.subspace != "state" or online:
             raise UsageError(
-                f"--pretrained and --subspace apply to sac, lattice, td3 or ppo on a latent id "
-                f"(JoSE-<task>-v0), not to {args.algo} on {args.task}"
+                f"--pretrained, --subspace and --learn-manifold apply to sac, lattice, td3 or "
+                f"ppo on a latent id (JoSE-<task>-v0), not to {args.algo} on {args.task}"
+                + (
+                    " (JoSEPi learns its manifold as it goes; --freeze-dynamics keeps it fixed)"
+                    if args.algo == "josepi"
+                    else ""
+                )
             )
         return {}
     if args.pretrained and args.dynamics is not None:
@@ -282,6 +347,11 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
     if args.subspace != "state":
         if args.dynamics is not None:
             raise UsageError(f"--subspace {args.subspace} acts on a shipped basis: drop --dynamics")
+        if online:
+            raise UsageError(
+                f"--subspace {args.subspace} acts on a fixed basis, which has no model to "
+                "fine-tune: drop --learn-manifold, or --subspace to fine-tune the manifold"
+            )
         return {"pretrained": True, "subspace": args.subspace}
     manifold: dict[str, Any] = (
         {"pretrained": True}
@@ -292,7 +362,7 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
         manifold["rank"] = args.rank
     if args.no_thompson and args.dynamics is not None:
         manifold["thompson"] = "off"
-    return manifold
+    return {**manifold, **online}
 
 
 def _spec(args: argparse.Namespace) -> RunSpec:

@@ -136,3 +136,47 @@ class TransitionBuffer:
         """Views ``(states, actions, targets)`` of all stored transitions (storage order)."""
         n = self._size
         return self._states[:n], self._actions[:n], self._targets[:n]
+
+    def state_dict(self) -> dict[str, Tensor | int]:
+        """The stored transitions and the write position, on the CPU (copies): what
+        :meth:`load_state_dict` needs to give back this buffer exactly.
+
+        Example:
+            >>> buf = TransitionBuffer(4, state_dim=1, action_dim=1, target_dim=1)
+            >>> for start in (0.0, 3.0):  # the second batch wraps around
+            ...     rows = np.arange(start, start + 3)[:, None]
+            ...     buf.add(rows, np.zeros((3, 1)), np.zeros((3, 1)))
+            >>> twin = TransitionBuffer(4, state_dim=1, action_dim=1, target_dim=1)
+            >>> twin.load_state_dict(buf.state_dict())
+            >>> twin.contents()[0].flatten().tolist(), len(twin)
+            ([4.0, 5.0, 2.0, 3.0], 4)
+        """
+        states, actions, targets = (t.detach().cpu().clone() for t in self.contents())
+        return {
+            "states": states,
+            "actions": actions,
+            "targets": targets,
+            "next": self._next,
+            "size": self._size,
+        }
+
+    def load_state_dict(self, state: dict[str, Tensor | int]) -> None:
+        """Put back a :meth:`state_dict` (of a buffer of the same capacity and widths).
+
+        Raises:
+            ValueError: If its capacity or widths differ from this buffer's.
+        """
+        size, position = int(state["size"]), int(state["next"])
+        widths = (self.state_dim, self.action_dim, self.target_dim)
+        rows = [state[name] for name in ("states", "actions", "targets")]
+        shapes = [tuple(t.shape) for t in rows]  # type: ignore[union-attr]
+        fits = size <= self.capacity and 0 <= position < self.capacity
+        if shapes != [(size, w) for w in widths] or not fits:
+            raise ValueError(
+                f"a saved buffer of {size} rows of widths {shapes} (write position {position}) "
+                f"does not fit this one (capacity {self.capacity}, widths {widths}); load it "
+                "into a buffer made with the same settings"
+            )
+        for target, saved in zip((self._states, self._actions, self._targets), rows, strict=True):
+            target[:size] = saved.to(device=self.device, dtype=torch.float32)  # type: ignore[union-attr]
+        self._next, self._size = position, size

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 from collections.abc import Iterator, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
@@ -296,3 +297,34 @@ class DynamicsTrainer:
         finally:
             bar.close()
         return losses
+
+    def state_dict(self) -> dict[str, Any]:
+        """The optimiser's and the schedule's states and the counters (copies), for
+        :meth:`load_state_dict`; the model's weights are the model's own ``state_dict``.
+
+        Example:
+            >>> model = ControlAffineDynamics(3, 2, 4, rank=2, hidden_sizes=(8,), dropout=(0.0,))
+            >>> buf = TransitionBuffer(16, state_dim=3, action_dim=4, target_dim=2)
+            >>> buf.add(torch.randn(16, 3), torch.rand(16, 4), torch.randn(16, 2))
+            >>> trainer = DynamicsTrainer(model, lr=1e-3, batch_size=8)
+            >>> _ = trainer.fit(buf, 3, generator=torch.Generator().manual_seed(0))
+            >>> twin = DynamicsTrainer(model, lr=1e-3, batch_size=8)
+            >>> twin.load_state_dict(trainer.state_dict())
+            >>> twin.num_updates, int(twin.optimizer.state_dict()["state"][0]["step"])
+            (3, 3)
+        """
+        return copy.deepcopy(
+            {
+                "optimizer": self.optimizer.state_dict(),
+                "scheduler": self.scheduler.state_dict(),
+                "num_updates": self.num_updates,
+                "skipped_steps": self.skipped_steps,
+            }
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put back a :meth:`state_dict` (of a trainer of the same model layout)."""
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.num_updates = int(state["num_updates"])
+        self.skipped_steps = int(state["skipped_steps"])

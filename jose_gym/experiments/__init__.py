@@ -6,8 +6,9 @@
   :mod:`~jose_gym.experiments.run` (a resumable run: start, resume, load), with its parts
   :mod:`~jose_gym.experiments.run_spec` (the spec), :mod:`~jose_gym.experiments.session`
   (the training session), :mod:`~jose_gym.experiments.resume` (restoring a checkpoint),
-  :mod:`~jose_gym.experiments.run_logs` (the logs cut back on resume) and
-  :mod:`~jose_gym.experiments.run_synergies` (SAR and SD-SAR synergies of a run);
+  :mod:`~jose_gym.experiments.run_logs` (the logs cut back on resume),
+  :mod:`~jose_gym.experiments.run_synergies` (SAR and SD-SAR synergies of a run) and
+  :mod:`~jose_gym.experiments.online_manifold` (a latent env's manifold fine-tuned online);
   :mod:`~jose_gym.experiments.parallel` (``--n-envs``), :mod:`~jose_gym.experiments.checkpoint`,
   :mod:`~jose_gym.experiments.episodes`, :mod:`~jose_gym.experiments.evaluation`.
 - Sweeps: :mod:`~jose_gym.experiments.sweep` (``jose sweep`` on Ray), and the statistics of a

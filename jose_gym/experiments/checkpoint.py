@@ -8,6 +8,8 @@ A checkpoint is a folder ``checkpoint/`` in the run directory:
 | ``vecnormalize.pkl`` | the observation normaliser's running statistics |
 | ``replay.npz`` | the filled part of the replay buffer (PPO: its rollout buffer) |
 | ``state.pkl`` | random states, episode snapshots, run bookkeeping (below) |
+| ``manifold.pt`` | only with an online manifold (``--learn-manifold``): its whole state |
+| | (:mod:`~jose_gym.experiments.online_manifold`) |
 | ``manifest.json`` | the run's id and the SHA-256 of every file above (and of the run's |
 | | ``synergies.npz``, for SAR / SD-SAR), the size and SHA-256 of the run's CSVs then |
 | | (:func:`~jose_gym.experiments.run_directory.log_records`), and its own, written last |
@@ -38,10 +40,10 @@ import pickle
 import random
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import torch
@@ -80,6 +82,10 @@ AGENT_FILE = "agent.zip"
 NORMALIZER_FILE = "vecnormalize.pkl"
 REPLAY_FILE = "replay.npz"
 STATE_FILE = "state.pkl"
+MANIFOLD_FILE = "manifold.pt"
+"""A latent run's online manifold (:mod:`~jose_gym.experiments.online_manifold`), written only
+for one that fine-tunes it; such a run reads it beside :data:`LOAD_FILES` or
+:data:`RESUME_FILES`."""
 LOAD_FILES = (AGENT_FILE, NORMALIZER_FILE, STATE_FILE)
 """The files an evaluation reads; a resume reads :data:`RESUME_FILES`."""
 RESUME_FILES = (*LOAD_FILES, REPLAY_FILE)
@@ -326,6 +332,7 @@ def save_checkpoint(
     *,
     run_id: str | None = None,
     run_files: Iterable[str] = (),
+    extra_files: Mapping[str, Callable[[BinaryIO], None]] | None = None,
 ) -> Path:
     """Write the agent, its normaliser, its replay buffer, ``state`` and a manifest atomically.
 
@@ -336,6 +343,8 @@ def save_checkpoint(
         run_id: The run's id (``run.json``), recorded in the manifest.
         run_files: Files of ``run_dir`` the checkpoint depends on (``synergies.npz``), whose
             SHA-256 the manifest records as well.
+        extra_files: More files of the checkpoint, by name, each written by its function
+            into the open file (:data:`MANIFOLD_FILE`); the manifest lists them with the rest.
 
     Returns:
         The checkpoint folder.
@@ -352,12 +361,16 @@ def save_checkpoint(
         save_replay(agent_buffer(agent), staging / REPLAY_FILE)
         with open(staging / STATE_FILE, "wb") as file:
             pickle.dump(state, file)
+        extra_files = dict(extra_files or {})
+        for name, write in extra_files.items():
+            with open(staging / name, "wb") as file:
+                write(file)
         manifest = {
             "format": _MANIFEST_FORMAT,
             "version": 1,
             "run_id": run_id,
             "timesteps": int(agent.num_timesteps),
-            "files": {name: _sha256(staging / name) for name in RESUME_FILES},
+            "files": {name: _sha256(staging / name) for name in (*RESUME_FILES, *extra_files)},
             "run_files": {name: _sha256(run_dir / name) for name in run_files},
             "logs": _durable_log_records(run_dir),
         }

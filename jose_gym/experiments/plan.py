@@ -16,7 +16,8 @@ agent of a run from the same answers:
 - :attr:`~RunPlan.env`: the env factory's :class:`~jose_gym.experiments.factory.EnvRecipe`:
   the latent id with its frozen manifold (``--dynamics``, ``--subspace``, ``--rank``) or the
   raw id, the SAR / SD-SAR synergy wrapper or JoSEPi's physics-state env, the observation keys
-  normalised; :attr:`~RunPlan.n_envs` of them train, one (in this process) evaluates;
+  normalised; :attr:`~RunPlan.n_envs` of them train, one (in this process) evaluates
+  (:meth:`~RunPlan.eval_vec_env`: with a manifold fine-tuned online, frozen, on lent weights);
 - :attr:`~RunPlan.agent_kwargs`: the agent's whole settings, defaults applied: Table I's, the
   networks, the replay buffer cut to the run's budget, the gradient steps of a round on
   ``n_envs`` envs;
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import functools
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -54,6 +56,7 @@ from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.dynamics import DynamicsCheckpointError
 from jose_gym.experiments.algorithms import Algorithm, algorithm
+from jose_gym.experiments.checkpoint import MANIFOLD_FILE
 from jose_gym.experiments.factory import (
     EnvRecipe,
     agent_settings,
@@ -62,6 +65,7 @@ from jose_gym.experiments.factory import (
     make_env_from,
     make_vec_env_from,
 )
+from jose_gym.experiments.online_manifold import frozen_settings, learns_online
 from jose_gym.experiments.parallel import SubEnvError, make_sub_envs
 from jose_gym.experiments.run_directory import SYNERGIES_FILE
 from jose_gym.experiments.run_spec import RunError, RunSpec
@@ -114,6 +118,31 @@ class RunPlan:
     def run_files(self) -> list[str]:
         """Files of the run directory that its checkpoints depend on (and checksum)."""
         return [SYNERGIES_FILE] if self.synergy_kind is not None else []
+
+    @property
+    def learns_manifold(self) -> bool:
+        """Whether the latent env fine-tunes its manifold online (``learn=True``): its state
+        is then checkpointed (:mod:`~jose_gym.experiments.online_manifold`)."""
+        return learns_online(self.env.make_kwargs)
+
+    @property
+    def manifold_files(self) -> tuple[str, ...]:
+        """Checkpoint files beside the agent's that the run reads: ``manifold.pt`` for an
+        online manifold."""
+        return (MANIFOLD_FILE,) if self.learns_manifold else ()
+
+    def eval_vec_env(self, synergies: Synergies | None = None) -> VecNormalize:
+        """The one evaluation env: :meth:`vec_env`'s, with an online manifold frozen (it acts
+        on the weights lent to it: :func:`~jose_gym.experiments.online_manifold.lend`).
+
+        Raises:
+            RunError: As :meth:`vec_env`.
+        """
+        recipe = self.env
+        if self.learns_manifold:
+            recipe = dataclasses.replace(recipe, make_kwargs=frozen_settings(recipe.make_kwargs))
+        with _building(self.env_id):
+            return make_vec_env_from(recipe, self.spec.seed, synergies=synergies)
 
     def env_factory(self, synergies: Synergies | None = None) -> Callable[[], gym.Env]:
         """A function that builds one env of the run (it pickles, for a worker process)."""

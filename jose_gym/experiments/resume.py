@@ -3,11 +3,11 @@
 :func:`open_checkpoint` finds the checkpoint folder and checks every file the caller will
 read (:func:`~jose_gym.experiments.checkpoint.verify_checkpoint`); :func:`restore` compares
 the settings it was written with to ``run.json``'s, rebuilds the envs (for a resume: the run's
-``n_envs`` sub-envs, each from its episode snapshot; for an evaluation: one env) and loads the
-normaliser and the agent. A resume then puts back the normaliser's running returns
-(:func:`restore_normalizer_returns`) and runs the training round that was due when the
-checkpoint was taken (:func:`train_due`), so that it goes on as the uninterrupted run
-(:func:`~jose_gym.experiments.run.resume_run`).
+``n_envs`` sub-envs, each from its episode snapshot, and a manifold fine-tuned online from its
+``manifold.pt``; for an evaluation: one env) and loads the normaliser and the agent. A resume
+then puts back the normaliser's running returns (:func:`restore_normalizer_returns`) and runs
+the training round that was due when the checkpoint was taken (:func:`train_due`), so that it
+goes on as the uninterrupted run (:func:`~jose_gym.experiments.run.resume_run`).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.experiments import checkpoint as ckpt
+from jose_gym.experiments import online_manifold
 from jose_gym.experiments.plan import RunPlan
 from jose_gym.experiments.run_directory import RUN_FILE
 from jose_gym.experiments.run_spec import RunError, RunSpec
@@ -111,8 +112,11 @@ def restore(
                 "files of different saves or runs; restore its own files"
             )
         if exact:
+            manifolds = None
+            if plan.learns_manifold:  # an online manifold: its episode and state (module docs)
+                manifolds = online_manifold.read_states(folder / ckpt.MANIFOLD_FILE, spec.n_envs)
             with ckpt.reading(folder / ckpt.STATE_FILE, "the episode snapshots"):
-                venv.call_each("restore", [(snapshot,) for snapshot in state["episodes"]])
+                online_manifold.restore_episodes(venv, state["episodes"], manifolds)
     except BaseException:
         venv.close()
         raise

@@ -1,8 +1,11 @@
 """A training run on disk: start, log, evaluate, checkpoint, resume exactly, load for evaluation.
 
 A run directory is written in the format of :mod:`jose_gym.experiments.run_directory` (its
-names, columns and line ends): ``run.json`` holds the :class:`RunSpec` and the command; JoSEPi
-runs also keep their dynamics model at every checkpoint in ``dynamics_snapshots/``.
+names, columns and line ends): ``run.json`` holds the :class:`RunSpec`, the command and, for a
+latent id, what the manifold was (``"manifold"``: shipped or given, frozen or fine-tuned online
+with its settings); JoSEPi runs also keep their dynamics model at every checkpoint in
+``dynamics_snapshots/``, and a latent env's online manifold (``--learn-manifold``) is part of
+each checkpoint (:mod:`~jose_gym.experiments.online_manifold`).
 
 Checkpoints are taken at the end of a rollout (the first at or past every
 ``checkpoint_freq`` env steps, and at the end); :func:`resume_run` rebuilds the envs from
@@ -71,7 +74,9 @@ from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalizati
 
 from jose_gym.baselines.synergy_wrappers import save_synergies
 from jose_gym.experiments import checkpoint as ckpt
+from jose_gym.experiments import online_manifold
 from jose_gym.experiments.evaluation import evaluate  # noqa: F401
+from jose_gym.experiments.online_manifold import manifold_record
 from jose_gym.experiments.plan import EVALUATION_SEED_OFFSET, RunPlan, resolve_plan  # noqa: F401
 from jose_gym.experiments.resume import (
     open_checkpoint,
@@ -220,6 +225,7 @@ def start_run(
         "total_timesteps": spec.total_timesteps,
         "n_envs": spec.n_envs,
         "label": spec.label,
+        "manifold": manifold_record(spec.task, spec.algo, spec.manifold),
         "run_id": run_id,
         "spec": spec.to_json(),
         "command": shlex.join(command) if command else None,
@@ -270,8 +276,9 @@ def resume_run(
         )
     plan = resolve_plan(spec)
     try:
+        files = (*ckpt.RESUME_FILES, *plan.manifold_files)
         folder, synergies = open_checkpoint(
-            run_dir, plan, meta, ckpt.RESUME_FILES, "there is nothing to resume"
+            run_dir, plan, meta, files, "there is nothing to resume"
         )
         logs = checked_logs(run_dir, folder)
         agent, state = restore(folder, plan, synergies, device=device or spec.device, exact=True)
@@ -316,6 +323,7 @@ def load_trained(
     """The agent of a run's latest checkpoint, its spec and an evaluation env.
 
     Only the files an evaluation needs are read (and checked first): not the replay buffer.
+    A latent env whose manifold the run fine-tuned online acts on the checkpoint's, frozen.
 
     Raises:
         RunError: If ``run_dir`` is not a run directory, has no checkpoint, or a file it needs
@@ -325,14 +333,20 @@ def load_trained(
     spec, meta = read_run(run_dir)
     plan = resolve_plan(spec)
     try:
+        files = (*ckpt.LOAD_FILES, *plan.manifold_files)
         folder, synergies = open_checkpoint(
-            run_dir, plan, meta, ckpt.LOAD_FILES, "there is no agent to evaluate yet"
+            run_dir, plan, meta, files, "there is no agent to evaluate yet"
         )
         agent, _ = restore(folder, plan, synergies, device=device, exact=False)
+        manifolds = None
+        if plan.learns_manifold:
+            manifolds = online_manifold.read_states(folder / ckpt.MANIFOLD_FILE, spec.n_envs)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    eval_env = plan.vec_env(synergies)
+    eval_env = plan.eval_vec_env(synergies)
     sync_envs_normalization(agent.get_env(), eval_env)
+    if manifolds is not None:  # the manifold as it stood at the checkpoint, frozen
+        online_manifold.lend_saved(manifolds, eval_env.venv)
     return agent, spec, eval_env
 
 

@@ -1,8 +1,9 @@
 """The settings of a run (:class:`RunSpec`), as ``run.json`` holds them, and their errors.
 
 A :class:`RunSpec` checks its fields when it is made (also from an edited ``run.json``):
-their types, the algorithm's name, the counts, and the latent env's settings, which it
-freezes (an online manifold cannot be resumed exactly). :func:`read_spec` reads a run
+their types, the algorithm's name, the counts, and the latent env's settings (frozen unless
+they fine-tune the manifold online, ``learn=True``, which the run then checkpoints:
+:mod:`~jose_gym.experiments.online_manifold`). :func:`read_spec` reads a run
 directory's back; :func:`~jose_gym.experiments.plan.resolve_plan` turns one into what builds
 the run.
 
@@ -26,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jose_gym.envs.latent import ONLINE_LEARNING_SETTINGS
 from jose_gym.experiments.algorithms import algorithm
 from jose_gym.experiments.factory import latent_task, run_env_id
 from jose_gym.experiments.run_directory import RUN_FILE
@@ -62,8 +64,11 @@ class RunSpec:
         device: Torch device (``"auto"``: CUDA when present).
         manifold: Keyword arguments of the latent env, for an algorithm that acts in a latent
             id's action (``{"pretrained": True}``, ``{"dynamics": PATH}``): the manifold is
-            frozen (``learn=False``), since an online manifold's history cannot be replayed
-            for an exact resume. Empty: the task's shipped manifold.
+            frozen (``learn=False``) unless ``learn=True`` fine-tunes the shipped one (or
+            that of ``dynamics``) online, with online learning's settings (``lr``,
+            ``train_every`` ...); its state is checkpointed with the run and a resume is exact
+            (:mod:`~jose_gym.experiments.online_manifold`). Empty: the task's shipped
+            manifold, frozen.
         n_envs: Sub-envs stepped in parallel, one worker process each when more than one
             (:mod:`jose_gym.experiments.run`); it must divide ``total_timesteps``. An
             off-policy agent counts ``train_freq`` in vector steps and takes
@@ -94,7 +99,7 @@ class RunSpec:
             algorithm(self.algo)
         except ValueError as error:
             raise RunError(str(error)) from error
-        self.manifold = self._frozen_manifold(dict(self.manifold))
+        self.manifold = self._checked_manifold(dict(self.manifold))
         for name in ("total_timesteps", "eval_episodes", "checkpoint_freq", "n_envs"):
             if int(getattr(self, name)) < 1:
                 raise RunError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -129,7 +134,7 @@ class RunSpec:
                 )
                 raise RunError(f"{item.name} must be {names}, got {value!r}")
 
-    def _frozen_manifold(self, manifold: dict[str, Any]) -> dict[str, Any]:
+    def _checked_manifold(self, manifold: dict[str, Any]) -> dict[str, Any]:
         if latent_task(self.task, self.algo) is None:
             if manifold:
                 raise RunError(
@@ -138,10 +143,15 @@ class RunSpec:
                 )
             return manifold
         if manifold.get("learn", False):
-            raise RunError(
-                "jose train acts on a frozen manifold (an online one cannot resume exactly): "
-                "drop learn=True, or train JoSEPi, which learns its manifold as it goes"
-            )
+            self._check_online(manifold)
+        else:
+            online = [key for key in ONLINE_LEARNING_SETTINGS if key in manifold]
+            if online:
+                raise RunError(
+                    f"{', '.join(online)} (online learning's settings) apply to a manifold "
+                    "fine-tuned online: add learn=True (jose train --learn-manifold), or drop "
+                    "them"
+                )
         if (
             manifold.get("pretrained") is False
             and manifold.get("dynamics") is None
@@ -149,14 +159,32 @@ class RunSpec:
         ):
             raise RunError(
                 "pretrained=False learns a manifold online from scratch, which jose train "
-                "cannot resume exactly: drop it (the task's shipped manifold, frozen), give "
-                "dynamics=PATH, or add learn=False for a frozen untrained one"
+                "does not do (JoSEPi does): drop it (the task's shipped manifold, frozen, or "
+                "fine-tuned with learn=True), give dynamics=PATH, or add learn=False for a "
+                "frozen untrained one"
             )
         if manifold.get("pretrained") is None and manifold.get("dynamics") is None:
             manifold["pretrained"] = True  # the latent ids' default, written out in run.json
         if manifold.get("dynamics") is not None:
-            manifold["learn"] = False
+            manifold.setdefault("learn", False)
         return manifold
+
+    def _check_online(self, manifold: dict[str, Any]) -> None:
+        """Refuse the online manifolds a run cannot checkpoint or evaluate, naming the fix."""
+        subspace = manifold.get("subspace", "state")
+        if subspace != "state":
+            raise RunError(
+                f"subspace={subspace!r} acts on a fixed basis, which has no model to fine-tune "
+                "online: drop learn=True (--learn-manifold), or drop the subspace to fine-tune "
+                "the state-dependent manifold"
+            )
+        if self.n_envs > 1:
+            raise RunError(
+                f"a manifold fine-tuned online (learn=True, --learn-manifold) learns in the env "
+                f"that steps it; with n_envs {self.n_envs} each worker would fine-tune its own "
+                "copy apart from the others, and no one of them is the run's: train with "
+                "n_envs 1 (drop --n-envs), or drop learn=True"
+            )
 
     @property
     def env_id(self) -> str:

@@ -4,11 +4,15 @@ A :class:`TrainingSession` drives ``agent.learn`` for the steps left and, throug
 :class:`SessionCallback`, logs every finished episode to ``episodes.csv``, evaluates on its
 own env at the first rollout end at or past each multiple of ``eval_freq`` (and at the end),
 checkpoints at the first at or past each ``checkpoint_freq`` (and at the end), keeps JoSEPi's
-dynamics model at every checkpoint and shows the progress (:mod:`jose_gym.experiments.run`).
+dynamics model at every checkpoint (and a latent env's online manifold in the checkpoint
+itself, lent to the evaluation env before each evaluation:
+:mod:`~jose_gym.experiments.online_manifold`) and shows the progress
+(:mod:`jose_gym.experiments.run`).
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 from collections import deque
 from pathlib import Path
@@ -25,6 +29,7 @@ from jose_gym.baselines.sar import SARSynergies
 from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.dynamics import DynamicsCheckpointError, save_dynamics
 from jose_gym.experiments import checkpoint as ckpt
+from jose_gym.experiments import online_manifold
 from jose_gym.experiments.evaluation import EvaluationResult, evaluate
 from jose_gym.experiments.factory import resolve_task
 from jose_gym.experiments.parallel import SubEnvError
@@ -98,7 +103,7 @@ class TrainingSession:
         spec = plan.spec
         self.run_dir, self.plan, self.spec = run_dir, plan, spec
         self.agent, self.run_id = agent, run_id
-        self.eval_env = plan.vec_env(synergies)  # the same stack, one env, its own episodes
+        self.eval_env = plan.eval_vec_env(synergies)  # the same stack, one env, own episodes
         self.recent: deque[tuple[float, float]] = deque(maxlen=20)
         self.last_eval: EvaluationResult | None = None
         self.acting_fallbacks = acting_fallbacks
@@ -166,6 +171,8 @@ class TrainingSession:
 
     def evaluate(self, timesteps: int) -> EvaluationResult:
         sync_envs_normalization(self.agent.get_env(), self.eval_env)
+        if self.plan.learns_manifold:  # the manifold as it stands, frozen for the evaluation
+            online_manifold.lend(self.agent.get_env().venv, self.eval_env.venv)
         result = evaluate(
             self.agent,
             self.eval_env,
@@ -199,12 +206,16 @@ class TrainingSession:
             # its own save leaves out: a resume would restart it at 0 and drift from the run
             "normalizer_returns": self.agent.get_vec_normalize_env().returns.copy(),
         }
+        extra = {}
+        if self.plan.learns_manifold:
+            extra[ckpt.MANIFOLD_FILE] = functools.partial(online_manifold.write_states, venv)
         ckpt.save_checkpoint(
             self.run_dir,
             self.agent,
             state,
             run_id=self.run_id,
             run_files=self.plan.run_files,
+            extra_files=extra,
         )
         self._snapshot_dynamics()
 

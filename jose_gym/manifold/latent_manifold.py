@@ -25,6 +25,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import os
 from typing import Any
 
@@ -374,6 +375,55 @@ class LatentManifold:
         self._next_due = int(self._refreshed.min()) + self._every
         return held
 
+    def acting_state(self) -> dict[str, Any]:
+        """The state of acting beside the model (copies, as tensors and numbers): the dropout
+        generator and masks, the held precoders of ``precoder_every``, the guard's last healthy
+        precoders and its count, the precoders of the last act.
+
+        With the learner's :meth:`OnlineDynamics.state_dict
+        <jose_gym.manifold.online.OnlineDynamics.state_dict>` it is what a resumed run needs
+        to act on as this manifold would (:meth:`load_acting_state`).
+
+        Example:
+            >>> from gymnasium import spaces
+            >>> from jose_gym.body.mujoco_access import BodyLayout
+            >>> layout = BodyLayout((0, 1, 2), (0,), state_dim=4, target_dim=1, action_dim=3)
+            >>> config = ManifoldConfig(rank=1, hidden_sizes=(8,), dropout=(0.1,), seed=0)
+            >>> a = LatentManifold(layout, spaces.Box(0.0, 1.0, (3,)), config=config)
+            >>> b = LatentManifold(layout, spaces.Box(0.0, 1.0, (3,)), config=config)
+            >>> z, s = np.ones((1, 1), np.float32), np.ones((1, 4), np.float32)
+            >>> _ = a.act(z, s)
+            >>> b.load_acting_state(a.acting_state())
+            >>> bool((a.act(z, s)[0] == b.act(z, s)[0]).all())
+            True
+        """
+        return {
+            "rng": copy.deepcopy(self._rng.bit_generator.state),
+            "masks": None if self._masks is None else [_tensor(m) for m in self._masks],
+            "acts": self._acts,
+            "refreshed": _tensor(self._refreshed),
+            "source": _tensor(self._source),
+            "next_due": self._next_due,
+            "held_raw": _tensor(self._held_raw),
+            "acting_precoders": _tensor(self.acting_precoders),
+            "guard_last": _tensor(self.guard._last),
+            "guard_fallbacks": self.guard.fallbacks,
+        }
+
+    def load_acting_state(self, state: dict[str, Any]) -> None:
+        """Put back an :meth:`acting_state` (of a manifold of the same settings)."""
+        self._rng.bit_generator.state = copy.deepcopy(state["rng"])
+        masks = state["masks"]
+        self._masks = None if masks is None else [_array(m) for m in masks]
+        self._acts = int(state["acts"])
+        self._refreshed = _array(state["refreshed"])
+        self._source = _array(state["source"])
+        self._next_due = int(state["next_due"])
+        self._held_raw = _array(state["held_raw"])
+        self.acting_precoders = _array(state["acting_precoders"])
+        self.guard._last = _array(state["guard_last"])
+        self.guard.fallbacks = int(state["guard_fallbacks"])
+
     def diagnostics(self) -> dict[str, Any]:
         """Counters of the manifold: fallbacks, model loss, updates, stored/dropped transitions."""
         return {"fallbacks": self.guard.fallbacks, **self.online.diagnostics()}
@@ -410,3 +460,13 @@ class LatentManifold:
             "model_loss": self.online.diagnostics()["model_loss"],
         }
         save_dynamics(self.dynamics, path, metadata=metadata)
+
+
+def _tensor(array: np.ndarray | None) -> torch.Tensor | None:
+    """A CPU tensor copy of a numpy array (``None`` stays): a state ``weights_only`` reads."""
+    return None if array is None else torch.from_numpy(np.array(array, copy=True))
+
+
+def _array(tensor: torch.Tensor | None) -> np.ndarray | None:
+    """The numpy array of :func:`_tensor`'s copy (``None`` stays)."""
+    return None if tensor is None else tensor.numpy().copy()

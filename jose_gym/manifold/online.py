@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import numpy as np
 import torch
@@ -214,6 +215,75 @@ class OnlineDynamics:
         Training rounds do this themselves; call it after changing the model by hand.
         """
         self.snapshot = PrecoderSnapshot.from_model(self._snapshot_source(), self.manifold_rank)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything the learner's future depends on, as CPU copies: the model's weights and
+        normaliser, the optimiser and schedule, the replay memory (and the rows gathered for
+        it), the batch generator, the cadence and the counters.
+
+        :meth:`load_state_dict` on a learner of the same settings gives it back, so that it
+        trains on from there as this one would, bit for bit (on the same device and threads).
+        Nothing here changes this learner. The values are tensors, numbers and dicts
+        (``torch.load(weights_only=True)`` reads them).
+
+        Example:
+            >>> from jose_gym.dynamics import ControlAffineDynamics
+            >>> config = ManifoldConfig(train_every=5, gradient_steps=1, learning_starts=5,
+            ...                         batch_size=4, seed=0)
+            >>> def learner():
+            ...     model = ControlAffineDynamics(3, 1, 2, rank=1, hidden_sizes=(8,),
+            ...                                   dropout=(0.1,))
+            ...     return OnlineDynamics(model, config)
+            >>> a, b, rng = learner(), learner(), np.random.default_rng(0)
+            >>> rows = [(rng.normal(size=3), rng.uniform(-1, 1, 2), rng.normal(size=1))
+            ...         for _ in range(12)]
+            >>> for row in rows[:7]:
+            ...     _ = a.record(*row)
+            >>> b.load_state_dict(a.state_dict())
+            >>> for row in rows[7:]:
+            ...     _ = a.record(*row), b.record(*row)
+            >>> a.updates, all(torch.equal(a.model.state_dict()[k], v)
+            ...                for k, v in b.model.state_dict().items())
+            (2, True)
+        """
+        staged = [np.stack(column) for column in zip(*self._staged, strict=True)]
+        return {
+            "model": {k: v.detach().cpu().clone() for k, v in self.model.state_dict().items()},
+            "trainer": self.trainer.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "staged": [torch.from_numpy(column) for column in staged],
+            "generator": self.generator.get_state(),
+            "updates": self.updates,
+            "dropped": self.dropped,
+            "last_loss": self.last_loss,
+            "since_training": self._since_training,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Put back a :meth:`state_dict` and act on its model (the snapshot is refreshed).
+
+        Raises:
+            ValueError: If it was taken from a learner of another model layout or replay
+                memory size.
+        """
+        with autograd_enabled():
+            try:
+                self.model.load_state_dict(state["model"])
+            except RuntimeError as error:
+                raise ValueError(
+                    f"the saved online model does not fit this one: {error}; load it into a "
+                    "manifold of the same body, checkpoint and settings"
+                ) from error
+            self.trainer.load_state_dict(state["trainer"])
+            self.buffer.load_state_dict(state["buffer"])
+        staged = [column.numpy() for column in state["staged"]]
+        self._staged = [tuple(row) for row in zip(*staged, strict=True)] if staged else []
+        self.generator.set_state(state["generator"])
+        self.updates = int(state["updates"])
+        self.dropped = int(state["dropped"])
+        self.last_loss = float(state["last_loss"])
+        self._since_training = int(state["since_training"])
+        self.refresh()
 
     def diagnostics(self) -> dict[str, float | int | None]:
         """Model loss (mean NLL of the last round in nats, ``None`` before any finite one),

@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
 
 from jose_gym.body.mujoco_access import BodyLayout, LayoutReader
@@ -126,6 +127,9 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.latent_dim = self.manifold.latent_dim
         self.action_space = spaces.Box(-1.0, 1.0, (self.latent_dim,), np.float32, seed=config.seed)
         self._reader = LayoutReader(env, self.layout)
+        # An online manifold's episode so far, in inner commands, and those left to replay
+        self._episode_actions: list[np.ndarray] = []
+        self._replay: list[np.ndarray] = []
 
     @property
     def dynamics(self) -> ControlAffineDynamics:
@@ -160,11 +164,17 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         z = self.manifold.check_latents(action, self.action_space.shape)
-        state = self._reader.state()
-        inner, unit = self.manifold.act(z[None], state[None])
-        obs, reward, terminated, truncated, info = self.env.step(inner[0])
-        target = self._reader.target()
-        self.manifold.online.record(state, unit[0], target)
+        if self._replay:  # rebuilding an episode: the commands it sent, nothing learned
+            inner = self._replay.pop(0)[None]
+            obs, reward, terminated, truncated, info = self.env.step(inner[0])
+        else:
+            state = self._reader.state()
+            inner, unit = self.manifold.act(z[None], state[None])
+            obs, reward, terminated, truncated, info = self.env.step(inner[0])
+            target = self._reader.target()
+            self.manifold.online.record(state, unit[0], target)
+        if self.manifold.online.learn:
+            self._episode_actions.append(np.array(inner[0], copy=True))
         info = dict(info)
         info["jose"] = self.manifold.step_info(inner[0])
         return obs, reward, terminated, truncated, info
@@ -178,8 +188,95 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
             self.action_space.seed(seed)
         self._reader.attach()
         self.manifold.new_episode()
+        self._episode_actions = []
         return obs, info
 
     def save_dynamics(self, path: str | os.PathLike[str]) -> None:
         """Write the dynamics model to ``path`` (atomically), loadable as ``dynamics=path``."""
         self.manifold.save(path, getattr(self.env.spec, "id", None))
+
+    def manifold_state(self) -> dict[str, Any]:
+        """The whole state of an online manifold (``learn=True``), as CPU copies: the
+        learner's (:meth:`OnlineDynamics.state_dict
+        <jose_gym.manifold.online.OnlineDynamics.state_dict>`: weights, normaliser, optimiser,
+        transitions, generator, counters), acting's
+        (:meth:`~jose_gym.manifold.LatentManifold.acting_state`) and the inner commands of
+        the episode so far (``episode_actions``), with which :meth:`replay_inner_actions`
+        rebuilds the episode though the model changed during it.
+
+        ``jose train`` checkpoints it with a run (:mod:`jose_gym.experiments.online_manifold`).
+
+        Raises:
+            ValueError: For a frozen manifold (``learn=False``), which its checkpoint and
+                settings rebuild.
+
+        Example:
+            >>> from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+            >>> def make():
+            ...     return JoSEActionWrapper(MuscleFingerReachEnv(), rank=2, hidden_sizes=(16,),
+            ...                              dropout=(0.1,), train_every=4, learning_starts=4,
+            ...                              batch_size=4, gradient_steps=1, seed=0)
+            >>> env, twin = make(), make()
+            >>> _ = env.reset(seed=1)
+            >>> for _ in range(6):
+            ...     _ = env.step(env.action_space.sample())
+            >>> state = env.manifold_state()
+            >>> twin.replay_inner_actions(state["episode_actions"])  # then rebuild the episode
+            >>> _ = twin.reset(seed=1)
+            >>> for _ in range(6):
+            ...     _ = twin.step(np.zeros(2, np.float32))  # the latents are not looked at
+            >>> twin.load_manifold_state(state)
+            >>> z = np.full(2, 0.5, np.float32)
+            >>> bool((env.step(z)[0] == twin.step(z)[0]).all()), twin.diagnostics()["updates"]
+            (True, 1)
+        """
+        if not self.manifold.online.learn:
+            raise ValueError(
+                "this manifold is frozen (learn=False): its checkpoint and settings rebuild it, "
+                "so it has no online state to save; pass learn=True to fine-tune it online"
+            )
+        actions = self._episode_actions
+        return {
+            "learner": self.manifold.online.state_dict(),
+            "acting": self.manifold.acting_state(),
+            "episode_actions": torch.from_numpy(
+                np.array(actions, dtype=self.env.action_space.dtype).reshape(
+                    len(actions), *self.env.action_space.shape
+                )
+            ),
+        }
+
+    def replay_inner_actions(self, actions: Any) -> None:
+        """Send ``actions`` (inner commands, a ``manifold_state()["episode_actions"]``) in
+        place of the next steps' own, learning nothing from them: the episode a
+        :meth:`manifold_state` was taken in, rebuilt from its reset exactly, whatever the
+        model did during it. Then :meth:`load_manifold_state`."""
+        self._replay = [np.asarray(a, dtype=self.env.action_space.dtype) for a in actions]
+
+    def load_manifold_state(self, state: dict[str, Any]) -> None:
+        """Put back a :meth:`manifold_state` (after its episode is rebuilt, if it had steps).
+
+        Raises:
+            ValueError: If the manifold is frozen or of other settings, or the replay of
+                :meth:`replay_inner_actions` has steps left.
+        """
+        if not self.manifold.online.learn:
+            raise ValueError("a frozen manifold (learn=False) takes no online state")
+        if self._replay:
+            raise ValueError(
+                f"{len(self._replay)} replayed commands were not sent: rebuild the episode "
+                "(reset, then one step per command) before loading the manifold's state"
+            )
+        self.manifold.online.load_state_dict(state["learner"])
+        self.manifold.load_acting_state(state["acting"])
+        self._episode_actions = list(state["episode_actions"].numpy().copy())
+
+    def manifold_weights(self) -> dict[str, torch.Tensor]:
+        """The model's weights and normaliser now (CPU copies): what acting reads."""
+        return {k: v.detach().cpu().clone() for k, v in self.dynamics.state_dict().items()}
+
+    def load_manifold_weights(self, weights: dict[str, torch.Tensor]) -> None:
+        """Act on ``weights`` (a :meth:`manifold_weights`): e.g. an evaluation env, frozen,
+        acting on the manifold an online one has learned so far."""
+        self.dynamics.load_state_dict(weights)
+        self.refresh()
