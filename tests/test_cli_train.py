@@ -6,6 +6,7 @@ import contextlib
 import io
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -236,10 +237,11 @@ def test_rank_sets_the_k_of_a_latent_env_on_a_full_rank_manifold(tmp_path):
     full-rank manifold), as the rank sweep of Table VI needs; without it, the id's own k."""
     torch.manual_seed(0)
     model = ControlAffineDynamics(13, 3, 7, rank=None, hidden_sizes=(32,), dropout=(0.1,))
+    model.normalizer.update(torch.randn(64, 13))  # rank="auto" samples its states from these
     full = tmp_path / "full.pt"
     save_dynamics(model, full)
     shapes = {}
-    for rank in ("2", "task"):
+    for rank in ("2", "task", "auto"):
         out = tmp_path / f"rank-{rank}"
         code, _, err = run_cli(
             "train", "JoSE-MuscleFinger-v0", "--algo", "sac", "--dynamics", str(full),
@@ -250,7 +252,21 @@ def test_rank_sets_the_k_of_a_latent_env_on_a_full_rank_manifold(tmp_path):
         spec = json.loads((out / "run.json").read_text())["spec"]
         agent = run_module.load_trained(out)[0]
         shapes[rank] = (spec["manifold"].get("rank"), agent.action_space.shape)
-    assert shapes == {"2": (2, (2,)), "task": (None, (3,))}
+    auto = gym.make("JoSE-MuscleFinger-v0", dynamics=str(full), rank="auto")
+    assert shapes == {
+        "2": (2, (2,)),
+        "task": (None, (3,)),
+        "auto": ("auto", auto.action_space.shape),  # k from the model's spectrum, as gym.make
+    }
+
+
+def test_rank_auto_is_refused_for_josepi_with_the_fix(tmp_path):
+    out = tmp_path / "run"
+    code, _, err = run_cli(
+        "train", "MuscleFinger", "--algo", "josepi", "--rank", "auto", "--out", str(out)
+    )
+    assert code == 2 and "--rank auto chooses k" in err and "give it a number" in err
+    assert not out.exists()
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error of a machine without CUDA")

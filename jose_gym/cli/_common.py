@@ -237,8 +237,10 @@ def hidden_sizes(text: str) -> tuple[int, ...]:
 
 
 def rank_or_task(text: str) -> int | str | None:
-    """A rank, ``"full"`` (``None``) or ``"task"`` (the task's own default)."""
-    return "task" if text.lower() == "task" else rank(text)
+    """A rank, ``"full"`` (``None``), ``"task"`` (the task's own default) or ``"auto"`` (the
+    latent env's ``rank="auto"``: ``k`` chosen from the manifold's own spectrum)."""
+    lowered = text.lower()
+    return lowered if lowered in ("task", "auto") else rank(text)
 
 
 def add_play_shaping(parser: argparse.ArgumentParser) -> None:

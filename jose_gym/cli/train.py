@@ -218,7 +218,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default="task",
         help='manifold dimension k, "full", or "task": 15 for MyoHand, the latent id\'s rank '
         "for jose_gym's own bodies (3 for MuscleFinger); also the latent env's k (sac, lattice, "
-        "td3, ppo on a latent id: the top-k row space of a full-rank manifold)",
+        'td3, ppo on a latent id: the top-k row space of a full-rank manifold; "auto": k from '
+        "that manifold's spectrum)",
     )
     jose.add_argument("--dynamics-lr", type=positive_float, default=TABLE_II.learning_rate)
     jose.add_argument(
@@ -368,6 +369,12 @@ def _manifold(args: argparse.Namespace) -> dict[str, Any]:
 def _spec(args: argparse.Namespace) -> RunSpec:
     if args.task is None:
         raise UsageError("give a TASK (or --resume --out RUN to continue a run)")
+    if args.rank == "auto" and args.algo == "josepi":
+        raise UsageError(
+            "--rank auto chooses k from a fitted manifold's spectrum, which JoSEPi learns as it "
+            "goes: give it a number (or task), or use --rank auto with sac, lattice, td3 or ppo "
+            "on a latent id"
+        )
     if args.eval_freq < 0:
         raise UsageError(f"--eval-freq must be >= 0, got {args.eval_freq}")
     try:  # every algorithm: SB3 would turn a missing CUDA into the CPU without a word
