@@ -225,9 +225,22 @@ FIXED_MANIPULATION_TASKS: tuple[MyoHandTask, ...] = (
         "pentwirl_rank15",
         _FIXED,
     ),
+    # a body of its own (hand + free object: state size 98), played on this task itself
+    _task(
+        "ObjHoldFixed",
+        "JoSEObjHoldFixedEnv",
+        75,
+        "myoHandObjHoldFixed-v0",
+        "objhold_rank15",
+        _FIXED,
+    ),
 )
 """MyoSuite's fixed-start manipulation tasks on their bodies' shipped manifolds
-(:mod:`jose_gym.envs.myohand_fixed`): the learning comparison's tasks."""
+(:mod:`jose_gym.envs.myohand_fixed`): the learning comparison's tasks. KeyTurnFixed and
+PenTwirlFixed share the manifold of their Random variant (a paper task); ObjHoldFixed's
+(``objhold_rank15``) was played on it, and MyoSuite's ``myoHandObjHoldRandom-v0`` is not
+registered (it redraws the object's size each episode, which a restored physics state does
+not carry)."""
 
 
 def _adroit(name: str, base_id: str, rank: int) -> MyoHandTask:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -9,16 +11,29 @@ import myosuite  # noqa: F401  (MyoSuite's own ids, the reference)
 import numpy as np
 import pytest
 import torch
+from gymnasium.utils.env_checker import check_env
 
 import jose_gym  # noqa: F401
 from jose_gym.baselines.static_subspace import StaticSubspaceActionWrapper, check_orthonormal_basis
 from jose_gym.body.play import collect_play_data
 from jose_gym.cli import main
-from jose_gym.envs.registration import FIXED_MANIPULATION_TASKS, same_body_ids
+from jose_gym.dynamics import load_dynamics
+from jose_gym.envs.registration import FIXED_MANIPULATION_TASKS, pretrained_name, same_body_ids
 from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, orthonormal_basis
-from jose_gym.pretrained import STATIC_SUBSPACES, load_static_basis, static_basis_path
+from jose_gym.pretrained import (
+    STATIC_SUBSPACES,
+    load_static_basis,
+    pretrained_path,
+    static_basis_path,
+)
 
 FIXED = [task.name for task in FIXED_MANIPULATION_TASKS]
+MANIFOLDS = sorted({task.pretrained for task in FIXED_MANIPULATION_TASKS})
+BODIES = {  # task: its manifold, the raw id that manifold was played on, the body's state size
+    "KeyTurnFixed": ("keyturn_rank15", "JoSE-KeyTurn-Muscles-v0", 87),
+    "PenTwirlFixed": ("pentwirl_rank15", "JoSE-PenTwirl-Muscles-v0", 97),
+    "ObjHoldFixed": ("objhold_rank15", "JoSE-ObjHoldFixed-Muscles-v0", 98),
+}
 
 
 @pytest.mark.parametrize("task", FIXED_MANIPULATION_TASKS, ids=lambda task: task.name)
@@ -48,6 +63,14 @@ def test_a_fixed_task_is_myosuites_id_step_for_step(task):
 
 
 @pytest.mark.parametrize("name", FIXED)
+def test_a_fixed_tasks_latent_id_passes_check_env(name):
+    env = gym.make(f"JoSE-{name}-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # MyoSuite's unbounded observations
+        check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("name", FIXED)
 def test_a_fixed_task_resets_the_same_whatever_the_seed(name):
     env = gym.make(f"JoSE-{name}-Muscles-v0")
     first = [env.reset(seed=seed)[0] for seed in (0, 1, 2)]
@@ -55,22 +78,62 @@ def test_a_fixed_task_resets_the_same_whatever_the_seed(name):
     np.testing.assert_array_equal(first[0], first[2])
 
 
-def test_a_fixed_task_shares_its_bodys_manifold():
-    assert "JoSE-KeyTurn-Muscles-v0" in same_body_ids("JoSE-KeyTurnFixed-v0")
-    env = gym.make("JoSE-KeyTurnFixed-v0", pretrained=True)
-    assert env.get_wrapper_attr("dynamics").checkpoint_metadata["task"] == (
-        "JoSE-KeyTurn-Muscles-v0"
-    )
+def test_every_fixed_task_has_its_body_listed_here():
+    assert sorted(BODIES) == sorted(FIXED)
+
+
+@pytest.mark.parametrize("name", FIXED)
+def test_a_fixed_task_acts_on_its_bodys_shipped_manifold(name):
+    manifold, played_on, state_size = BODIES[name]
+    assert pretrained_name(f"JoSE-{name}-v0") == manifold
+    assert played_on in same_body_ids(f"JoSE-{name}-v0")
+    env = gym.make(f"JoSE-{name}-v0")  # the default: the shipped manifold, frozen
+    config = env.get_wrapper_attr("config")
+    assert (config.learn, config.thompson) == (False, "off")
+    dynamics = env.get_wrapper_attr("dynamics")
+    assert dynamics.checkpoint_metadata["task"] == played_on
+    assert dynamics.checkpoint_metadata["command"].startswith(f"jose pretrain {played_on} ")
+    assert dynamics.config["state_dim"] == state_size
     assert env.action_space.shape == (15,)
+    env.reset(seed=0)
+    for z in np.random.default_rng(0).uniform(-1, 1, (5, 15)).astype(np.float32):
+        _, reward, terminated, _, info = env.step(z)
+        assert np.isfinite(reward) and isinstance(info["solved"], bool)
+        assert np.isfinite(info["jose"]["muscle_action"]).all()
+        if terminated:
+            break
+    assert info["jose"]["fallbacks"] == 0
 
 
-@pytest.mark.parametrize("name", ["keyturn_rank15", "pentwirl_rank15"])
+def test_objhold_is_a_body_of_its_own():
+    """No other task shares its checkpoint, and another body's is refused."""
+    own = ("JoSE-ObjHoldFixed-Muscles-v0", "JoSE-ObjHoldFixed-v0", "myoHandObjHoldFixed-v0")
+    assert same_body_ids("JoSE-ObjHoldFixed-v0") == own
+    with pytest.raises(ValueError, match="JoSE-PenTwirl-Muscles-v0"):
+        gym.make("JoSE-ObjHoldFixed-v0", dynamics=str(pretrained_path("pentwirl_rank15")))
+
+
+@pytest.mark.parametrize("name", MANIFOLDS)
 @pytest.mark.parametrize("kind", STATIC_SUBSPACES)
 def test_shipped_static_bases_are_orthonormal_and_recorded(name, kind):
     basis = load_static_basis(name, kind)
     assert check_orthonormal_basis(basis, 39).shape == (39, 15)
-    record = static_basis_path(name, kind).with_suffix(".json")
-    assert f'"manifold": "{name}"' in record.read_text()
+    record = json.loads(static_basis_path(name, kind).with_suffix(".json").read_text())
+    assert (record["manifold"], record["kind"], record["k"]) == (name, kind, 15)
+    played_on = load_dynamics(pretrained_path(name)).checkpoint_metadata["task"]
+    assert record["task"] == played_on  # the manifold's own body
+    assert record["command"].startswith("python benchmarks/ship_static_bases.py --manifold ")
+    assert name in record["command"].split()
+
+
+@pytest.mark.parametrize("name", FIXED)
+def test_a_fixed_task_acts_on_its_bodys_static_subspaces(name):
+    for kind in STATIC_SUBSPACES:
+        env = gym.make(f"JoSE-{name}-v0", subspace=kind)
+        assert env.action_space.shape == (15,)
+        env.reset(seed=0)
+        _, reward, _, _, info = env.step(np.zeros(15, np.float32))
+        assert np.isfinite(reward) and isinstance(info["solved"], bool)
 
 
 def _manifold_spans(task: str, n_states: int = 60) -> torch.Tensor:
@@ -153,7 +216,7 @@ def test_jose_train_subspace_refuses_a_raw_id_and_a_dynamics(capsys, tmp_path):
         )
         == 2
     )
-    assert "--pretrained and --subspace apply" in capsys.readouterr().err
+    assert "--subspace and --learn-manifold apply to" in capsys.readouterr().err
     checkpoint = tmp_path / "m.pt"
     checkpoint.write_bytes(b"")
     assert (
