@@ -138,7 +138,15 @@ from jose_gym.math.precoding import (
 )
 from jose_gym.pretrained import pretrained_path
 
-BODIES = ("PenTwirl", "Baoding", "DieReorient", "KeyTurn", "Reorient8", "HandReach")
+BODIES = (
+    "PenTwirl",
+    "Baoding",
+    "DieReorient",
+    "KeyTurn",
+    "Reorient8",
+    "HandReach",
+    "ObjHoldFixed",
+)
 RESULTS = Path(__file__).resolve().parent / "results" / "manifold_physics"
 CACHE = Path(
     os.environ.get("JOSE_PHYSICS_CACHE", Path.home() / ".cache" / "jose_gym" / "manifold_physics")

@@ -40,6 +40,7 @@ NAMES = {
     "KeyTurn": "keyturn_rank15",
     "Reorient8": "reorient_rank15",
     "HandReach": "handreach_rank15",
+    "ObjHoldFixed": "objhold_rank15",  # the task is its own body's play env
 }
 MC_SAMPLES = 20  # as jose pretrain
 
