@@ -56,7 +56,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         f"{spec.label} on {spec.env_id} (seed {spec.seed}) after {agent.num_timesteps} steps: "
         f"{result}"
     )
-    record = manifold_record(spec.task, spec.algo, spec.manifold)
+    record = manifold_record(spec.env_id, spec.manifold)
     if record is not None and record["learning"] == "online":
         print(f"manifold: {record['summary']}, as it stood at step {agent.num_timesteps}, frozen")
     return 0

@@ -21,9 +21,9 @@ checkpoint's (:func:`lend_saved`). ``run.json`` records what the manifold was
 (:func:`manifold_record`).
 
 Example:
-    >>> manifold_record("JoSE-MuscleFinger-v0", "sac", {"pretrained": True})["summary"]
+    >>> manifold_record("JoSE-MuscleFinger-v0", {"pretrained": True})["summary"]
     'the shipped manifold musclefinger_rank3, frozen'
-    >>> record = manifold_record("JoSE-MuscleFinger-v0", "sac",
+    >>> record = manifold_record("JoSE-MuscleFinger-v0",
     ...                          {"pretrained": True, "learn": True, "lr": 1e-4})
     >>> record["learning"], record["online_settings"]["lr"]
     ('online', 0.0001)
@@ -41,9 +41,8 @@ from typing import Any, BinaryIO
 import torch
 
 from jose_gym.envs.latent import ONLINE_LEARNING_SETTINGS
-from jose_gym.envs.registration import pretrained_name
+from jose_gym.envs.registration import pretrained_name, split_latent_id
 from jose_gym.experiments import checkpoint as ckpt
-from jose_gym.experiments.factory import latent_task
 from jose_gym.manifold import ManifoldConfig
 
 __all__ = [
@@ -73,17 +72,16 @@ def frozen_settings(manifold: Mapping[str, Any]) -> dict[str, Any]:
     return {**kept, "learn": False}
 
 
-def manifold_record(task: str, algo: str, manifold: Mapping[str, Any]) -> dict[str, Any] | None:
+def manifold_record(env_id: str, manifold: Mapping[str, Any]) -> dict[str, Any] | None:
     """What a run's manifold was, for ``run.json``: its source, frozen or fine-tuned online
     with which settings, and a one-line summary; ``None`` for a run not on a latent id.
 
     Args:
-        task: The run's task.
-        algo: Its algorithm.
+        env_id: The id the run trains on (``RunPlan.env_id``, ``RunSpec.env_id``): a latent
+            id, or a raw one (JoSEPi, SAR, a raw task), which has no manifold to record.
         manifold: Its latent env settings (``RunSpec.manifold``, already checked).
     """
-    env_id = latent_task(task, algo)
-    if env_id is None:
+    if split_latent_id(env_id)[0] == env_id:
         return None
     subspace = manifold.get("subspace", "state")
     dynamics = manifold.get("dynamics")

@@ -225,7 +225,7 @@ def start_run(
         "total_timesteps": spec.total_timesteps,
         "n_envs": spec.n_envs,
         "label": spec.label,
-        "manifold": manifold_record(spec.task, spec.algo, spec.manifold),
+        "manifold": manifold_record(plan.env_id, spec.manifold),
         "run_id": run_id,
         "spec": spec.to_json(),
         "command": shlex.join(command) if command else None,
