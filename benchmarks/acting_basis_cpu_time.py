@@ -26,14 +26,11 @@ Run (issue 20): ``nice -n 15 python benchmarks/acting_basis_cpu_time.py --baseli
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from collections.abc import Callable
-from types import ModuleType
 
 import gymnasium as gym
 import numpy as np
@@ -43,26 +40,10 @@ import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym import JoSEActionWrapper
 from jose_gym.envs import latent_env_id
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from source_as_of import module_as_of  # the helper beside this script
+
 MODULES = {"snapshot": "jose_gym/dynamics/snapshot.py", "guard": "jose_gym/manifold/guard.py"}
-
-
-def module_as_of(ref: str, part: str, folder: str) -> ModuleType:
-    """The module ``MODULES[part]`` as of commit ``ref``, loaded under another name."""
-    source = subprocess.run(
-        ["git", "-C", ROOT, "show", f"{ref}:{MODULES[part]}"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout
-    path = os.path.join(folder, f"{part}_baseline.py")
-    with open(path, "w") as handle:
-        handle.write(source)
-    spec = importlib.util.spec_from_file_location(f"_baseline_{part}", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
 
 
 def passes(wrapper: JoSEActionWrapper, ref: str, folder: str) -> dict[str, Callable]:
@@ -71,7 +52,11 @@ def passes(wrapper: JoSEActionWrapper, ref: str, folder: str) -> dict[str, Calla
     model, rank = manifold.dynamics, manifold.online.manifold_rank
     built = {}
     for name, snapshot_module, guard_module in (
-        ("baseline", module_as_of(ref, "snapshot", folder), module_as_of(ref, "guard", folder)),
+        (
+            "baseline",
+            module_as_of(ref, MODULES["snapshot"], folder, "_baseline_snapshot"),
+            module_as_of(ref, MODULES["guard"], folder, "_baseline_guard"),
+        ),
         (
             "this checkout",
             sys.modules[type(manifold.online.snapshot).__module__],

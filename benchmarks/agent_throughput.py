@@ -82,11 +82,9 @@ Run: ``python benchmarks/agent_throughput.py --task PenTwirl --steps 300 --round
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -98,6 +96,9 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import VecNormalize
 
 from jose_gym.experiments.factory import build_agent, default_rank, make_vec_env
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from source_as_of import module_as_of  # the helper beside this script
 
 SBX = "sbx-sac"
 
@@ -117,23 +118,10 @@ _SWAPPED = {
 
 def run_as_of(agent: Any, ref: str, folder: str) -> Any:
     """``agent`` (a JoSEPi) run by the classes of commit ``ref`` (module docs); returns it."""
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     classes = {}
     tag = "".join(c if c.isalnum() else "_" for c in ref)
     for part, (path, name) in _SWAPPED.items():
-        source = subprocess.run(
-            ["git", "-C", root, "show", f"{ref}:{path}"],
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-        file = os.path.join(folder, f"{part}_{tag}.py")
-        with open(file, "w") as handle:
-            handle.write(source)
-        spec = importlib.util.spec_from_file_location(f"_baseline_{part}_{tag}", file)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module  # dataclasses and pickling look modules up by name
-        spec.loader.exec_module(module)
+        module = module_as_of(ref, path, folder, f"_baseline_{part}_{tag}")
         classes[part] = getattr(module, name)
     agent.__class__ = classes["agent"]
     agent.actor.__class__ = classes["actor"]
