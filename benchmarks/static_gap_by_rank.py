@@ -45,13 +45,16 @@ slope there, so more latent moves the muscle little)."""
 RESULTS = Path(__file__).resolve().parent / "results" / "static_gap_by_rank"
 
 
-def static_bases(task: str, k: int, play, states: int, seed: int) -> dict[str, np.ndarray]:
-    """The Fréchet mean of the rank-``k`` manifold over ``states`` play states, and PCA's."""
-    env = gym.make(task, rank=k)
+def static_bases(env: gym.Env, play, states: int, seed: int) -> dict[str, np.ndarray]:
+    """The Fréchet mean of ``env``'s manifold (the latent id at ``rank=k``) over ``states``
+    play states, by its deterministic precoder pass, and the play's top-``k`` PCA."""
+    manifold = env.get_wrapper_attr("manifold")
     rows = np.sort(np.random.default_rng(seed).choice(len(play), min(states, len(play)), False))
-    spans = np.asarray(env.get_wrapper_attr("manifold").online.snapshot(play.states[rows], None))
-    env.close()
-    return {"frechet": mean_subspace_basis(spans), "pca": pca_basis(play.actions, k)}
+    spans = np.asarray(manifold.online.snapshot(play.states[rows], None))
+    return {
+        "frechet": mean_subspace_basis(spans),
+        "pca": pca_basis(play.actions, manifold.latent_dim),
+    }
 
 
 def saturated_share(subspaces: np.ndarray, latent_scale: float, samples: int, seed: int) -> float:
@@ -78,8 +81,8 @@ def screen(args: argparse.Namespace) -> dict:
     out: dict = {"task": args.task, "ranks": {}}
     for k in args.ranks:
         start = time.perf_counter()
-        bases = static_bases(args.task, k, play, args.frechet_states, args.seed)
         env = gym.make(args.task, rank=k)
+        bases = static_bases(env, play, args.frechet_states, args.seed)
         check = check_manifold(
             env,
             states=args.states,
