@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -194,12 +195,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{run.name}: " + ", ".join(f"{f} {record[f]:+.3f}" for f in FIGURES))
         results.append(json.loads(path.read_text()))
     results.sort(key=lambda r: (r["run"].rsplit("-s", 1)[0], int(r["run"].rsplit("-s", 1)[1])))
-    command = "python benchmarks/critic_at_policy_states.py " + " ".join(
-        str(r.resolve().relative_to(Path.cwd().resolve()))
-        if r.resolve().is_relative_to(Path.cwd().resolve())
-        else str(r)
-        for r in args.runs
-    )
+    given = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "benchmarks/critic_at_policy_states.py", *given])
     text = (
         f"# What the critic sees along its policy's episode\n\n`{command}` "
         f"({time.strftime('%Y-%m-%d')}); figures divided by the episode's mean |G_t| "
