@@ -22,7 +22,14 @@ from jose_gym.cli import main
 from jose_gym.experiments import session
 from jose_gym.experiments.checkpoint import MANIFOLD_FILE
 from jose_gym.experiments.online_manifold import read_states
-from jose_gym.experiments.run import RunError, RunSpec, load_trained, resume_run, start_run
+from jose_gym.experiments.run import (
+    RunError,
+    RunSpec,
+    load_trained,
+    resume_run,
+    start_run,
+    trained_manifold,
+)
 from jose_gym.pretrained import pretrained_path
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -175,6 +182,73 @@ def test_a_run_on_a_frozen_manifold_is_unchanged(tmp_path):
             env.venv.envs[0].get_wrapper_attr("manifold_state")()
     finally:
         env.close()
+
+
+CHECK_SMALL = ("--states", "3", "--ls-samples", "24", "--reach-samples", "16", "--no-progress")
+
+
+def _check_metrics(folder):
+    """A ``jose check`` result without what names the source (context, label) or timing."""
+    payload = json.loads((folder / "check.json").read_text())
+    return {k: v for k, v in payload.items() if k not in {"context", "label", "seconds"}}
+
+
+def test_jose_check_run_measures_the_fine_tuned_manifold(tmp_path, uninterrupted):
+    """``jose check --run`` checks the run's manifold as fine-tuned: the same figures as a
+    check of a checkpoint written from the evaluation env's lent weights, not the shipped's."""
+    spec, weights = trained_manifold(uninterrupted)
+    assert spec.env_id == LATENT
+    saved = read_states(uninterrupted / "checkpoint" / MANIFOLD_FILE, 1)[0]["learner"]["model"]
+    _assert_same(saved, weights)
+
+    _, _, env = load_trained(uninterrupted, device="cpu")
+    try:  # the independent path: the evaluation env's manifold, saved as a checkpoint
+        fine_tuned = tmp_path / "fine_tuned.pt"
+        env.venv.envs[0].get_wrapper_attr("save_dynamics")(fine_tuned)
+    finally:
+        env.close()
+    runs = {
+        "run": ("--run", str(uninterrupted)),
+        "saved": (LATENT, "--dynamics", str(fine_tuned)),
+        "shipped": (LATENT,),
+    }
+    for name, source in runs.items():
+        code, _, err = _cli("check", *source, *CHECK_SMALL, "--out", str(tmp_path / name))
+        assert code == 0, err
+    assert (
+        f"as fine-tuned by the run {uninterrupted}" in (tmp_path / "run" / "check.md").read_text()
+    )
+    context = json.loads((tmp_path / "run" / "check.json").read_text())["context"]
+    assert context["run"] == str(uninterrupted)
+    assert context["checkpoint"].endswith("musclefinger_rank3.pt")  # where it started
+    assert _check_metrics(tmp_path / "run") == _check_metrics(tmp_path / "saved")
+    assert _check_metrics(tmp_path / "run") != _check_metrics(tmp_path / "shipped")
+
+
+def test_jose_check_run_refusals_name_the_fix(tmp_path, uninterrupted):
+    frozen = tmp_path / "frozen"
+    frozen.mkdir()
+    meta = json.loads((uninterrupted / "run.json").read_text())
+    meta["spec"]["manifold"] = {"pretrained": True}
+    (frozen / "run.json").write_text(json.dumps(meta))
+    with pytest.raises(RunError, match="did not learn its manifold online"):
+        trained_manifold(frozen)
+    auto = tmp_path / "auto"
+    shutil.copytree(uninterrupted, auto)
+    meta = json.loads((auto / "run.json").read_text())
+    meta["spec"]["manifold"]["rank"] = "auto"
+    (auto / "run.json").write_text(json.dumps(meta))
+    cases = [
+        (("--run", str(frozen)), "check a frozen one's checkpoint with jose check TASK"),
+        (("--run", str(auto)), "(rank auto): give --rank K"),
+        (("JoSE-PenTwirl-v0", "--run", str(uninterrupted)), "drop TASK"),
+        (("--run", str(tmp_path / "nowhere")), "--run"),
+        (("--run", str(uninterrupted), "--dynamics", "x.pt"), "not allowed with argument"),
+    ]
+    for argv, message in cases:
+        code, _, err = _cli("check", *argv, *CHECK_SMALL, "--out", str(tmp_path / "out"))
+        assert code == 2, argv
+        assert message in err, (argv, err)
 
 
 def _cli(*argv):

@@ -3,7 +3,9 @@
 ``jose check TASK`` checks the manifold that ships for a registered task (a name such as
 ``MuscleFinger`` or any id :func:`~jose_gym.envs.registration.resolve_task` knows), the one its
 latent id acts on by default (``--pretrained`` says the same, as before);
-``--dynamics PATH`` checks a checkpoint of ``jose pretrain`` (or a shipped name). ``--env
+``--dynamics PATH`` checks a checkpoint of ``jose pretrain`` (or a shipped name), and ``--run
+RUN`` the manifold a ``jose train --learn-manifold`` run fine-tuned online, as its latest
+checkpoint holds it (on the run's task, from the checkpoint it started on). ``--env
 module:Class`` checks a custom env instead, a class made without arguments (``jose_gym.envs.
 muscle_finger:MuscleFingerReachEnv``), with ``--dynamics PATH``. The manifold is the one
 :class:`~jose_gym.JoSEActionWrapper` acts on with that checkpoint (frozen, deterministic, the
@@ -76,6 +78,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         default=None,
         metavar="PATH",
         help="checkpoint path (jose pretrain) or shipped name",
+    )
+    source.add_argument(
+        "--run",
+        dest="run_dir",  # args.run is the subcommand's function
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="a jose train --learn-manifold run directory: the manifold it fine-tuned, at its "
+        "latest checkpoint (TASK is the run's)",
     )
     parser.add_argument(
         "--rank",
@@ -219,6 +230,40 @@ def _custom(args: argparse.Namespace) -> tuple[Any, Path, dict[str, Any], str, i
     return env, path, {}, type(getattr(env, "unwrapped", env)).__name__, None
 
 
+def _from_run(args: argparse.Namespace) -> tuple[argparse.Namespace, dict[str, torch.Tensor]]:
+    """``jose check --run RUN``: the arguments of a check of the run's task from the checkpoint
+    its manifold started on (and at its rank), and the weights it fine-tuned them to."""
+    from jose_gym.envs.registration import UnknownTaskError, resolve_task
+    from jose_gym.experiments.run import RunError, trained_manifold
+
+    if args.env is not None:
+        raise UsageError("--run checks a run of a registered task: drop --env")
+    try:
+        spec, weights = trained_manifold(args.run_dir)
+    except RunError as error:
+        raise UsageError(f"--run: {error}") from error
+    if args.task is not None:
+        try:
+            same = resolve_task(args.task) == resolve_task(spec.env_id)
+        except UnknownTaskError as error:
+            raise UsageError(str(error)) from error
+        if not same:
+            raise UsageError(
+                f"--run {args.run_dir} trained on {spec.env_id}, not {args.task}: drop TASK (the "
+                "run's is used) or give the run's"
+            )
+    rank = spec.manifold.get("rank")
+    changes = {"task": spec.env_id, "dynamics": spec.manifold.get("dynamics")}
+    if args.rank is None and rank == "auto":
+        raise UsageError(
+            f"--run {args.run_dir} chose its rank from the manifold's spectrum (rank auto): "
+            "give --rank K, the k it acted at"
+        )
+    if args.rank is None and isinstance(rank, int):
+        changes["rank"] = rank
+    return argparse.Namespace(**{**vars(args), **changes}), weights
+
+
 def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
     """The rank the wrapper acts at: a low-rank model's own; for a full-rank one ``--rank``,
     else ``default`` (a JoSE task's), else the checkpoint's ``manifold_rank``."""
@@ -252,6 +297,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
 
     if args.task is not None and args.env is not None:
         raise UsageError("give TASK or --env MODULE:CLASS, not both")
+    weights = None
+    if args.run_dir is not None:
+        args, weights = _from_run(args)
     if args.task is None and args.env is None:
         raise UsageError("give a TASK (a registered task, e.g. MuscleFinger) or --env MODULE:CLASS")
     if args.out is not None and args.out.exists() and not args.out.is_dir():
@@ -264,6 +312,16 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         except (TypeError, ValueError) as error:
             raise UsageError(f"{label}: {error}") from error
         model = _load_model(path, layout, same_body_ids(label) if args.task else None)
+        checked = path.name
+        if weights is not None:
+            try:
+                model.load_state_dict(weights)
+            except RuntimeError as error:  # a run started from another checkpoint's shapes
+                raise UsageError(
+                    f"--run {args.run_dir}: its manifold does not fit {path} ({error}); the run "
+                    "started from another checkpoint than its run.json names"
+                ) from error
+            checked = f"{path.name} as fine-tuned by the run {args.run_dir}"
         rank = _manifold_rank(model, args.rank, default)
         settings.update(rank=rank, learn=False, thompson="off")
         try:
@@ -278,7 +336,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
                 seed=args.seed,
                 rollout_seed=args.rollout_seed,
                 progress=not args.no_progress,
-                label=f"{label}, {path.name}",
+                label=f"{label}, {checked}",
             )
         except (TypeError, ValueError) as error:
             raise UsageError(" ".join(str(error).split())) from error
@@ -288,6 +346,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     context = {
         "env": label,
         "checkpoint": str(path),
+        "run": None if args.run_dir is None else str(args.run_dir),
         "command": shlex.join(["jose", *argv]),
         "jose_gym": __version__,
     }

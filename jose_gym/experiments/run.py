@@ -69,6 +69,7 @@ import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalization
 
@@ -115,6 +116,7 @@ __all__ = [
     "resume_run",
     "start_run",
     "stopped_before_checkpoint",
+    "trained_manifold",
 ]
 
 FALLBACK_WARNING_SHARE = 0.1
@@ -348,6 +350,38 @@ def load_trained(
     if manifolds is not None:  # the manifold as it stood at the checkpoint, frozen
         online_manifold.lend_saved(manifolds, eval_env.venv)
     return agent, spec, eval_env
+
+
+def trained_manifold(run_dir: str | os.PathLike[str]) -> tuple[RunSpec, dict[str, torch.Tensor]]:
+    """The manifold a ``jose train --learn-manifold`` run fine-tuned, as its latest checkpoint
+    holds it: the spec and the dynamics model's weights and normaliser (the first sub-env's,
+    those :func:`load_trained` lends its evaluation env), without loading the agent.
+
+    ``jose check --run`` measures it on the simulator.
+
+    Raises:
+        RunError: If ``run_dir`` is not a run directory, its manifold was not learned online
+            (a frozen one is its checkpoint's: check that instead), it has no checkpoint, or
+            the checkpoint's ``manifold.pt`` is missing, damaged or another run's.
+    """
+    run_dir = Path(run_dir)
+    spec, meta = read_run(run_dir)
+    plan = resolve_plan(spec)
+    if not plan.learns_manifold:
+        record = manifold_record(plan.env_id, spec.manifold)
+        acts_on = "no manifold" if record is None else record["summary"]
+        raise RunError(
+            f"{run_dir} did not learn its manifold online (it acts on {acts_on}): only a run "
+            "of jose train --learn-manifold has a manifold of its own; check a frozen one's "
+            "checkpoint with jose check TASK [--dynamics PATH]"
+        )
+    try:
+        files = (ckpt.MANIFOLD_FILE,)
+        folder, _ = open_checkpoint(run_dir, plan, meta, files, "no manifold was saved yet")
+        states = online_manifold.read_states(folder / ckpt.MANIFOLD_FILE, spec.n_envs)
+    except ckpt.CheckpointError as error:
+        raise RunError(str(error)) from error
+    return spec, states[0]["learner"]["model"]
 
 
 def fallback_warning(run_dir: str | os.PathLike[str]) -> str | None:
