@@ -18,11 +18,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym import JoSEActionWrapper
-from jose_gym.agents import STATE_KEY, JoSEPi, PhysicsStateObservation, josepi_manifold
+from jose_gym.agents import STATE_KEY, JoSEPi, josepi_manifold
 from jose_gym.cli import main
 from jose_gym.dynamics import (
     ControlAffineDynamics,
@@ -75,9 +74,10 @@ SMALL_AGENT = {
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def finger_agent(**overrides) -> JoSEPi:
-    env = DummyVecEnv([lambda: PhysicsStateObservation(gym.make("JoSE-MuscleFinger-Muscles-v0"))])
-    return JoSEPi(env, **{**SMALL_AGENT, **overrides})
+@pytest.fixture
+def finger_agent(finger_josepi):
+    """conftest's small finger JoSEPi at this module's smaller sizes: ``finger_agent(**kw)``."""
+    return lambda **overrides: finger_josepi(**{**SMALL_AGENT, **overrides})
 
 
 def wrapper_run(steps: int = 60, **settings) -> tuple[JoSEActionWrapper, list[np.ndarray]]:
@@ -312,7 +312,7 @@ def test_jose_pretrain_on_a_missing_gpu_is_a_usage_error(capsys):
 # --------------------------------------------------------------------------------- JoSEPi
 
 
-def test_an_explicit_cpu_josepi_learn_is_bitwise_the_default():
+def test_an_explicit_cpu_josepi_learn_is_bitwise_the_default(finger_agent):
     default = finger_agent().learn(80)  # each constructor seeds the global RNGs
     explicit = finger_agent(device="cpu").learn(80)
     assert explicit.device == torch.device("cpu")
@@ -342,7 +342,7 @@ def assert_on_the_agents_device(agent: JoSEPi) -> None:
     assert agent.actor._dynamics is policy.dynamics
 
 
-def test_josepi_keeps_its_tensors_on_its_device_across_save_and_load(tmp_path):
+def test_josepi_keeps_its_tensors_on_its_device_across_save_and_load(tmp_path, finger_agent):
     agent = finger_agent(device="cpu")
     agent.learn(60)
     assert_on_the_agents_device(agent)
@@ -357,7 +357,7 @@ def test_josepi_keeps_its_tensors_on_its_device_across_save_and_load(tmp_path):
     assert_on_the_agents_device(loaded)
 
 
-def test_a_device_move_rebinds_the_actors_fallback_state():
+def test_a_device_move_rebinds_the_actors_fallback_state(finger_agent):
     agent = finger_agent(device="cpu")
     policy = agent.policy.to("meta")  # a move that replaces every buffer, on any machine
     assert agent.actor._fallback_counter is policy.precoder_fallbacks
@@ -366,7 +366,7 @@ def test_a_device_move_rebinds_the_actors_fallback_state():
 
 
 @no_cuda
-def test_josepi_on_a_missing_gpu_fails_when_it_is_built(tmp_path):
+def test_josepi_on_a_missing_gpu_fails_when_it_is_built(tmp_path, finger_agent):
     with pytest.raises(ValueError, match=CUDA_FIX):
         finger_agent(device="cuda")
     agent = finger_agent(device="cpu")
@@ -385,7 +385,7 @@ def test_josepi_takes_its_device_not_the_manifolds():
 
 
 @needs_cuda
-def test_josepi_learns_on_cuda_and_its_tensors_stay_there(tmp_path):
+def test_josepi_learns_on_cuda_and_its_tensors_stay_there(tmp_path, finger_agent):
     agent = finger_agent(device="cuda", learning_starts=100, batch_size=64)
     assert agent.device == torch.device("cuda", torch.cuda.current_device())
     agent.learn(400)
