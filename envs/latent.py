@@ -167,7 +167,9 @@ def make_latent_env(
     online from scratch does worse than a random subspace for its first 10k steps (its share of
     a per-state oracle's gain over a random subspace: -0.15 at step 0, -0.08 at 10k, 0.16 at
     30k), while the shipped model reaches 0.98 at step 0; fine-tuning the shipped model online
-    kept 0.97-1.01, no gain on the healthy body, at the cost of speed and determinism.
+    kept 0.97-1.01, no gain on the healthy body, at the cost of speed and determinism. On
+    KeyTurnFixed to 300k steps, from scratch reached 0.80 and fine-tuning moved the shipped
+    model from 0.96 to 0.91-0.95 (``benchmarks/online_manifold_physics.py``).
     :func:`resolve_manifold_settings` is the one resolution of ``pretrained`` (shared with
     :func:`jose_gym.wrappers.vector.make_jose_vector_env`):
 
