@@ -8,15 +8,10 @@ snapshot at the current state, then the precoder guard (``LatentManifold.precode
 (their modules read by ``git show`` and loaded under other names), on the same model: the
 task's shipped checkpoint (``gymnasium.make("JoSE-<task>-v0")``).
 
-Each call is timed by the calling thread's CPU time (``time.thread_time_ns``), so that a
-machine shared with other jobs (a preempted call's wait is not counted) still compares the
-work of the two passes, and the two alternate call by call, in alternating order. Two
-settings, each printed with the medians, their ratio, the median of the per-state ratios and
-the largest difference between the two bases:
-
-- ``warm``: ``--states`` states of a seeded episode, each pass ``--rounds`` times over them;
-- ``in the loop``: the same episode stepped again, both passes timed after every env step,
-  where MuJoCo's step has left the caches cold (as in a training loop).
+The two are timed by CPU time per call, alternating call by call, warm over ``--states``
+states of a seeded episode and inside the stepping loop (``pass_timing.py`` beside this
+script), each setting printed with the medians, their ratio, the median of the per-state
+ratios and the largest difference between the two bases.
 
 Run (issue 20): ``nice -n 15 python benchmarks/acting_basis_cpu_time.py --baseline-commit
 7700599``; the wrapper's cost against a raw step on a quiet machine is
@@ -29,11 +24,9 @@ import argparse
 import os
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 
 import gymnasium as gym
-import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
@@ -41,7 +34,8 @@ from jose_gym import JoSEActionWrapper
 from jose_gym.envs import latent_env_id
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from source_as_of import module_as_of  # the helper beside this script
+from pass_timing import compare_passes  # the helpers beside this script
+from source_as_of import module_as_of
 
 MODULES = {"snapshot": "jose_gym/dynamics/snapshot.py", "guard": "jose_gym/manifold/guard.py"}
 
@@ -71,22 +65,6 @@ def passes(wrapper: JoSEActionWrapper, ref: str, folder: str) -> dict[str, Calla
     return built
 
 
-def timed(run: Callable, state: np.ndarray) -> tuple[int, np.ndarray]:
-    start = time.thread_time_ns()
-    basis = run(state)
-    return time.thread_time_ns() - start, basis
-
-
-def report(label: str, times: dict[str, list[int]], worst: float) -> None:
-    old, new = (np.asarray(times[name]) / 1e3 for name in ("baseline", "this checkout"))
-    print(
-        f"{label:12s} {len(old):6d} calls  baseline {np.median(old):7.1f} us  "
-        f"this checkout {np.median(new):7.1f} us  ratio of medians "
-        f"{np.median(new) / np.median(old):.3f}  median per-state ratio "
-        f"{np.median(new / old):.3f}  max |basis difference| {worst:.1e}"
-    )
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="PenTwirl")
@@ -103,49 +81,12 @@ def main() -> None:
         parser.error(f"{args.task}'s shipped model is low rank: no top-k basis pass to time")
     folder = tempfile.TemporaryDirectory()
     runs = passes(wrapper, args.baseline_commit, folder.name)
-    order = list(runs)
-
-    def episode(visit: Callable[[np.ndarray], None]) -> None:
-        env.reset(seed=0)
-        env.action_space.seed(0)
-        for _ in range(args.states):
-            visit(wrapper._reader.state())
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if terminated or truncated:
-                env.reset()
-
-    def both(state: np.ndarray, times: dict[str, list[int]], flip: bool) -> float:
-        bases = {}
-        for name in reversed(order) if flip else order:
-            spent, bases[name] = timed(runs[name], state)
-            times[name].append(spent)
-        return float(np.abs(bases["baseline"] - bases["this checkout"]).max())
-
-    states: list[np.ndarray] = []
-    episode(lambda state: states.append(state.copy()))
     print(
         f"# acting basis pass on {args.task} ({latent_env_id(args.task)}, shipped model), "
         f"this checkout against {args.baseline_commit}; CPU time per call "
         f"(time.thread_time_ns), load average {os.getloadavg()[0]:.1f} at the start"
     )
-    for state in states[:20]:  # warm-up
-        both(state, {name: [] for name in order}, False)
-    times = {name: [] for name in order}
-    worst = 0.0
-    for round_ in range(args.rounds):
-        for i, state in enumerate(states):
-            worst = max(worst, both(state, times, (i + round_) % 2 == 1))
-    report("warm", times, worst)
-    times = {name: [] for name in order}
-    worst_loop = [0.0]
-    flips = iter(range(10**9))
-
-    def in_loop(state: np.ndarray) -> None:
-        worst_loop[0] = max(worst_loop[0], both(state, times, next(flips) % 2 == 1))
-
-    for _ in range(args.rounds):
-        episode(in_loop)
-    report("in the loop", times, worst_loop[0])
+    compare_passes(runs, env, wrapper, args.states, args.rounds)
     print(f"# load average {os.getloadavg()[0]:.1f} at the end")
 
 

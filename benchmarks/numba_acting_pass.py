@@ -49,6 +49,9 @@ from datetime import datetime, timezone
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from pass_timing import compare_passes
+
 try:
     import numba
 except ImportError as error:  # pragma: no cover - the probe's only extra requirement
@@ -284,51 +287,7 @@ def main() -> None:
         "numpy": lambda state: guard(snapshot(state[None]))[0],
         "numba": lambda state: guard(kernel(state, *arguments)[None])[0],
     }
-
-    def both(state: np.ndarray, times: dict[str, list[int]], flip: bool) -> float:
-        bases = {}
-        for name in reversed(list(runs)) if flip else list(runs):
-            start = time.thread_time_ns()
-            bases[name] = runs[name](state)
-            times[name].append(time.thread_time_ns() - start)
-        return float(np.abs(bases["numpy"] - bases["numba"]).max())
-
-    def episode(visit: Callable[[np.ndarray], None]) -> None:
-        env.reset(seed=0)
-        env.action_space.seed(0)
-        for _ in range(args.states):
-            visit(wrapper._reader.state().astype(np.float32))
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if terminated or truncated:
-                env.reset()
-
-    states: list[np.ndarray] = []
-    episode(lambda state: states.append(state.copy()))
-    for state in states[:20]:
-        both(state, {name: [] for name in runs}, False)
-
-    def report(label: str, times: dict[str, list[int]], worst: float) -> None:
-        old, new = (np.asarray(times[name]) / 1e3 for name in runs)
-        print(
-            f"{label:12s} {len(old):6d} calls  numpy {np.median(old):7.1f} us  numba "
-            f"{np.median(new):7.1f} us  ratio of medians {np.median(new) / np.median(old):.3f}"
-            f"  max |basis difference| {worst:.1e}"
-        )
-
-    times = {name: [] for name in runs}
-    worst = 0.0
-    for round_ in range(args.rounds):
-        for i, state in enumerate(states):
-            worst = max(worst, both(state, times, (i + round_) % 2 == 1))
-    report("warm", times, worst)
-    times, worst_loop, flips = {name: [] for name in runs}, [0.0], iter(range(10**9))
-
-    def in_loop(state: np.ndarray) -> None:
-        worst_loop[0] = max(worst_loop[0], both(state, times, next(flips) % 2 == 1))
-
-    for _ in range(args.rounds):
-        episode(in_loop)
-    report("in the loop", times, worst_loop[0])
+    compare_passes(runs, env, wrapper, args.states, args.rounds)
 
     # 3. the wrapper's step against a raw one
     compiled_env, compiled_wrapper = shipped_wrapper(args.task)
