@@ -32,6 +32,7 @@ import torch
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym import JoSEActionWrapper
 from jose_gym.envs import latent_env_id
+from jose_gym.wrappers import find_jose_wrapper
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from pass_timing import compare_passes  # the helpers beside this script
@@ -74,9 +75,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     env = gym.make(latent_env_id(args.task))  # the shipped checkpoint, frozen, thompson off
-    wrapper = env
-    while not isinstance(wrapper, JoSEActionWrapper):
-        wrapper = wrapper.env
+    wrapper = find_jose_wrapper(env)
     if not wrapper.manifold.online.snapshot.orthonormal:
         parser.error(f"{args.task}'s shipped model is low rank: no top-k basis pass to time")
     folder = tempfile.TemporaryDirectory()

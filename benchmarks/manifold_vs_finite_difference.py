@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import jose_gym  # registers the JoSE ids
+import jose_gym  # noqa: F401  (registers the JoSE ids)
 from jose_gym.body.finite_difference import (
     actuator_env,
     finite_difference_input_matrix,
@@ -48,6 +48,7 @@ from jose_gym.body.play import PINK_STD, colored_noise
 from jose_gym.dynamics import ControlAffineDynamics, load_dynamics
 from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, orthonormal_basis
 from jose_gym.pretrained import pretrained_path
+from jose_gym.wrappers import find_jose_wrapper
 
 
 @dataclass
@@ -111,7 +112,7 @@ def _latent_rollout_states(task: str, checkpoint: Path, args) -> Visited:
     """Random latent actions on the checkpoint's (frozen, deterministic) manifold."""
     latent_id = task.replace("-Muscles-v0", "-v0")
     env = gym.make(latent_id, dynamics=str(checkpoint), learn=False, thompson="off", seed=1)
-    wrapper = _wrapper(env)
+    wrapper = find_jose_wrapper(env)
     rng = np.random.default_rng(args.seed + 1)
     visited = Visited()
     episode = 0
@@ -131,13 +132,6 @@ def _latent_rollout_states(task: str, checkpoint: Path, args) -> Visited:
                 break
     env.close()
     return visited
-
-
-def _wrapper(env: gym.Env) -> jose_gym.JoSEActionWrapper:
-    level = env
-    while not isinstance(level, jose_gym.JoSEActionWrapper):
-        level = level.env
-    return level
 
 
 def _stats(values: torch.Tensor) -> str:

@@ -43,10 +43,10 @@ import gymnasium as gym
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym import JoSEActionWrapper
 from jose_gym.atomic import atomic_write_text
 from jose_gym.check import check_manifold
 from jose_gym.envs.registration import resolve_task
+from jose_gym.wrappers import find_jose_wrapper
 
 STARTS = {"scratch": False, "shipped": True}
 """Start name -> the latent env's ``pretrained`` setting."""
@@ -55,17 +55,11 @@ ROWS = ("manifold", "other", "static", "random")
 subspace and a random one."""
 
 
-def _wrapper(env: gym.Env) -> JoSEActionWrapper:
-    while not isinstance(env, JoSEActionWrapper):
-        env = env.env
-    return env
-
-
 def measure_start(start: str, args: argparse.Namespace, folder: Path) -> Iterator[dict]:
     """Step one online env to the last of ``--at``, checking its manifold at each; yields
     each check's row as it is written."""
     env = gym.make(args.task, pretrained=STARTS[start], learn=True, thompson="off", seed=args.seed)
-    wrapper = _wrapper(env)
+    wrapper = find_jose_wrapper(env)
     raw = gym.make(resolve_task(args.task))  # the latent id's raw twin
     env.reset(seed=args.seed)
     env.action_space.seed(args.seed)

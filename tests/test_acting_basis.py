@@ -25,8 +25,8 @@ from hypothesis import strategies as st
 from scipy.linalg import lapack
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym import JoSEActionWrapper
 from jose_gym.dynamics.snapshot import PrecoderSnapshot
+from jose_gym.wrappers import find_jose_wrapper
 
 EPS = np.finfo(np.float64).eps
 
@@ -201,9 +201,7 @@ def test_a_seeded_pentwirl_episode_acts_as_the_previous_version():
     visited state the muscle action of the latent, and the basis, through the previous
     version of the one-state path equal this one's to 1e-6."""
     env = gym.make("JoSE-PenTwirl-v0")  # the shipped checkpoint, frozen, thompson off
-    jose = env
-    while not isinstance(jose, JoSEActionWrapper):
-        jose = jose.env
+    jose = find_jose_wrapper(env)
     manifold = jose.manifold
     snapshot = manifold.online.snapshot
     assert snapshot.orthonormal and snapshot.latent_dim == 15

@@ -13,7 +13,6 @@ import pytest
 import torch
 
 import jose_gym  # noqa: F401  (registers the JoSE ids)
-from jose_gym import JoSEActionWrapper
 from jose_gym.body.finite_difference import finite_difference_input_matrix
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
 from jose_gym.check import (
@@ -29,6 +28,7 @@ from jose_gym.dynamics import ControlAffineDynamics, save_dynamics
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
 from jose_gym.math.grassmann import frechet_mean
 from jose_gym.pretrained import pretrained_path
+from jose_gym.wrappers import find_jose_wrapper
 
 FINGER = "JoSE-MuscleFinger-v0"
 CUSTOM = "jose_gym.envs.muscle_finger:MuscleFingerReachEnv"
@@ -151,9 +151,7 @@ def test_the_check_scores_the_oracle_exactly_and_the_random_subspace_at_zero(fin
 
 def test_the_check_measures_the_wrappers_own_manifold(finger_check):
     env, check = finger_check
-    wrapper = env
-    while not isinstance(wrapper, JoSEActionWrapper):
-        wrapper = wrapper.env
+    wrapper = find_jose_wrapper(env)
     restore_state(wrapper.env, check.states, 2)
     assert np.allclose(check.subspaces["manifold"][2], wrapper.precoder(), atol=1e-6)
     assert check.settings["latent_scale"] == wrapper.manifold.action_map.latent_scale

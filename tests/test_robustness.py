@@ -13,6 +13,7 @@ import torch
 import jose_gym  # noqa: F401
 from jose_gym import JoSEActionWrapper
 from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
+from jose_gym.wrappers import find_jose_wrapper
 
 SMALL = {"hidden_sizes": (16,), "dropout": (0.1,)}
 
@@ -29,12 +30,6 @@ class EchoFinger(gym.Wrapper):
         return self.env.step(action)
 
 
-def _jose(env):
-    while not isinstance(env, JoSEActionWrapper):
-        env = env.env
-    return env
-
-
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
 def test_a_copied_env_reads_its_own_live_physics(how):
     env = gym.make("JoSE-MuscleFinger-v0", pretrained=False, seed=0, **SMALL)
@@ -42,7 +37,7 @@ def test_a_copied_env_reads_its_own_live_physics(how):
     for _ in range(3):
         env.step(env.action_space.sample())
     clone = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
-    wrapper = _jose(clone)
+    wrapper = find_jose_wrapper(clone)
     states = []
     for _ in range(5):
         clone.step(clone.action_space.sample())

@@ -298,23 +298,11 @@ def _json_ready(value: Any) -> Any:
 # --------------------------------------------------------------------------- the check
 
 
-def _wrapper_in(env: Any) -> Any:
-    """The outermost :class:`~jose_gym.JoSEActionWrapper` of ``env``'s wrapper chain, or None."""
-    from jose_gym.wrappers.action import JoSEActionWrapper
-
-    level = env
-    while level is not None:
-        if isinstance(level, JoSEActionWrapper):
-            return level
-        level = getattr(level, "env", None)
-    return None
-
-
 def _resolve(env: Any, manifold: Any) -> tuple[Any, LatentManifold]:
     """The raw env to roll out (below any JoSE wrapper) and the manifold to check."""
-    from jose_gym.wrappers.action import JoSEActionWrapper
+    from jose_gym.wrappers.action import find_jose_wrapper
 
-    wrapper = _wrapper_in(env)
+    wrapper = find_jose_wrapper(env)
     raw = env if wrapper is None else wrapper.env
     if manifold is None:
         if wrapper is None:
@@ -325,8 +313,8 @@ def _resolve(env: Any, manifold: Any) -> tuple[Any, LatentManifold]:
         return raw, wrapper.manifold
     if isinstance(manifold, LatentManifold):
         return raw, manifold
-    own = _wrapper_in(manifold)
-    if isinstance(own, JoSEActionWrapper):
+    own = find_jose_wrapper(manifold)
+    if own is not None:
         return raw, own.manifold
     raise TypeError(
         "manifold must be a LatentManifold, a JoSEActionWrapper or an env wrapped in one, got "

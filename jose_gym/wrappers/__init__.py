@@ -1,7 +1,7 @@
 """The Gymnasium wrappers that put an agent on the JoSE manifold.
 
 - :class:`JoSEActionWrapper` (:mod:`jose_gym.wrappers.action`): one env, a k-dimensional latent
-  action space over its muscles.
+  action space over its muscles; :func:`find_jose_wrapper` finds it in a wrapper chain.
 - :class:`JoSEVectorActionWrapper` and :func:`make_jose_vector_env`
   (:mod:`jose_gym.wrappers.vector`): a vector of raw envs with one shared model and one precoder
   pass for all of them.
@@ -19,7 +19,7 @@ Example:
 import importlib
 from typing import Any
 
-from jose_gym.wrappers.action import JoSEActionWrapper
+from jose_gym.wrappers.action import JoSEActionWrapper, find_jose_wrapper
 from jose_gym.wrappers.vector import JoSEVectorActionWrapper, PhysicsStateInfo, make_jose_vector_env
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "JoSEVectorActionWrapper",
     "PhysicsStateInfo",
     "SB3VecEnv",
+    "find_jose_wrapper",
     "make_jose_vector_env",
 ]
 

@@ -21,7 +21,7 @@ from jose_gym.manifold import (
     recorded_dynamics,
 )
 
-__all__ = ["JoSEActionWrapper"]
+__all__ = ["JoSEActionWrapper", "find_jose_wrapper"]
 
 
 class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
@@ -280,3 +280,24 @@ class JoSEActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         acting on the manifold an online one has learned so far."""
         self.dynamics.load_state_dict(weights)
         self.refresh()
+
+
+def find_jose_wrapper(env: Any) -> JoSEActionWrapper | None:
+    """The outermost :class:`JoSEActionWrapper` in ``env``'s wrapper chain, or ``None``.
+
+    Gymnasium reaches a wrapper's attributes (``env.get_wrapper_attr``) but not the wrapper
+    itself; this walks ``.env`` down from ``env`` (itself included).
+
+    Example:
+        >>> import gymnasium as gym, jose_gym
+        >>> type(find_jose_wrapper(gym.make("JoSE-MuscleFinger-v0"))).__name__
+        'JoSEActionWrapper'
+        >>> find_jose_wrapper(gym.make("JoSE-MuscleFinger-Muscles-v0")) is None
+        True
+    """
+    level = env
+    while level is not None:
+        if isinstance(level, JoSEActionWrapper):
+            return level
+        level = getattr(level, "env", None)
+    return None
