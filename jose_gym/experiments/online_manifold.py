@@ -53,6 +53,7 @@ __all__ = [
     "manifold_record",
     "read_states",
     "restore_episodes",
+    "saved_weights",
     "write_states",
 ]
 
@@ -172,8 +173,14 @@ def lend(source: Any, target: Any) -> None:
     target.call_each("load_manifold_weights", [(weights,)] * target.num_envs)
 
 
+def saved_weights(states: Sequence[Mapping[str, Any]]) -> dict[str, torch.Tensor]:
+    """The model weights and normaliser of a checkpoint's first sub-env (:func:`read_states`):
+    the manifold the run's evaluations act on."""
+    return states[0]["learner"]["model"]
+
+
 def lend_saved(states: Sequence[Mapping[str, Any]], target: Any) -> None:
     """Give the evaluation env ``target`` the weights of a checkpoint's first sub-env
     (:func:`read_states`)."""
-    weights = states[0]["learner"]["model"]
+    weights = saved_weights(states)
     target.call_each("load_manifold_weights", [(weights,)] * target.num_envs)

@@ -381,7 +381,7 @@ def trained_manifold(run_dir: str | os.PathLike[str]) -> tuple[RunSpec, dict[str
         states = online_manifold.read_states(folder / ckpt.MANIFOLD_FILE, spec.n_envs)
     except ckpt.CheckpointError as error:
         raise RunError(str(error)) from error
-    return spec, states[0]["learner"]["model"]
+    return spec, online_manifold.saved_weights(states)
 
 
 def fallback_warning(run_dir: str | os.PathLike[str]) -> str | None:
