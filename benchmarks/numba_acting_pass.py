@@ -44,6 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from collections.abc import Callable
 from datetime import datetime, timezone
 
@@ -110,22 +111,32 @@ def compiled(cache: bool) -> Callable:
     return numba.njit(cache=cache, nogil=True)(acting_pass)
 
 
-def install_compiled(kernel: Callable) -> Callable:
-    """Route every ``PrecoderSnapshot``'s one-state deterministic pass of a full-rank model
-    through ``kernel``; returns the function that undoes it."""
+def compiled_precoders(kernel: Callable) -> Callable:
+    """A ``PrecoderSnapshot._precoders`` that runs a full-rank model's one-state deterministic
+    pass through ``kernel`` and every other call (dropout masks, a batch, a low-rank model)
+    as before."""
     from jose_gym.dynamics.snapshot import PrecoderSnapshot
 
     original = PrecoderSnapshot._precoders
     arguments: dict[int, tuple] = {}
 
-    def compiled_precoders(self, states: np.ndarray, masks) -> np.ndarray:
+    def precoders(self, states: np.ndarray, masks) -> np.ndarray:
         if masks is not None or states.shape[0] != 1 or self._reference is None:
             return original(self, states, masks)
         if id(self) not in arguments:  # the snapshot is kept beside them: its id stays its own
             arguments[id(self)] = (self, pass_arguments(self))
         return kernel(np.ascontiguousarray(states[0]), *arguments[id(self)][1])[None]
 
-    PrecoderSnapshot._precoders = compiled_precoders
+    return precoders
+
+
+def install_compiled(kernel: Callable) -> Callable:
+    """Route every ``PrecoderSnapshot``'s one-state deterministic pass of a full-rank model
+    through ``kernel`` (:func:`compiled_precoders`); returns the function that undoes it."""
+    from jose_gym.dynamics.snapshot import PrecoderSnapshot
+
+    original = PrecoderSnapshot._precoders
+    PrecoderSnapshot._precoders = compiled_precoders(kernel)
 
     def undo() -> None:
         PrecoderSnapshot._precoders = original
@@ -181,14 +192,11 @@ def shipped_wrapper(task: str):
     import gymnasium as gym
 
     import jose_gym  # noqa: F401  (registers the ids)
-    from jose_gym import JoSEActionWrapper
     from jose_gym.envs import latent_env_id
+    from jose_gym.wrappers import find_jose_wrapper
 
     env = gym.make(latent_env_id(task))
-    wrapper = env
-    while not isinstance(wrapper, JoSEActionWrapper):
-        wrapper = wrapper.env
-    return env, wrapper
+    return env, find_jose_wrapper(env)
 
 
 _IMPORT = "import time; t = time.perf_counter(); import numba; print(time.perf_counter() - t)"
@@ -292,8 +300,7 @@ def main() -> None:
     # 3. the wrapper's step against a raw one
     compiled_env, compiled_wrapper = shipped_wrapper(args.task)
     compiled_snapshot = compiled_wrapper.manifold.online.snapshot
-    own = pass_arguments(compiled_snapshot)  # one-env, deterministic: masks are None
-    compiled_snapshot._precoders = lambda states, masks: kernel(states[0], *own)[None]
+    compiled_snapshot._precoders = types.MethodType(compiled_precoders(kernel), compiled_snapshot)
     envs = {"raw": gym.make(raw_env_id(args.task)), "shipped": env, "compiled": compiled_env}
     for seed, stepped in enumerate(envs.values()):
         stepped.reset(seed=seed)
