@@ -8,10 +8,10 @@ finished run is skipped, an interrupted one resumed (``jose train --resume``) an
 that dies is retried from the run's last checkpoint, so the script can be rerun until the
 matrix is complete. Then it writes ``--root/learning_curves.png`` (mean ± s.e.m. over seeds)
 and ``--root/summary.md`` / ``.csv`` / ``.json`` (IQM with 95 % stratified-bootstrap CIs and
-mean ± s.e.m. of the final evaluations) and prints the table; with ``--reference LABEL`` also
-``--root/comparison.md`` / ``.json`` / ``.png`` (:mod:`jose_gym.experiments.comparison`: final
-and area-under-curve scores, the reference's probability of improvement over each other
-configuration, performance profiles). ``--aggregate-only`` runs nothing. It needs the sweep's
+mean ± s.e.m. of the final evaluations) and prints the table; with ``--reference LABEL ...``
+also ``--root/comparison.md`` / ``.json`` / ``.png`` (:mod:`jose_gym.experiments.comparison`:
+final and area-under-curve scores, each reference's probability of improvement over each
+other configuration, performance profiles). ``--aggregate-only`` runs nothing. It needs the sweep's
 requirements (``make test`` installs them; ``pip install --no-deps -r
 requirements/sweep.txt``).
 
@@ -91,9 +91,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--reference",
+        nargs="+",
         default=None,
-        help="a configuration's label: its probability of improvement over each other one "
-        "(final and area-under-curve return and solved), into --root/comparison.*",
+        help="configuration labels: each one's probability of improvement over each other "
+        "one (final and area-under-curve return and solved), into --root/comparison.*",
     )
     parser.add_argument(
         "--aggregate-only", action="store_true", help="aggregate the finished runs, run nothing"
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         records = [
             load_run(args.root / row["name"]) for cell in summary.rows for row in cell["runs"]
         ]
-        comparison = compare_runs(records, args.root, reference=args.reference, title=title)
+        comparison = compare_runs(records, args.root, references=args.reference, title=title)
         print(comparison.markdown)
         print(f"plot: {args.root / 'comparison.png'}")
     return 0 if complete else 1

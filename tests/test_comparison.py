@@ -97,15 +97,32 @@ def test_compare_runs_writes_tables_and_plot(tmp_path):
     records = [_record(tmp_path, "jose", s, [s, 10 + s, 20 + s], [0, 0.5, 1]) for s in range(4)] + [
         _record(tmp_path, "raw", s, [s, s, s], [0, 0, 0]) for s in range(4)
     ]
-    comparison = compare_runs(records, tmp_path / "out", reference="jose", reps=300)
+    comparison = compare_runs(records, tmp_path / "out", references="jose", reps=300)
     assert list(comparison.cells) == ["jose", "raw"]
-    assert {name: comparison.improvement["raw"][name][0] for name in SCORES} == dict.fromkeys(
-        SCORES, 1.0
+    assert {name: comparison.improvement["jose"]["raw"][name][0] for name in SCORES} == (
+        dict.fromkeys(SCORES, 1.0)
     )
     assert comparison.cells["jose"]["return_auc_mean"] == pytest.approx(11.5)
     data = json.loads((tmp_path / "out" / "comparison.json").read_text())
-    assert data["reference"] == "jose" and len(data["runs"]["raw"]) == 4
+    assert data["references"] == ["jose"] and len(data["runs"]["raw"]) == 4
     assert (tmp_path / "out" / "comparison.png").stat().st_size > 10_000
     assert "Probability of improvement of **jose**" in comparison.markdown
     with pytest.raises(ValueError, match="no finished run is labelled 'josepi'; labels: jose, raw"):
-        compare_runs(records, tmp_path / "out", reference="josepi")
+        compare_runs(records, tmp_path / "out", references="josepi")
+
+
+def test_compare_runs_with_two_references_gives_a_table_for_each(tmp_path):
+    records = [_record(tmp_path, "jose", s, [s, 10 + s, 20 + s], [0, 0.5, 1]) for s in range(3)] + [
+        _record(tmp_path, "raw", s, [s, s, s], [0, 0, 0]) for s in range(3)
+    ]
+    comparison = compare_runs(records, tmp_path / "out", references=["jose", "raw"], reps=200)
+    assert comparison.references == ("jose", "raw")
+    assert {n: comparison.improvement["raw"]["jose"][n][0] for n in SCORES} == (
+        dict.fromkeys(SCORES, 0.0)
+    )
+    assert "improvement of **jose**" in comparison.markdown
+    assert "improvement of **raw**" in comparison.markdown
+    data = json.loads((tmp_path / "out" / "comparison.json").read_text())
+    assert set(data["improvement"]) == {"jose", "raw"}
+    with pytest.raises(ValueError, match="at least one reference"):
+        compare_runs(records, tmp_path / "out", references=[])

@@ -6,7 +6,7 @@ cells: raw muscles, JoSE manifold, a static subspace, ...). Every run gives four
 (:data:`SCORES`): its final deterministic evaluation and its area under the evaluation curve
 (the mean of its evaluations, i.e. the area over the step span), of the return and of the
 fraction solved. For each label (a cell: its seeds) :func:`compare_runs` reports the IQM of
-each score with its 95 % stratified-bootstrap CI, and for the ``reference`` label the
+each score with its 95 % stratified-bootstrap CI, and for each ``references`` label the
 probability of improvement over every other label, with its CI
 (:func:`~jose_gym.experiments.statistics.probability_of_improvement`: a CI above 0.5 says the
 reference improves on it). It writes ``comparison.md`` and ``comparison.json``, and
@@ -82,17 +82,17 @@ class Comparison:
         cells: Per label, in order: ``seeds``, and per score of :data:`SCORES` the IQM, its CI
             and the mean ± s.e.m. (``<score>_iqm``, ``_ci_low``, ``_ci_high``, ``_mean``,
             ``_sem``).
-        improvement: Per other label and score, the reference's probability of improvement
-            ``(P, low, high)``.
-        reference: The reference label.
+        improvement: Per reference label, per other label and score, the reference's
+            probability of improvement ``(P, low, high)``.
+        references: The reference labels, in order.
         backend: What computed the intervals.
         markdown: The tables as written to ``comparison.md``.
         paths: The files written.
     """
 
     cells: dict[str, dict[str, Any]]
-    improvement: dict[str, dict[str, tuple[float, float, float]]]
-    reference: str
+    improvement: dict[str, dict[str, dict[str, tuple[float, float, float]]]]
+    references: tuple[str, ...]
     backend: str
     markdown: str
     paths: list[Path]
@@ -109,31 +109,37 @@ def compare_runs(
     records: Sequence[RunRecord],
     out: str | os.PathLike[str],
     *,
-    reference: str,
+    references: str | Sequence[str],
     reps: int = 10_000,
     seed: int = 0,
     title: str | None = None,
 ) -> Comparison:
-    """Compare the finished runs by label against ``reference`` (module docs).
+    """Compare the finished runs by label against each of ``references`` (module docs).
 
     Args:
         records: Finished runs (:func:`jose_gym.experiments.results.load_run`), grouped by
             their label.
         out: Folder for :data:`FILES`.
-        reference: The label whose probability of improvement over the others is reported.
+        references: The labels (or one label) whose probability of improvement over each
+            other label is reported: the variant a study is about, and where it helps a
+            second one (an agent beside SAC on the same latent, say).
         reps: Bootstrap resamples.
         seed: Seed of every bootstrap (each interval on its own: the same scores give the same
             interval whatever else is compared).
         title: Figure title.
 
     Raises:
-        ValueError: No run has the ``reference`` label.
+        ValueError: No run has a label of ``references``, or none is given.
     """
     cells = _labelled(records)
-    if reference not in cells:
-        raise ValueError(
-            f"no finished run is labelled {reference!r}; labels: {', '.join(cells) or 'none'}"
-        )
+    references = (references,) if isinstance(references, str) else tuple(references)
+    if not references:
+        raise ValueError("give at least one reference label")
+    for reference in references:
+        if reference not in cells:
+            raise ValueError(
+                f"no finished run is labelled {reference!r}; labels: {', '.join(cells) or 'none'}"
+            )
     scores = {
         label: {name: np.array([run_scores(r.evaluations)[name] for r in runs]) for name in SCORES}
         for label, runs in cells.items()
@@ -156,18 +162,23 @@ def compare_runs(
             )
         table[label] = row
     improvement = {
-        label: {
-            name: probability_of_improvement(scores[reference][name], by_score[name], reps, seed)[0]
-            for name in SCORES
+        reference: {
+            label: {
+                name: probability_of_improvement(
+                    scores[reference][name], by_score[name], reps, seed
+                )[0]
+                for name in SCORES
+            }
+            for label, by_score in scores.items()
+            if label != reference
         }
-        for label, by_score in scores.items()
-        if label != reference
+        for reference in references
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    markdown = _markdown(table, improvement, reference, backend, reps)
+    markdown = _markdown(table, improvement, backend, reps)
     data = {
-        "reference": reference,
+        "references": list(references),
         "backend": backend,
         "reps": reps,
         "seed": seed,
@@ -175,7 +186,10 @@ def compare_runs(
         "scores": "final: each run's last deterministic evaluation; auc: the mean of its "
         "evaluations",
         "cells": table,
-        "improvement": {k: {n: list(v) for n, v in d.items()} for k, d in improvement.items()},
+        "improvement": {
+            reference: {k: {n: list(v) for n, v in d.items()} for k, d in over.items()}
+            for reference, over in improvement.items()
+        },
         "runs": {
             label: [
                 {"name": r.path.name, "seed": r.seed, **run_scores(r.evaluations)} for r in runs
@@ -189,7 +203,7 @@ def compare_runs(
         atomic_write_text(out / FILES[1], text),
         _figure(cells, scores, out / FILES[2], title, reps, seed),
     ]
-    return Comparison(table, improvement, reference, backend, markdown, paths)
+    return Comparison(table, improvement, references, backend, markdown, paths)
 
 
 def _one(found: tuple[dict[str, Any], str]) -> tuple[tuple[float, float, float], str]:
@@ -203,8 +217,7 @@ def _fmt(value: float, digits: int) -> str:
 
 def _markdown(
     table: Mapping[str, Mapping[str, Any]],
-    improvement: Mapping[str, Mapping[str, tuple[float, float, float]]],
-    reference: str,
+    improvement: Mapping[str, Mapping[str, Mapping[str, tuple[float, float, float]]]],
     backend: str,
     reps: int,
 ) -> str:
@@ -218,17 +231,18 @@ def _markdown(
             for n in SCORES
         ]
         lines.append(f"| {label} | {len(row['seeds'])} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        f"Probability of improvement of **{reference}** over each cell (95 % CI; above 0.5 "
-        "with the CI: an improvement):",
-        "",
-        "| over | " + " | ".join(SCORES) + " |",
-        "|---|" + "---|" * len(SCORES),
-    ]
-    for label, by_score in improvement.items():
-        cells = [f"{p:.2f} [{low:.2f}, {high:.2f}]" for p, low, high in by_score.values()]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for reference, over in improvement.items():
+        lines += [
+            "",
+            f"Probability of improvement of **{reference}** over each cell (95 % CI; above 0.5 "
+            "with the CI: an improvement):",
+            "",
+            "| over | " + " | ".join(SCORES) + " |",
+            "|---|" + "---|" * len(SCORES),
+        ]
+        for label, by_score in over.items():
+            cells = [f"{p:.2f} [{low:.2f}, {high:.2f}]" for p, low, high in by_score.values()]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", f"Intervals: {backend}, {reps} resamples."]
     return "\n".join(lines) + "\n"
 
