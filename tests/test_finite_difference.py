@@ -316,3 +316,37 @@ def test_myosuite_muscle_stages_are_refused(pen):
             finite_difference_input_matrix(env, layout)
     finally:
         unwrapped.remove_ctrl_stage("test_identity")
+
+
+def test_the_tendon_transfer_stage_is_differenced_with_the_action_map():
+    """myoReaf's reroute (EIP's command drives EPL, EIP silenced) keeps a step a function of
+    state and action: the matrix agrees with a fit through env.step, EPL's column is zero and
+    EIP's carries about EPL's healthy one (not exactly: EIP's own excitation is now 0, which
+    changes the base), and the replay still equals env.step."""
+    from myosuite.envs.wrappers import ReafferentationWrapper
+
+    env = gym.make(PEN)
+    env.reset(seed=3)
+    model, data = find_mujoco(env)
+    epl, eip = model.actuator("EPL").id, model.actuator("EIP").id
+    layout = BodyLayout.from_env(env)
+    healthy = finite_difference_input_matrix(env, layout)
+    transferred = ReafferentationWrapper(env)
+    assert env.unwrapped.ctrl_stages == ("reroute",)
+    moved = finite_difference_input_matrix(transferred, layout)
+    base = np.zeros(39, np.float32)  # the middle of the bounds, as the matrix's default
+    fitted = _least_squares_input_matrix(
+        transferred, layout, base, 1e-3, 60, np.random.default_rng(4)
+    )
+    assert np.linalg.norm(moved - fitted) / np.linalg.norm(moved) < 1e-2  # 1.2e-3 measured
+    np.testing.assert_array_equal(moved[:, epl], 0.0)
+    column = np.linalg.norm(healthy[:, epl])
+    assert np.linalg.norm(moved[:, eip] - healthy[:, epl]) < 0.05 * column
+    assert np.linalg.norm(moved[:, eip] - healthy[:, eip]) > 0.5 * column
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        action = rng.uniform(-1, 1, 39).astype(np.float32)
+        predicted = next_qvel(transferred, action)
+        transferred.step(action)
+        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+    env.close()

@@ -59,6 +59,7 @@ from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
 from jose_gym.math.precoding import optimal_precoder
 
 __all__ = [
+    "STATELESS_STAGES",
     "STATE_SPEC",
     "actuator_env",
     "finite_difference_input_matrix",
@@ -74,6 +75,12 @@ state). ``mjSTATE_FULLPHYSICS`` omits the warm start, so it does not reproduce a
 
 DEFAULT_EPS = 1e-3
 """Default half-step of the central differences, in unit command coordinates."""
+
+STATELESS_STAGES = frozenset({"reroute"})
+"""MyoSuite muscle stages that keep one step a function of state and action alone, so the
+input matrix is still a derivative: ``reroute``, the tendon transfer of the ``myoReaf*`` ids
+(``ReafferentationWrapper``: EIP's command drives EPL, EIP is silenced), which runs inside the
+env's action map and so is differenced with it. Noise and fatigue stages are refused."""
 
 
 def actuator_env(env: Any) -> Any:
@@ -106,11 +113,12 @@ def _ctrl_map(env: Any, data: mujoco.MjData) -> Callable[[np.ndarray], np.ndarra
     )
     if callable(apply_action) and hasattr(unwrapped, "normalize_act"):
         stages = tuple(getattr(unwrapped, "ctrl_stages", ()))
-        if stages:
+        if set(stages) - STATELESS_STAGES:
             raise ValueError(
                 f"the env runs MyoSuite muscle stages {stages} (noise, fatigue, ...) after its "
                 "action map, so one step is random or depends on hidden state and its input "
-                "matrix is not a derivative; difference the env without those wrappers."
+                "matrix is not a derivative; difference the env without those wrappers (of "
+                f"the stages only {', '.join(sorted(STATELESS_STAGES))} is supported)."
             )
 
         def myosuite_ctrl(action: np.ndarray) -> np.ndarray:
@@ -187,7 +195,8 @@ def next_qvel(env: Any, actions: Any) -> np.ndarray:
 
     Raises:
         TypeError: If the env's action map or frame skip is unknown.
-        ValueError: On a wrong action shape or MyoSuite muscle stages (noise, fatigue).
+        ValueError: On a wrong action shape or MyoSuite muscle stages other than
+            :data:`STATELESS_STAGES` (noise, fatigue).
 
     Example:
         >>> from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
@@ -267,7 +276,8 @@ def finite_difference_input_matrix(
     Raises:
         TypeError: If the env's action map or frame skip is unknown.
         ValueError: On a bad ``eps`` or ``base_action``, a layout of another body, a command
-            within ``eps`` of its bound, or MyoSuite muscle stages (noise, fatigue).
+            within ``eps`` of its bound, or MyoSuite muscle stages other than
+            :data:`STATELESS_STAGES` (noise, fatigue).
 
     Example:
         >>> from jose_gym.envs.muscle_finger import MuscleFingerReachEnv
