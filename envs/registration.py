@@ -2,7 +2,8 @@
 
 :data:`MYOHAND_TASKS` lists the paper's MyoHand tasks, :data:`CUSTOM_TASKS` jose_gym's own
 muscle-driven envs, :data:`SMALL_BUDGET_TASKS` a MyoSuite task that shows learning on a small
-CPU budget, :data:`FIXED_MANIPULATION_TASKS` MyoSuite's fixed-start manipulation tasks and
+CPU budget, :data:`FIXED_MANIPULATION_TASKS` MyoSuite's fixed-start manipulation tasks,
+:data:`CONDITION_TASKS` one of them on a changed body (a tendon transfer) and
 :data:`ADROIT_TASKS` Gymnasium-Robotics' Adroit hand tasks (name, entry point, episode length,
 kwargs). :func:`register_jose_envs` registers each task twice:
 ``JoSE-<name>-Muscles-v0`` on the raw action of the body's actuators, and ``JoSE-<name>-v0``
@@ -19,6 +20,7 @@ MyoSuite's own ids, each MyoHand id ends in MyoSuite's ``MjInstabilityTerminatio
 |---|---|---|---|
 | :data:`MYOHAND_TASKS`, HandReach(Fixed) | MyoHand, 39 muscles | rank 15 (the paper's) | 50-200 |
 | :data:`FIXED_MANIPULATION_TASKS` | MyoHand, 39 muscles | rank 15 | 50-200 |
+| :data:`CONDITION_TASKS` | MyoHand after a tendon transfer, 39 muscles | rank 15 | 200 |
 | ``MuscleFinger`` | 3-joint finger, 7 muscles | rank 3 | 100 |
 | ``AdroitPen`` | Adroit hand, 24 position servos | ``actuators="all"``, rank 23 | 200 |
 | ``AdroitDoor`` | Adroit arm and hand, 28 servos | ``actuators="all"``, rank 25 | 200 |
@@ -62,10 +64,12 @@ from gymnasium.envs.registration import EnvSpec, WrapperSpec
 
 __all__ = [
     "ADROIT_TASKS",
+    "CONDITION_TASKS",
     "CUSTOM_TASKS",
     "FIXED_MANIPULATION_TASKS",
     "INSTABILITY_WRAPPER",
     "MYOHAND_TASKS",
+    "REAFFERENTATION_WRAPPER",
     "SMALL_BUDGET_TASKS",
     "MyoHandTask",
     "UnknownTaskError",
@@ -243,6 +247,33 @@ registered (it redraws the object's size each episode, which a restored physics 
 not carry)."""
 
 
+REAFFERENTATION_WRAPPER = WrapperSpec(
+    name="ReafferentationWrapper",
+    entry_point="myosuite.envs.wrappers:ReafferentationWrapper",
+    kwargs={},
+)
+"""MyoSuite 3.0's tendon transfer of its ``myoReaf*`` ids: EIP's command drives EPL, EIP is
+silenced (a stage in the env's own action map)."""
+
+CONDITION_TASKS: tuple[MyoHandTask, ...] = (
+    MyoHandTask(
+        "ReafKeyTurnFixed",
+        f"{_FIXED}:JoSEKeyTurnFixedEnv",
+        200,
+        MappingProxyType({}),
+        "myoReafHandKeyTurnFixed-v0",
+        wrappers=(REAFFERENTATION_WRAPPER, INSTABILITY_WRAPPER),  # MyoSuite's order
+        pretrained="keyturn_rank15",  # the healthy body's: what online learning adapts
+    ),
+)
+"""A fixed task on a body unlike the one its manifold was fitted on: KeyTurnFixed after
+MyoSuite's tendon transfer (``myoReafHandKeyTurnFixed-v0``). Its latent id acts on the healthy
+KeyTurn manifold (same MuJoCo model and state layout), frozen by default; ``learn=True``
+fine-tunes it to the new body. On the simulator the healthy manifold is further from this
+body's per-state input matrix than on its own (``benchmarks/online_manifold_physics.py
+--condition reafferentation``)."""
+
+
 def _adroit(name: str, base_id: str, rank: int) -> MyoHandTask:
     return MyoHandTask(
         name,
@@ -278,7 +309,14 @@ def _robotics_available() -> bool:
 def _tasks() -> tuple[MyoHandTask, ...]:
     """Every task to register here: the Adroit ones only with gymnasium-robotics."""
     adroit = ADROIT_TASKS if _robotics_available() else ()
-    return MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS + adroit
+    return (
+        MYOHAND_TASKS
+        + CUSTOM_TASKS
+        + SMALL_BUDGET_TASKS
+        + FIXED_MANIPULATION_TASKS
+        + CONDITION_TASKS
+        + adroit
+    )
 
 
 _LATENT_ENTRY_POINT = "jose_gym.envs.latent:make_latent_env"

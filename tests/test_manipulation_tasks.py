@@ -15,10 +15,16 @@ from gymnasium.utils.env_checker import check_env
 
 import jose_gym  # noqa: F401
 from jose_gym.baselines.static_subspace import StaticSubspaceActionWrapper, check_orthonormal_basis
+from jose_gym.body.mujoco_access import find_mujoco
 from jose_gym.body.play import collect_play_data
 from jose_gym.cli import main
 from jose_gym.dynamics import load_dynamics
-from jose_gym.envs.registration import FIXED_MANIPULATION_TASKS, pretrained_name, same_body_ids
+from jose_gym.envs.registration import (
+    CONDITION_TASKS,
+    FIXED_MANIPULATION_TASKS,
+    pretrained_name,
+    same_body_ids,
+)
 from jose_gym.math.grassmann import frechet_mean, normalized_chordal_distance, orthonormal_basis
 from jose_gym.pretrained import (
     STATIC_SUBSPACES,
@@ -36,7 +42,9 @@ BODIES = {  # task: its manifold, the raw id that manifold was played on, the bo
 }
 
 
-@pytest.mark.parametrize("task", FIXED_MANIPULATION_TASKS, ids=lambda task: task.name)
+@pytest.mark.parametrize(
+    "task", FIXED_MANIPULATION_TASKS + CONDITION_TASKS, ids=lambda task: task.name
+)
 def test_a_fixed_task_is_myosuites_id_step_for_step(task):
     ours = gym.make(f"JoSE-{task.name}-Muscles-v0")
     theirs = gym.make(task.base_id)
@@ -60,6 +68,35 @@ def test_a_fixed_task_is_myosuites_id_step_for_step(task):
         assert isinstance(info["solved"], bool)
         if terminated:
             break
+
+
+def test_the_tendon_transfer_task_silences_epl_and_acts_on_the_healthy_manifold():
+    """ReafKeyTurnFixed: EPL's own command does nothing, EIP's moves the body as EPL's did on
+    the healthy KeyTurnFixed; the latent id acts on KeyTurn's shipped manifold, frozen."""
+    transferred = gym.make("JoSE-ReafKeyTurnFixed-Muscles-v0")
+    healthy = gym.make("JoSE-KeyTurnFixed-Muscles-v0")
+    model, _ = find_mujoco(transferred)
+    epl, eip = model.actuator("EPL").id, model.actuator("EIP").id
+    base = np.random.default_rng(1).uniform(-1, 1, 39).astype(np.float32)
+
+    def after(env, changes):
+        env.reset(seed=0)
+        action = base.copy()
+        for index, value in changes.items():
+            action[index] = value
+        return env.step(action)[0]
+
+    np.testing.assert_array_equal(after(transferred, {epl: 1.0}), after(transferred, {epl: -1.0}))
+    assert not np.array_equal(after(healthy, {epl: 1.0}), after(healthy, {epl: -1.0}))
+    moved = after(transferred, {eip: 0.7, epl: -1.0})
+    # healthy EIP at its lowest command keeps an excitation of 5.5e-4, not the transfer's 0
+    np.testing.assert_allclose(moved, after(healthy, {epl: 0.7, eip: -1.0}), rtol=0, atol=1e-3)
+    assert np.abs(moved - after(healthy, {eip: 0.7, epl: -1.0})).max() > 1e-2
+    assert pretrained_name("JoSE-ReafKeyTurnFixed-v0") == "keyturn_rank15"
+    assert "JoSE-KeyTurnFixed-Muscles-v0" in same_body_ids("JoSE-ReafKeyTurnFixed-v0")
+    latent = gym.make("JoSE-ReafKeyTurnFixed-v0")
+    assert latent.get_wrapper_attr("config").learn is False
+    assert latent.unwrapped.raw_env.unwrapped.ctrl_stages == ("reroute",)
 
 
 @pytest.mark.parametrize("name", FIXED)

@@ -159,13 +159,15 @@ def test_pretrain_accepts_jose_ids_and_maps_latent_ids_to_raw(tmp_path, capsys):
 
 def _pretrained_tasks():
     from jose_gym.envs.registration import (
+        CONDITION_TASKS,
         CUSTOM_TASKS,
         FIXED_MANIPULATION_TASKS,
         MYOHAND_TASKS,
         SMALL_BUDGET_TASKS,
     )
 
-    return MYOHAND_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS + CUSTOM_TASKS
+    fixed = FIXED_MANIPULATION_TASKS + CONDITION_TASKS
+    return MYOHAND_TASKS + SMALL_BUDGET_TASKS + fixed + CUSTOM_TASKS
 
 
 @pytest.mark.parametrize("task", _pretrained_tasks(), ids=lambda task: task.name)

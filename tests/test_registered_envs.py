@@ -15,7 +15,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import jose_gym
 from jose_gym.envs import CUSTOM_TASKS, MYOHAND_TASKS, latent_env_id, raw_env_id
-from jose_gym.envs.registration import FIXED_MANIPULATION_TASKS, SMALL_BUDGET_TASKS
+from jose_gym.envs.registration import (
+    CONDITION_TASKS,
+    FIXED_MANIPULATION_TASKS,
+    SMALL_BUDGET_TASKS,
+)
 
 LATENT_IDS = [latent_env_id(task.name) for task in MYOHAND_TASKS + CUSTOM_TASKS]
 SMALL = {"pretrained": False, "hidden_sizes": (64, 64)}  # a small model learned online
@@ -23,7 +27,8 @@ SMALL = {"pretrained": False, "hidden_sizes": (64, 64)}  # a small model learned
 
 def test_import_registers_every_id():
     registered = set(gym.registry)
-    for task in MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS:
+    tasks = MYOHAND_TASKS + CUSTOM_TASKS + SMALL_BUDGET_TASKS + FIXED_MANIPULATION_TASKS
+    for task in tasks + CONDITION_TASKS:
         assert raw_env_id(task.name) in registered and latent_env_id(task.name) in registered
     assert {"JoSE-ObjHoldFixed-v0", "JoSE-ObjHoldFixed-Muscles-v0"} <= registered
     assert jose_gym.JoSEActionWrapper is not None
