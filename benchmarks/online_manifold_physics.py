@@ -15,12 +15,8 @@ states (pink play, seeds 1000 + episode) at every step, so the rows are paired.
 Under a learning agent the manifold of a ``jose train --learn-manifold`` run is checked by
 ``jose check --run RUN`` (the run's latest checkpoint) with the same measures.
 
-``--condition reafferentation`` measures a body unlike the one the shipped model was fitted
-on: MyoSuite's tendon transfer of the ``myoReaf*`` ids (EIP's command drives EPL, EIP is
-silenced), installed on both the latent env's and the check's raw env. Its stage runs inside
-the env's action map, so the simulator's input matrix is still a derivative
-(:data:`jose_gym.body.finite_difference.STATELESS_STAGES`); fatigue is not (its state is
-hidden), so it is not offered.
+``--task JoSE-ReafKeyTurnFixed-v0`` measures a body unlike the one the shipped model was
+fitted on: KeyTurnFixed after MyoSuite's tendon transfer, on the healthy KeyTurn manifold.
 
 Each check is written to ``--out/<start>/step_<n>.json`` as it finishes (with
 ``--keep-models`` the model to ``step_<n>.pt`` too), and ``--out/summary.md`` is rewritten
@@ -31,8 +27,8 @@ mid-way).
 Run (about 30 minutes a start on a loaded 2-core machine at the defaults):
 
     python benchmarks/online_manifold_physics.py --starts scratch shipped
-    python benchmarks/online_manifold_physics.py --starts shipped --condition reafferentation \
-        --out benchmarks/results/online_manifold_reafferentation
+    python benchmarks/online_manifold_physics.py --task JoSE-ReafKeyTurnFixed-v0 \
+        --starts shipped --out benchmarks/results/online_manifold_reafferentation
 """
 
 from __future__ import annotations
@@ -62,21 +58,6 @@ STARTS = {"scratch": False, "shipped": True}
 ROWS = ("manifold", "other", "static", "random")
 """The check's rows in the table: the manifold, it frozen at another state, the best static
 subspace and a random one."""
-CONDITIONS = ("reafferentation",)
-"""MyoSuite muscle conditions ``--condition`` installs (those the check can difference)."""
-
-
-def apply_condition(env: gym.Env, condition: str | None) -> None:
-    """Install MyoSuite's muscle ``condition`` on ``env``'s MyoSuite host: its ctrl stage runs
-    in the host's own action map, so every wrapper above (the JoSE wrapper too) acts on the
-    changed body. ``None`` leaves the env healthy."""
-    if condition is None:
-        return
-    from myosuite.envs.wrappers import ReafferentationWrapper
-
-    if condition != "reafferentation":
-        raise ValueError(f"unknown condition {condition!r}; use one of {', '.join(CONDITIONS)}")
-    ReafferentationWrapper(env)  # the stage lives on env.unwrapped; the wrapper is not needed
 
 
 def measure_start(start: str, args: argparse.Namespace, folder: Path) -> Iterator[dict]:
@@ -85,8 +66,6 @@ def measure_start(start: str, args: argparse.Namespace, folder: Path) -> Iterato
     env = gym.make(args.task, pretrained=STARTS[start], learn=True, thompson="off", seed=args.seed)
     wrapper = find_jose_wrapper(env)
     raw = gym.make(resolve_task(args.task))  # the latent id's raw twin
-    apply_condition(wrapper.env, args.condition)
-    apply_condition(raw, args.condition)
     env.reset(seed=args.seed)
     env.action_space.seed(args.seed)
     steps, started = 0, time.perf_counter()
@@ -105,8 +84,7 @@ def measure_start(start: str, args: argparse.Namespace, folder: Path) -> Iterato
                 ls_samples=args.ls_samples,
                 reach_samples=args.reach_samples,
                 seed=args.check_seed,
-                label=f"{args.task}{condition_label(args.condition)}, online from {start}, "
-                f"step {at}",
+                label=f"{args.task}, online from {start}, step {at}",
             )
             diagnostics = wrapper.diagnostics()
             row = {
@@ -132,10 +110,6 @@ def measure_start(start: str, args: argparse.Namespace, folder: Path) -> Iterato
     finally:
         env.close()
         raw.close()
-
-
-def condition_label(condition: str | None) -> str:
-    return "" if condition is None else f" ({condition})"
 
 
 def _cell(pair: list[float] | tuple[float, float]) -> str:
@@ -173,12 +147,6 @@ def main() -> None:
     parser.add_argument("--reach-samples", type=int, default=192)
     parser.add_argument("--seed", type=int, default=0, help="env, latents and model seed")
     parser.add_argument("--check-seed", type=int, default=0)
-    parser.add_argument(
-        "--condition",
-        choices=CONDITIONS,
-        default=None,
-        help="a MyoSuite muscle condition on the body (default: healthy)",
-    )
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/online_manifold"))
     parser.add_argument(
         "--keep-models", action="store_true", help="also save each model (step_<n>.pt)"
@@ -188,7 +156,7 @@ def main() -> None:
         parser.error("--at: env steps are >= 0")
     torch.set_num_threads(1)
     header = (
-        f"# The online manifold on the simulator: {args.task}{condition_label(args.condition)}\n\n"
+        f"# The online manifold on the simulator: {args.task}\n\n"
         f"- command: `{shlex.join([sys.executable.rsplit('/', 1)[-1], *sys.argv])}`\n"
         f"- machine: {platform.platform()}, {os.cpu_count()} CPUs; started "
         f"{datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC, load average "
