@@ -126,6 +126,15 @@ def _least_squares_input_matrix(env, layout, base, scale, n, rng):
     return coef[1:].T
 
 
+def _assert_replay_equals_env_step(env, actions):
+    """Each action's replayed next qvel is what env.step then reaches, to 1e-9."""
+    _, data = find_mujoco(env)
+    for action in actions:
+        predicted = next_qvel(env, action)
+        env.step(action)
+        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+
+
 def _integration_state(env):
     model, data = find_mujoco(env)
     state = np.empty(mujoco.mj_stateSize(model, STATE_SPEC))
@@ -198,12 +207,7 @@ def test_pen_matrix_includes_the_sigmoid_slope(pen):
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_pen_replay_equals_env_step(pen, dtype):
     env, _, rng = pen
-    _, data = find_mujoco(env)
-    for _ in range(3):
-        action = rng.uniform(-1.2, 1.2, 39).astype(dtype)  # also beyond the bounds: clipped
-        predicted = next_qvel(env, action)
-        env.step(action)
-        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+    _assert_replay_equals_env_step(env, rng.uniform(-1.2, 1.2, (3, 39)).astype(dtype))  # clipped
 
 
 @pytest.mark.parametrize("task", ["Baoding", "DieReorient"])
@@ -211,13 +215,8 @@ def test_challenge_replay_equals_env_step(task):
     """Baoding updates its goal sites before physics; DieReorient maps by apply_action."""
     env = gym.make(f"JoSE-{task}-Muscles-v0")
     env.reset(seed=0)
-    _, data = find_mujoco(env)
-    rng = np.random.default_rng(0)
-    for _ in range(4):
-        action = rng.uniform(-1, 1, 39).astype(np.float32)
-        predicted = next_qvel(env, action)
-        env.step(action)
-        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+    actions = np.random.default_rng(0).uniform(-1, 1, (4, 39)).astype(np.float32)
+    _assert_replay_equals_env_step(env, actions)
     env.close()
 
 
@@ -327,7 +326,7 @@ def test_the_tendon_transfer_stage_is_differenced_with_the_action_map():
 
     env = gym.make(PEN)
     env.reset(seed=3)
-    model, data = find_mujoco(env)
+    model, _ = find_mujoco(env)
     epl, eip = model.actuator("EPL").id, model.actuator("EIP").id
     layout = BodyLayout.from_env(env)
     healthy = finite_difference_input_matrix(env, layout)
@@ -343,10 +342,6 @@ def test_the_tendon_transfer_stage_is_differenced_with_the_action_map():
     column = np.linalg.norm(healthy[:, epl])
     assert np.linalg.norm(moved[:, eip] - healthy[:, epl]) < 0.05 * column
     assert np.linalg.norm(moved[:, eip] - healthy[:, eip]) > 0.5 * column
-    rng = np.random.default_rng(3)
-    for _ in range(3):
-        action = rng.uniform(-1, 1, 39).astype(np.float32)
-        predicted = next_qvel(transferred, action)
-        transferred.step(action)
-        np.testing.assert_allclose(predicted, data.qvel, rtol=0, atol=1e-9)
+    actions = np.random.default_rng(3).uniform(-1, 1, (3, 39)).astype(np.float32)
+    _assert_replay_equals_env_step(transferred, actions)
     env.close()
