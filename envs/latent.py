@@ -169,7 +169,9 @@ def make_latent_env(
     30k), while the shipped model reaches 0.98 at step 0; fine-tuning the shipped model online
     kept 0.97-1.01, no gain on the healthy body, at the cost of speed and determinism. On
     KeyTurnFixed to 300k steps, from scratch reached 0.80 and fine-tuning moved the shipped
-    model from 0.96 to 0.91-0.95 (``benchmarks/online_manifold_physics.py``).
+    model from 0.96 to 0.91-0.95 (``benchmarks/online_manifold_physics.py``). Where the body is
+    not the one the manifold was fitted on (``JoSE-ReafKeyTurnFixed-v0``, a tendon transfer),
+    fine-tuning (``learn=True``) raised it from 0.78 to 0.93 in 100k steps of random latents.
     :func:`resolve_manifold_settings` is the one resolution of ``pretrained`` (shared with
     :func:`jose_gym.wrappers.vector.make_jose_vector_env`):
 
