@@ -269,9 +269,10 @@ CONDITION_TASKS: tuple[MyoHandTask, ...] = (
 """A fixed task on a body unlike the one its manifold was fitted on: KeyTurnFixed after
 MyoSuite's tendon transfer (``myoReafHandKeyTurnFixed-v0``). Its latent id acts on the healthy
 KeyTurn manifold (same MuJoCo model and state layout), frozen by default; ``learn=True``
-fine-tunes it to the new body. On the simulator the healthy manifold is further from this
-body's per-state input matrix than on its own (``benchmarks/online_manifold_physics.py
---condition reafferentation``)."""
+fine-tunes it to the new body. On the simulator the healthy manifold reaches 0.78 of a
+per-state oracle's gain over a random subspace here (0.96 on its own body), and 0.93 after 100k
+steps of online fine-tuning (``benchmarks/online_manifold_physics.py --task
+JoSE-ReafKeyTurnFixed-v0``)."""
 
 
 def _adroit(name: str, base_id: str, rank: int) -> MyoHandTask:
