@@ -18,6 +18,7 @@ Example:
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Mapping
 
@@ -72,14 +73,15 @@ def compare_passes(
             worst = max(worst, both(state, times, (i + round_) % 2 == 1))
     _report("warm", order, times, worst)
     times = {name: [] for name in order}
-    worst_loop, flips = [0.0], iter(range(10**9))
+    worst, calls = 0.0, itertools.count()
 
     def in_loop(state: np.ndarray) -> None:
-        worst_loop[0] = max(worst_loop[0], both(state, times, next(flips) % 2 == 1))
+        nonlocal worst
+        worst = max(worst, both(state, times, next(calls) % 2 == 1))
 
     for _ in range(rounds):
         episode(in_loop)
-    _report("in the loop", order, times, worst_loop[0])
+    _report("in the loop", order, times, worst)
 
 
 def _report(label: str, order: list[str], times: dict[str, list[int]], worst: float) -> None:
