@@ -71,11 +71,41 @@ from jose_gym.dynamics import (
     precoder_of,
     resolve_device,
 )
+from jose_gym.manifold import precoder_is_healthy
 from jose_gym.math.action_density import DEFAULT_JITTER
 
 __all__ = ["JOSEPI_MANIFOLD", "JoSEPi", "JoSEPiPolicy", "ManifoldActor", "josepi_manifold"]
 
 _LR_SCHEDULES = ("linear", "constant")
+
+
+def _checked_static_precoder(basis: str | os.PathLike[str] | np.ndarray) -> np.ndarray:
+    """A static precoder (an array or a ``.npy`` path) as float32 ``(m, k)``, or a clear error."""
+    if isinstance(basis, (str, os.PathLike)):
+        try:
+            basis = np.load(basis, allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise ValueError(
+                f"static_precoder {os.fspath(basis)!r}: not a readable .npy array ({error}); "
+                "benchmarks/josepi_static_precoder.py writes one"
+            ) from error
+    array = np.asarray(basis, dtype=np.float64)
+    if array.ndim != 2 or not 1 <= array.shape[1] <= array.shape[0]:
+        raise ValueError(
+            f"static_precoder must be an (m, k) basis with 1 <= k <= m, got shape {array.shape}"
+        )
+    norms = np.linalg.norm(array, axis=0)
+    if not np.isfinite(array).all() or not np.allclose(norms, 1.0, atol=1e-4):
+        raise ValueError(
+            "static_precoder's columns must be finite and of unit norm, as the precoders' are "
+            f"(column norms {np.round(norms, 4).tolist()}): divide each by its norm"
+        )
+    if not precoder_is_healthy(array):
+        raise ValueError(
+            "static_precoder's columns are linearly dependent (its Gram matrix is singular): "
+            "the manifold would lose a dimension; drop the dependent columns"
+        )
+    return array.astype(np.float32)
 
 
 def _polyak_update(params: Iterable[Tensor], targets: Iterable[Tensor], tau: float) -> None:
@@ -159,6 +189,13 @@ class JoSEPi(SAC):
         latent_scale: ``manifold.latent_scale``: gain before the squash,
             ``a = tanh(latent_scale * theta(s) z)`` (paper: 1; ``None``: the wrappers'
             ``sqrt(3 m / k)``).
+        static_precoder: The static control: one ``(m, k)`` basis (an array, or a ``.npy``
+            file of one) to act on at every state instead of the model's ``theta(s)``, its
+            columns of unit norm and linearly independent. Everything else about the agent
+            stays (its critic on the muscles, the density on the manifold, the gain), so a
+            learner on it differs from JoSEPi by the state dependence alone;
+            ``benchmarks/josepi_static_precoder.py`` makes the one nearest a model's
+            precoders. The model is then not read, so ``learn_dynamics`` must be ``False``.
         overlap_dynamics: Run the dynamics backward pass and Adam step in a worker thread
             while SAC updates (same values; faster with a spare core, see :meth:`train`).
         fused_adam: Step the actor's, the critics' and the dynamics model's Adam with
@@ -228,6 +265,7 @@ class JoSEPi(SAC):
         thompson: bool = FROM_MANIFOLD,
         jitter: float = DEFAULT_JITTER,
         latent_scale: float | None = FROM_MANIFOLD,
+        static_precoder: str | os.PathLike[str] | np.ndarray | None = None,
         overlap_dynamics: bool = False,
         fused_adam: bool = True,
         dropout_masks: str = "uniform",
@@ -269,8 +307,17 @@ class JoSEPi(SAC):
             self.manifold = self.manifold.replace(
                 **{key: dynamics_kwargs[key] for key in ("rank", "hidden_sizes", "dropout")}
             )
+        self.static_precoder = None
+        if static_precoder is not None:
+            self.static_precoder = _checked_static_precoder(static_precoder)
+            if self.manifold.learn:
+                raise ValueError(
+                    "a static precoder does not read the dynamics model, so there is nothing "
+                    "to train: pass learn_dynamics=False (jose train --freeze-dynamics)"
+                )
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("dynamics_kwargs", dynamics_kwargs)
+        policy_kwargs.setdefault("static_precoder", self.static_precoder)
         policy_kwargs.setdefault("thompson", self.manifold.thompson == "step")
         policy_kwargs.setdefault("jitter", jitter)
         policy_kwargs.setdefault("latent_scale", self.manifold.latent_scale)
@@ -315,6 +362,12 @@ class JoSEPi(SAC):
         super()._setup_model()
         if not isinstance(self.policy, JoSEPiPolicy):
             raise TypeError(f"JoSEPi needs a JoSEPiPolicy, got {type(self.policy).__name__}")
+        basis = self.policy.acting_basis
+        if basis is not None and basis.shape[0] != self.policy.dynamics.action_dim:
+            raise ValueError(
+                f"the static precoder has {basis.shape[0]} rows but this env has "
+                f"{self.policy.dynamics.action_dim} muscles: make it on the same body"
+            )
         if self._auto_target_entropy:  # SAC's "auto" is -m; on the manifold it is -k
             self.target_entropy = -float(self.policy.latent_dim)
         self.dynamics_optimizer = torch.optim.Adam(

@@ -16,7 +16,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.sac.policies import SACPolicy
-from torch import nn
+from torch import Tensor, nn
 
 from jose_gym.agents.manifold_actor import ManifoldActor
 from jose_gym.agents.observation import (
@@ -50,6 +50,9 @@ class JoSEPiPolicy(SACPolicy):
         latent_scale: Gain of the latent before the squash (paper: 1; ``None``: the wrappers'
             ``sqrt(3 m / k)``, :func:`jose_gym.manifold.default_latent_scale`).
         fallback_seed: Seed of the fixed random basis used where a precoder is not finite.
+        static_precoder: An ``(m, k)`` basis to act on at every state instead of ``theta(s)``
+            (:class:`~jose_gym.agents.JoSEPi`'s ``static_precoder``, checked there); ``None``:
+            the dynamics model's precoder.
         features_extractor_class: Defaults to :class:`ObservationKeyExtractor`.
         features_extractor_kwargs: Its kwargs.
         normalize_images: Kept for Stable-Baselines3.
@@ -73,6 +76,7 @@ class JoSEPiPolicy(SACPolicy):
         jitter: float = DEFAULT_JITTER,
         latent_scale: float | None = 1.0,
         fallback_seed: int = 0,
+        static_precoder: np.ndarray | None = None,
         features_extractor_class: type[BaseFeaturesExtractor] = ObservationKeyExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -102,6 +106,7 @@ class JoSEPiPolicy(SACPolicy):
         self.jitter = jitter
         self.latent_scale = latent_scale
         self.fallback_seed = fallback_seed
+        self.static_precoder = None if static_precoder is None else np.asarray(static_precoder)
         super().__init__(
             observation_space,
             action_space,
@@ -122,6 +127,11 @@ class JoSEPiPolicy(SACPolicy):
         """Dimension ``k`` of the latent action (the manifold)."""
         return int(self.fallback_basis.shape[-1])
 
+    @property
+    def acting_basis(self) -> Tensor | None:
+        """The fixed ``(m, k)`` basis the actor acts on, or ``None`` for ``theta(s)``."""
+        return self._buffers.get("fixed_precoder")
+
     def _build(self, lr_schedule: Schedule) -> None:
         self.dynamics = ControlAffineDynamics(
             state_dim=int(self.observation_space[STATE_KEY].shape[0]),
@@ -130,6 +140,11 @@ class JoSEPiPolicy(SACPolicy):
             **self.dynamics_kwargs,
         )
         k = self.dynamics.target_dim if self.dynamics.rank is None else self.dynamics.rank
+        fixed = None
+        if self.static_precoder is not None:
+            fixed = torch.as_tensor(self.static_precoder, dtype=torch.float32)
+            k = int(fixed.shape[-1])
+        self.register_buffer("fixed_precoder", fixed)
         self.actor_latent_scale = (
             default_latent_scale(self.dynamics.action_dim, k)
             if self.latent_scale is None
@@ -150,6 +165,7 @@ class JoSEPiPolicy(SACPolicy):
         if isinstance(actor, ManifoldActor):
             object.__setattr__(actor, "_fallback", self.fallback_basis)
             object.__setattr__(actor, "_fallback_counter", self.precoder_fallbacks)
+            object.__setattr__(actor, "_fixed", self.acting_basis)
         return self
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
@@ -160,6 +176,7 @@ class JoSEPiPolicy(SACPolicy):
             dynamics=self.dynamics,
             fallback=self.fallback_basis,
             fallback_counter=self.precoder_fallbacks,
+            fixed_precoder=self.acting_basis,
             thompson=self.thompson,
             jitter=self.jitter,
             latent_scale=self.actor_latent_scale,
@@ -176,5 +193,6 @@ class JoSEPiPolicy(SACPolicy):
             jitter=self.jitter,
             latent_scale=self.latent_scale,
             fallback_seed=self.fallback_seed,
+            static_precoder=self.static_precoder,
         )
         return data

@@ -242,6 +242,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--freeze-dynamics", action="store_true", help="keep the manifold fixed (decoupled)"
     )
     jose.add_argument(
+        "--static-precoder",
+        type=Path,
+        default=None,
+        metavar="NPY",
+        help="JoSEPi on one fixed (m, k) basis at every state instead of theta(s), the static "
+        "control (with --freeze-dynamics; benchmarks/josepi_static_precoder.py makes one)",
+    )
+    jose.add_argument(
         "--no-thompson",
         action="store_true",
         help="deterministic manifold while acting (JoSEPi; a latent env given --dynamics)",
@@ -296,7 +304,30 @@ def _agent_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             kwargs["fused_adam"] = False
         if args.dynamics is not None:
             kwargs["dynamics"] = _checkpoint(args.dynamics, args.task)
+        if args.static_precoder is not None:
+            kwargs["static_precoder"] = _static_precoder(args)
+    elif args.static_precoder is not None:
+        raise UsageError(
+            f"--static-precoder is JoSEPi's static control, not {args.algo}'s: a latent env "
+            "acts on a static subspace by --subspace"
+        )
     return kwargs
+
+
+def _static_precoder(args: argparse.Namespace) -> str:
+    """``--static-precoder``, checked (a readable basis; the model frozen) before the run."""
+    path = args.static_precoder
+    if not args.freeze_dynamics:
+        raise UsageError(
+            "--static-precoder acts on a fixed basis and never reads the dynamics model: add "
+            "--freeze-dynamics"
+        )
+    if not path.is_file():
+        raise UsageError(
+            f"--static-precoder {path}: no such file (benchmarks/josepi_static_precoder.py "
+            "writes one)"
+        )
+    return str(path)
 
 
 def _checkpoint(path: Path, task: str) -> str:
