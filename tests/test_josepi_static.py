@@ -96,7 +96,7 @@ def test_save_and_load_keep_the_static_basis(tmp_path):
     action, _ = agent.predict(obs, deterministic=True)
     agent.save(tmp_path / "agent.zip")
     loaded = JoSEPi.load(tmp_path / "agent.zip", env=finger_env())
-    np.testing.assert_allclose(loaded.policy.acting_basis.numpy(), basis, atol=1e-7)
+    np.testing.assert_allclose(loaded.policy.static_basis.numpy(), basis, atol=1e-7)
     np.testing.assert_allclose(loaded.predict(obs, deterministic=True)[0], action, atol=1e-6)
 
 
@@ -104,7 +104,7 @@ def test_a_static_basis_is_read_from_a_npy_file(tmp_path):
     basis = finger_basis()
     np.save(tmp_path / "basis.npy", basis)
     agent = static_agent(str(tmp_path / "basis.npy"))
-    np.testing.assert_allclose(agent.policy.acting_basis.numpy(), basis, atol=1e-7)
+    np.testing.assert_allclose(agent.policy.static_basis.numpy(), basis, atol=1e-7)
 
 
 @pytest.mark.parametrize(
@@ -182,7 +182,7 @@ def test_jose_train_runs_josepi_on_a_static_basis_and_records_it(tmp_path):
     spec = json.loads((out / "run.json").read_text())
     assert spec["spec"]["agent_kwargs"]["static_precoder"] == str(tmp_path / "basis.npy")
     agent = JoSEPi.load(out / "checkpoint" / "agent.zip")
-    np.testing.assert_allclose(agent.policy.acting_basis.numpy(), finger_basis(), atol=1e-7)
+    np.testing.assert_allclose(agent.policy.static_basis.numpy(), finger_basis(), atol=1e-7)
 
 
 @pytest.mark.parametrize(

@@ -362,7 +362,7 @@ class JoSEPi(SAC):
         super()._setup_model()
         if not isinstance(self.policy, JoSEPiPolicy):
             raise TypeError(f"JoSEPi needs a JoSEPiPolicy, got {type(self.policy).__name__}")
-        basis = self.policy.acting_basis
+        basis = self.policy.static_basis
         if basis is not None and basis.shape[0] != self.policy.dynamics.action_dim:
             raise ValueError(
                 f"the static precoder has {basis.shape[0]} rows but this env has "

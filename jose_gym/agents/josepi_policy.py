@@ -127,11 +127,6 @@ class JoSEPiPolicy(SACPolicy):
         """Dimension ``k`` of the latent action (the manifold)."""
         return int(self.fallback_basis.shape[-1])
 
-    @property
-    def acting_basis(self) -> Tensor | None:
-        """The fixed ``(m, k)`` basis the actor acts on, or ``None`` for ``theta(s)``."""
-        return self._buffers.get("fixed_precoder")
-
     def _build(self, lr_schedule: Schedule) -> None:
         self.dynamics = ControlAffineDynamics(
             state_dim=int(self.observation_space[STATE_KEY].shape[0]),
@@ -140,11 +135,12 @@ class JoSEPiPolicy(SACPolicy):
             **self.dynamics_kwargs,
         )
         k = self.dynamics.target_dim if self.dynamics.rank is None else self.dynamics.rank
-        fixed = None
+        static = None
         if self.static_precoder is not None:
-            fixed = torch.as_tensor(self.static_precoder, dtype=torch.float32)
-            k = int(fixed.shape[-1])
-        self.register_buffer("fixed_precoder", fixed)
+            static = torch.as_tensor(self.static_precoder, dtype=torch.float32)
+            k = int(static.shape[-1])
+        self.static_basis: Tensor | None  # the static precoder as a buffer (None: theta(s))
+        self.register_buffer("static_basis", static)
         self.actor_latent_scale = (
             default_latent_scale(self.dynamics.action_dim, k)
             if self.latent_scale is None
@@ -165,7 +161,7 @@ class JoSEPiPolicy(SACPolicy):
         if isinstance(actor, ManifoldActor):
             object.__setattr__(actor, "_fallback", self.fallback_basis)
             object.__setattr__(actor, "_fallback_counter", self.precoder_fallbacks)
-            object.__setattr__(actor, "_fixed", self.acting_basis)
+            object.__setattr__(actor, "_static", self.static_basis)
         return self
 
     def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> ManifoldActor:
@@ -176,7 +172,7 @@ class JoSEPiPolicy(SACPolicy):
             dynamics=self.dynamics,
             fallback=self.fallback_basis,
             fallback_counter=self.precoder_fallbacks,
-            fixed_precoder=self.acting_basis,
+            static_basis=self.static_basis,
             thompson=self.thompson,
             jitter=self.jitter,
             latent_scale=self.actor_latent_scale,

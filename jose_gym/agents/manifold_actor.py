@@ -56,8 +56,8 @@ class ManifoldActor(BasePolicy):
         dynamics: The policy's dynamics model.
         fallback: ``(m, k)`` basis used where the precoder is not finite.
         fallback_counter: One-element long tensor counting the replaced precoders.
-        fixed_precoder: An ``(m, k)`` basis acted on at every state in place of the
-            dynamics model's ``theta(s)`` (the static control), or ``None``.
+        static_basis: An ``(m, k)`` basis acted on at every state in place of the dynamics
+            model's ``theta(s)`` (the static control), or ``None``.
         activation_fn: Activation of the MLP.
         normalize_images: Unused (no images); kept for Stable-Baselines3.
         thompson: Sample the precoder by MC dropout when not deterministic.
@@ -75,7 +75,7 @@ class ManifoldActor(BasePolicy):
         dynamics: ControlAffineDynamics,
         fallback: Tensor,
         fallback_counter: Tensor,
-        fixed_precoder: Tensor | None = None,
+        static_basis: Tensor | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
         thompson: bool = True,
@@ -95,7 +95,7 @@ class ManifoldActor(BasePolicy):
         object.__setattr__(self, "_dynamics", dynamics)
         object.__setattr__(self, "_fallback", fallback)
         object.__setattr__(self, "_fallback_counter", fallback_counter)
-        object.__setattr__(self, "_fixed", fixed_precoder)
+        object.__setattr__(self, "_static", static_basis)
         self.net_arch = net_arch
         self.features_dim = features_dim
         self.activation_fn = activation_fn
@@ -141,9 +141,9 @@ class ManifoldActor(BasePolicy):
     def _raw_precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
         dynamics = self._dynamics
         states = obs[STATE_KEY].to(dynamics.dtype)
-        if self._fixed is not None:  # the static control: one basis for every state
-            return self._fixed.to(self.mu.weight.dtype).expand(
-                *states.shape[:-1], *self._fixed.shape
+        if self._static is not None:  # the static control: one basis for every state
+            return self._static.to(self.mu.weight.dtype).expand(
+                *states.shape[:-1], *self._static.shape
             )
         with torch.no_grad():
             theta = dynamics.precoder(states, stochastic=stochastic)
