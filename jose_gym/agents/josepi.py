@@ -307,9 +307,8 @@ class JoSEPi(SAC):
             self.manifold = self.manifold.replace(
                 **{key: dynamics_kwargs[key] for key in ("rank", "hidden_sizes", "dropout")}
             )
-        self.static_precoder = None
         if static_precoder is not None:
-            self.static_precoder = _checked_static_precoder(static_precoder)
+            static_precoder = _checked_static_precoder(static_precoder)
             if self.manifold.learn:
                 raise ValueError(
                     "a static precoder does not read the dynamics model, so there is nothing "
@@ -317,7 +316,7 @@ class JoSEPi(SAC):
                 )
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("dynamics_kwargs", dynamics_kwargs)
-        policy_kwargs.setdefault("static_precoder", self.static_precoder)
+        policy_kwargs.setdefault("static_precoder", static_precoder)
         policy_kwargs.setdefault("thompson", self.manifold.thompson == "step")
         policy_kwargs.setdefault("jitter", jitter)
         policy_kwargs.setdefault("latent_scale", self.manifold.latent_scale)
@@ -362,12 +361,6 @@ class JoSEPi(SAC):
         super()._setup_model()
         if not isinstance(self.policy, JoSEPiPolicy):
             raise TypeError(f"JoSEPi needs a JoSEPiPolicy, got {type(self.policy).__name__}")
-        basis = self.policy.static_basis
-        if basis is not None and basis.shape[0] != self.policy.dynamics.action_dim:
-            raise ValueError(
-                f"the static precoder has {basis.shape[0]} rows but this env has "
-                f"{self.policy.dynamics.action_dim} muscles: make it on the same body"
-            )
         if self._auto_target_entropy:  # SAC's "auto" is -m; on the manifold it is -k
             self.target_entropy = -float(self.policy.latent_dim)
         self.dynamics_optimizer = torch.optim.Adam(

@@ -138,6 +138,11 @@ class JoSEPiPolicy(SACPolicy):
         static = None
         if self.static_precoder is not None:
             static = torch.as_tensor(self.static_precoder, dtype=torch.float32)
+            if static.shape[0] != self.dynamics.action_dim:
+                raise ValueError(
+                    f"the static precoder has {static.shape[0]} rows but this env has "
+                    f"{self.dynamics.action_dim} muscles: make it on the same body"
+                )
             k = int(static.shape[-1])
         self.static_basis: Tensor | None  # the static precoder as a buffer (None: theta(s))
         self.register_buffer("static_basis", static)

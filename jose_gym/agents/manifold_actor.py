@@ -139,12 +139,11 @@ class ManifoldActor(BasePolicy):
         return self.guard(self._raw_precoder(obs, stochastic=stochastic))
 
     def _raw_precoder(self, obs: dict[str, Tensor], *, stochastic: bool) -> Tensor:
+        if self._static is not None:  # the static control: one basis for every state
+            batch_shape = obs[STATE_KEY].shape[:-1]
+            return self._static.to(self.mu.weight.dtype).expand(*batch_shape, *self._static.shape)
         dynamics = self._dynamics
         states = obs[STATE_KEY].to(dynamics.dtype)
-        if self._static is not None:  # the static control: one basis for every state
-            return self._static.to(self.mu.weight.dtype).expand(
-                *states.shape[:-1], *self._static.shape
-            )
         with torch.no_grad():
             theta = dynamics.precoder(states, stochastic=stochastic)
         return theta.to(self.mu.weight.dtype)
