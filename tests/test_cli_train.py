@@ -133,13 +133,17 @@ def test_decoupled_workflow_play_pretrain_train_frozen(tmp_path):
     assert code == 0 and "play: 400 transitions" in out
     code, out, _ = run_cli(
         *TRAIN[:-1], "--dynamics", str(tmp_path / "finger.pt"), "--freeze-dynamics",
-        "--steps", "200", "--out", str(tmp_path / "run"), "--no-progress",
+        "--steps", "200", "--checkpoint-freq", "50", "--out", str(tmp_path / "run"),
+        "--no-progress",
     )  # fmt: skip
     assert code == 0, out
     from jose_gym.agents import JoSEPi
+    from jose_gym.experiments.run_directory import dynamics_snapshots
 
     agent = JoSEPi.load(tmp_path / "run" / "checkpoint" / "agent.zip")
     assert agent.dynamics_updates == 0 and agent.latent_dim == 3
+    # four checkpoints of one frozen model: its snapshot is written once, at the first
+    assert [step for step, _ in dynamics_snapshots(tmp_path / "run")] == [50]
 
 
 SAC = [

@@ -42,6 +42,7 @@ from jose_gym.experiments.run_directory import (
     PLOT_FILE,
     append_row,
     dynamics_snapshot_path,
+    dynamics_snapshots,
 )
 from jose_gym.experiments.run_spec import RunError
 from jose_gym.progress import progress_bar
@@ -229,8 +230,12 @@ class TrainingSession:
 
     def _snapshot_dynamics(self) -> None:
         """Keep JoSEPi's dynamics model at this checkpoint (``jose analyze training`` reads
-        them); a diverged model is reported and skipped, never the run's end."""
+        them); a diverged model is reported and skipped, never the run's end. A frozen model
+        is kept once: the same weights at every checkpoint cost 1.8 MB each (34 MB a 100k-step
+        run) and tell the analysis nothing new."""
         if not isinstance(self.agent, JoSEPi):
+            return
+        if not self.agent.learn_dynamics and dynamics_snapshots(self.run_dir):
             return
         timesteps = self.agent.num_timesteps
         path = dynamics_snapshot_path(self.run_dir, timesteps)
