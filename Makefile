@@ -80,7 +80,7 @@ lint: setup
 	$(BIN)/ruff format --check jose_gym envs tests benchmarks docs
 
 test: lint $(VENV)/.interop-installed $(VENV)/.sweep-installed
-	$(BIN)/python -m pytest -n 2 --doctest-modules jose_gym envs tests --ignore=tests/test_tianshou.py
+	$(BIN)/python -m pytest -n 2 --durations=20 --doctest-modules jose_gym envs tests --ignore=tests/test_tianshou.py
 	$(MAKE) --no-print-directory test-tianshou
 
 # Sphinx with furo and myst-nb (docs/conf.py); every warning fails the build. The notebooks are
