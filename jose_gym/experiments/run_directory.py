@@ -11,7 +11,7 @@ checkpoint folder's own files are :mod:`~jose_gym.experiments.checkpoint`'s.
 | ``evaluations.csv`` | one row per periodic deterministic evaluation | appended |
 | ``episodes.csv`` | one row per finished training episode | appended |
 | ``checkpoint/`` | the latest checkpoint (``checkpoint.old/`` during a swap) | each checkpoint |
-| ``dynamics_snapshots/`` | JoSEPi's model ``step_<9 digits>.pt`` | each checkpoint (frozen: once) |
+| ``dynamics_snapshots/`` | JoSEPi's model, ``step_<9 digits>.pt`` | per checkpoint (frozen: once) |
 | ``logs/`` | Stable-Baselines3's progress CSVs | by its logger |
 | ``learning_curves.png`` | the run's curves | at the end |
 | ``synergies.npz`` | SAR / SD-SAR synergies fitted on the play phase | at the start, atomically |
