@@ -299,6 +299,47 @@ def test_jose_check_on_a_custom_env_class_and_checkpoint(tmp_path):
     assert payload["rank"] == 2 and payload["context"]["env"] == "MuscleFingerReachEnv"
 
 
+def test_jose_check_at_a_trained_runs_states(tmp_path):
+    """``--states-of RUN``: the check runs at the states of the run's deterministic episode, one
+    every ``--stride`` steps, not at play's; the report and check.json say so."""
+    run = tmp_path / "sac-s0"
+    train = [
+        "train", FINGER, "--algo", "sac", "--steps", "150", "--learning-starts", "100",
+        "--batch-size", "16", "--hidden", "16", "--eval-freq", "0", "--no-progress",
+        "--out", str(run),
+    ]  # fmt: skip
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(train) == 0
+    small = ["--ls-samples", "24", "--reach-samples", "16", "--no-progress"]
+    code, text = _jose(
+        FINGER, "--states-of", str(run), "--stride", "25", *small, "--out", str(tmp_path / "at")
+    )
+    assert code == 0, text
+    assert "given states (1 episode(s) given by the caller)" in text
+    at = json.loads((tmp_path / "at" / "check.json").read_text())
+    assert at["context"]["states_of"] == str(run)
+    assert at["states"]["step"] == [25, 50, 75]  # it truncates at step 100, not kept
+    code, _ = _jose(
+        FINGER, "--stride", "25", "--states", "4", *small, "--out", str(tmp_path / "play")
+    )
+    play = json.loads((tmp_path / "play" / "check.json").read_text())
+    assert code == 0 and play["context"]["states_of"] is None
+    assert at["per_state"]["manifold"]["distance"] != play["per_state"]["manifold"]["distance"]
+
+
+def test_a_shipped_manifolds_static_subspaces_join_its_check_at_their_rank(tmp_path):
+    from jose_gym.cli.check import _shipped_static_bases
+
+    keyturn = pretrained_path("keyturn_rank15")
+    bases = _shipped_static_bases(keyturn, 15)
+    assert set(bases) == {"frechet", "pca"} and all(b.shape == (39, 15) for b in bases.values())
+    assert _shipped_static_bases(keyturn, 9) == {}  # another rank: none fits
+    assert _shipped_static_bases(pretrained_path("musclefinger_rank3"), 3) == {}  # none ships
+    copy = tmp_path / "keyturn_rank15.pt"
+    copy.write_bytes(keyturn.read_bytes())
+    assert _shipped_static_bases(copy, 15) == {}  # a user's file of the same name is not shipped
+
+
 def test_jose_check_refuses_bad_command_lines_with_a_reason(tmp_path, capsys):
     full = ControlAffineDynamics(13, 3, 7, rank=None, hidden_sizes=(8,), dropout=(0.1,))
     full_path = save_dynamics(full, tmp_path / "full.pt")
@@ -311,6 +352,8 @@ def test_jose_check_refuses_bad_command_lines_with_a_reason(tmp_path, capsys):
         (("--env", CUSTOM, "--dynamics", str(full_path)), "--rank K"),
         ((FINGER, "--dynamics", str(pretrained_path("pentwirl_rank15"))), "--dynamics"),
         ((FINGER, "--pretrained", "--states", "2"), ">= 3"),
+        (("--env", CUSTOM, "--dynamics", str(full_path), "--states-of", "r"), "give its TASK"),
+        ((FINGER, "--states-of", str(tmp_path / "no-run")), "--states-of"),
     ]
     for argv, message in cases:
         code, _ = _jose(*argv, "--no-progress", "--out", str(tmp_path / "out"))

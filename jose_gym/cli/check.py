@@ -5,7 +5,11 @@
 latent id acts on by default (``--pretrained`` says the same, as before);
 ``--dynamics PATH`` checks a checkpoint of ``jose pretrain`` (or a shipped name), and ``--run
 RUN`` the manifold a ``jose train --learn-manifold`` run fine-tuned online, as its latest
-checkpoint holds it (on the run's task, from the checkpoint it started on). ``--env
+checkpoint holds it (on the run's task, from the checkpoint it started on). ``--states-of
+RUN`` checks at the states of a trained run's deterministic episode (one every ``--stride``
+steps) instead of pink-noise play's: where the agent goes, which is where the state dependence
+has to pay. When the checked manifold is a shipped one with static subspaces beside it (the
+Fréchet mean and play PCA, at its rank), they are scored as rows of their own. ``--env
 module:Class`` checks a custom env instead, a class made without arguments (``jose_gym.envs.
 muscle_finger:MuscleFingerReachEnv``), with ``--dynamics PATH``. The manifold is the one
 :class:`~jose_gym.JoSEActionWrapper` acts on with that checkpoint (frozen, deterministic, the
@@ -15,7 +19,9 @@ it at held-out states against the simulator's own input matrix, prints the table
 
 Example:
     From a shell: ``jose check MuscleFinger --states 10``, or for your own env
-    ``jose check --env mypackage.arm:ArmEnv --dynamics arm.dynamics.pt --rank 8``.
+    ``jose check --env mypackage.arm:ArmEnv --dynamics arm.dynamics.pt --rank 8``; at a
+    trained agent's states ``jose check KeyTurnFixed --states-of runs/keyturn/jose-s0
+    --stride 10``.
     A task and ``--env`` together are a usage error (exit code 2):
 
     >>> from jose_gym.cli import main
@@ -96,6 +102,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "checkpoint's manifold_rank",
     )
     parser.add_argument("--states", type=positive_int, default=20, help="held-out states (>= 3)")
+    parser.add_argument(
+        "--states-of",
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="check at the states of a jose train run's deterministic episode, one every "
+        "--stride steps, instead of --states of pink-noise play (TASK must be the run's body)",
+    )
     parser.add_argument(
         "--ls-samples", type=positive_int, default=1500, help="commands per least-squares fit"
     )
@@ -284,6 +298,54 @@ def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
     return model.rank if chosen is None else chosen
 
 
+def _policy_states(run_dir: Path, task: str, stride: int) -> Any:
+    """The states of ``run_dir``'s deterministic episode, one every ``stride`` steps."""
+    from jose_gym.analysis.trained import load_run_policy
+    from jose_gym.body.finite_difference import actuator_env
+    from jose_gym.body.mujoco_access import BodyLayout
+    from jose_gym.check import visit_policy_states
+    from jose_gym.experiments.run import RunError
+    from jose_gym.rendering import agent_policy
+
+    try:
+        policy = load_run_policy(run_dir, task, device="cpu")
+    except (ValueError, RunError) as error:
+        raise UsageError(f"--states-of {run_dir}: {' '.join(str(error).split())}") from error
+    with policy:
+        env = policy.env.venv.envs[0]  # one env: the run's own evaluation env
+        act = agent_policy(policy.agent, policy.env).act
+        layout = BodyLayout.from_env(actuator_env(env))
+        try:
+            return visit_policy_states(env, lambda obs: act(obs)[0], layout, stride=stride)
+        except ValueError as error:
+            raise UsageError(f"--states-of {run_dir}: {error}") from error
+
+
+def _shipped_static_bases(path: Path, k: int) -> dict[str, Any]:
+    """The static subspaces shipped beside ``path`` if it is a shipped manifold, at rank ``k``."""
+    from jose_gym.pretrained import (
+        STATIC_SUBSPACES,
+        available,
+        load_static_basis,
+        pretrained_path,
+        static_basis_path,
+    )
+
+    name = path.stem
+    if name not in available() or pretrained_path(name).resolve() != path.resolve():
+        return {}
+    bases = {}
+    for kind in STATIC_SUBSPACES:
+        try:
+            static_basis_path(name, kind)
+        except ValueError:  # none ships for this manifold
+            continue
+        basis = load_static_basis(name, kind)
+        if basis.shape[1] == k:
+            bases[kind] = basis
+    return bases
+
+
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose check``; returns the exit code."""
     import json
@@ -305,8 +367,13 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} is a file; give a folder")
     torch.set_num_threads(args.threads)
+    if args.states_of is not None and args.task is None:
+        raise UsageError("--states-of checks a run of a registered task: give its TASK")
     env, path, settings, label, default = (_registered if args.task else _custom)(args)
     try:
+        visited = None
+        if args.states_of is not None:
+            visited = _policy_states(args.states_of, args.task, args.stride)
         try:
             layout = BodyLayout.from_env(env, actuators=settings.get("actuators", "muscles"))
         except (TypeError, ValueError) as error:
@@ -328,7 +395,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
             check = check_manifold(
                 wrapper,
-                states=args.states,
+                states=None if visited is not None else args.states,
+                visited=visited,
+                static_bases=_shipped_static_bases(path, wrapper.action_space.shape[0]) or None,
                 stride=args.stride,
                 ls_samples=args.ls_samples,
                 reach_samples=args.reach_samples,
@@ -347,6 +416,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "env": label,
         "checkpoint": str(path),
         "run": None if args.run_dir is None else str(args.run_dir),
+        "states_of": None if args.states_of is None else str(args.states_of),
         "command": shlex.join(["jose", *argv]),
         "jose_gym": __version__,
     }
