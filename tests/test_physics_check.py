@@ -229,6 +229,19 @@ def test_a_static_basis_is_scored_like_the_manifold_frozen_there(finger_check):
     assert not np.allclose(again.spectra["frozen"][0], again.spectra["manifold"][0], rtol=1e-3)
     assert "| static: frozen (given) |" in again.markdown()
     assert set(json.loads(again.to_json())["summary"]) == set(ROWS) | {"frozen"}
+    # the manifold against a given basis, paired over states: the per-state differences' mean
+    assert again.given_bases() == ("frozen",)
+    versus = again.versus_static("frozen")
+    rows = again.per_state()
+    gap = rows["manifold"]["reach_normalised"] - rows["frozen"]["reach_normalised"]
+    assert versus["reach_normalised"][0] == pytest.approx(float(np.mean(gap)), abs=1e-12)
+    assert versus != again.versus_static()  # not the leave-one-out static row's
+    assert "Manifold − frozen (given), paired over states" in again.markdown()
+    assert json.loads(again.to_json())["manifold_minus_given"]["frozen"]["distance"][0] == (
+        pytest.approx(versus["distance"][0])
+    )
+    with pytest.raises(ValueError, match="no static row 'oracle'"):
+        again.versus_static("oracle")
 
 
 def test_given_states_and_static_bases_are_checked():

@@ -145,15 +145,31 @@ class PhysicsCheck:
             for row, figures in self.per_state().items()
         }
 
-    def versus_static(self) -> dict[str, tuple[float, float]]:
-        """The manifold minus the static subspace, paired over states, ``(mean, s.e.m.)`` of
+    def versus_static(self, row: str = "static") -> dict[str, tuple[float, float]]:
+        """The manifold minus a static subspace, paired over states, ``(mean, s.e.m.)`` of
         distance, energy and normalised reach: negative, positive, positive where the state
-        dependence pays (a difference beyond about 3 s.e.m. is a clear one)."""
+        dependence pays (a difference beyond about 3 s.e.m. is a clear one).
+
+        Args:
+            row: ``"static"`` (the leave-one-out Fréchet mean of the states' oracles) or the
+                name of a basis given as ``static_bases``.
+
+        Raises:
+            ValueError: If ``row`` is neither.
+        """
+        if row != "static" and row not in self.given_bases():
+            raise ValueError(
+                f"no static row {row!r}: use 'static' or a given basis ({self.given_bases()})"
+            )
         rows = self.per_state()
         return {
-            name: measures.mean_sem(rows["manifold"][name] - rows["static"][name])
+            name: measures.mean_sem(rows["manifold"][name] - rows[row][name])
             for name in ("distance", "energy", "reach_normalised")
         }
+
+    def given_bases(self) -> tuple[str, ...]:
+        """The names of the static bases given to :func:`check_manifold`, in order."""
+        return tuple(row for row in self.rows if row not in ROWS)
 
     def to_json(self) -> str:
         """The check as strict JSON (NaN as ``null``): settings, summary, the paired
@@ -168,6 +184,7 @@ class PhysicsCheck:
             "rows": dict(self.rows),
             "summary": self.summary(),
             "manifold_minus_static": self.versus_static(),
+            "manifold_minus_given": {name: self.versus_static(name) for name in self.given_bases()},
             "per_state": self.per_state(),
             "states": {"episode": self.states.episode, "step": self.states.step},
         }
@@ -205,22 +222,25 @@ class PhysicsCheck:
             lines.append(
                 f"| {label.replace('k-subspace', f'{k}-subspace')} | " + " | ".join(cells) + " |"
             )
-        diff = self.versus_static()
-        d_mean, d_sem = diff["distance"]
-        verdict = (
-            "nearer the simulator than the static subspace"
-            if d_mean < 0 and -d_mean > 3 * d_sem
-            else "further from the simulator than the static subspace"
-            if d_mean > 0 and d_mean > 3 * d_sem
-            else "not separated from the static subspace"
-        )
-        lines += [
-            "",
-            f"Manifold − static, paired over states: distance {_signed(diff['distance'], 3)}, "
-            f"energy {_signed(diff['energy'], 3)}, normalised reach "
-            f"{_signed(diff['reach_normalised'], 2)}: the manifold is {verdict} (a difference "
-            "beyond 3 s.e.m. counts as separated).",
-        ]
+        for row in ("static", *self.given_bases()):
+            diff = self.versus_static(row)
+            d_mean, d_sem = diff["distance"]
+            other = "the static subspace" if row == "static" else row
+            verdict = (
+                f"nearer the simulator than {other}"
+                if d_mean < 0 and -d_mean > 3 * d_sem
+                else f"further from the simulator than {other}"
+                if d_mean > 0 and d_mean > 3 * d_sem
+                else f"not separated from {other}"
+            )
+            name = "static" if row == "static" else f"{row} (given)"
+            lines += [
+                "",
+                f"Manifold − {name}, paired over states: distance {_signed(diff['distance'], 3)}, "
+                f"energy {_signed(diff['energy'], 3)}, normalised reach "
+                f"{_signed(diff['reach_normalised'], 2)}: the manifold is {verdict} (a difference "
+                "beyond 3 s.e.m. counts as separated).",
+            ]
         return "\n".join(lines) + "\n"
 
     def figure(self) -> Figure:
