@@ -323,13 +323,7 @@ def _policy_states(run_dir: Path, task: str, stride: int) -> Any:
 
 def _shipped_static_bases(path: Path, k: int) -> dict[str, Any]:
     """The static subspaces shipped beside ``path`` if it is a shipped manifold, at rank ``k``."""
-    from jose_gym.pretrained import (
-        STATIC_SUBSPACES,
-        available,
-        load_static_basis,
-        pretrained_path,
-        static_basis_path,
-    )
+    from jose_gym.pretrained import STATIC_SUBSPACES, available, load_static_basis, pretrained_path
 
     name = path.stem
     if name not in available() or pretrained_path(name).resolve() != path.resolve():
@@ -337,10 +331,9 @@ def _shipped_static_bases(path: Path, k: int) -> dict[str, Any]:
     bases = {}
     for kind in STATIC_SUBSPACES:
         try:
-            static_basis_path(name, kind)
+            basis = load_static_basis(name, kind)
         except ValueError:  # none ships for this manifold
             continue
-        basis = load_static_basis(name, kind)
         if basis.shape[1] == k:
             bases[kind] = basis
     return bases
