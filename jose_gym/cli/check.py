@@ -364,9 +364,6 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         raise UsageError("--states-of checks a run of a registered task: give its TASK")
     env, path, settings, label, default = (_registered if args.task else _custom)(args)
     try:
-        visited = None
-        if args.states_of is not None:
-            visited = _policy_states(args.states_of, args.task, args.stride)
         try:
             layout = BodyLayout.from_env(env, actuators=settings.get("actuators", "muscles"))
         except (TypeError, ValueError) as error:
@@ -384,6 +381,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             checked = f"{path.name} as fine-tuned by the run {args.run_dir}"
         rank = _manifold_rank(model, args.rank, default)
         settings.update(rank=rank, learn=False, thompson="off")
+        visited = None
+        if args.states_of is not None:  # last: a bad checkpoint or rank is refused before it
+            visited = _policy_states(args.states_of, args.task, args.stride)
         try:
             wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
             check = check_manifold(
