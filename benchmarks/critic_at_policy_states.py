@@ -55,7 +55,7 @@ ACTION_SAMPLES = 64
 
 def episode(policy: Any) -> dict[str, np.ndarray]:
     """One deterministic episode: normalised observations, actions (agent units), rewards."""
-    env = policy.env.venv.envs[0]
+    env = policy.eval_env
     normalize = policy.env.normalize_obs
     obs, _ = env.reset(seed=policy.spec.seed)
     seen, actions, rewards = [], [], []

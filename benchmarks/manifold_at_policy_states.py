@@ -53,10 +53,9 @@ from jose_gym.analysis.trained import load_run_policy
 from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.body.finite_difference import actuator_env
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
-from jose_gym.check import PhysicsCheck, check_manifold, measures, visit_policy_states
+from jose_gym.check import PhysicsCheck, check_manifold, measures
 from jose_gym.envs.registration import latent_env_id, pretrained_name, resolve_task
 from jose_gym.pretrained import load_static_basis
-from jose_gym.rendering import agent_policy
 
 ROOT = Path(__file__).resolve().parent
 SHOWN = ("manifold", "frechet", "pca", "static", "other", "random")
@@ -101,21 +100,18 @@ def policy_check(
     """The check at the states of ``run_dir``'s deterministic episode, with its movement and
     saturation figures."""
     with load_run_policy(run_dir, args.task, device="cpu") as policy:
-        top = policy.env.venv.envs[0]
+        top = policy.eval_env
         raw = actuator_env(top)
-        layout = BodyLayout.from_env(raw)
-        deterministic = agent_policy(policy.agent, policy.env).act
+        muscles = list(BodyLayout.from_env(raw).actuator_ids)
         latents, controls = [], []
         latent_run = top.action_space.shape != raw.action_space.shape
 
-        def act(obs: Any) -> np.ndarray:
-            action = deterministic(obs)[0]
+        def record(action: np.ndarray) -> None:
             if latent_run:
                 latents.append(np.asarray(action, np.float64))
-            controls.append(find_mujoco(raw)[1].ctrl[list(layout.actuator_ids)].copy())
-            return action
+            controls.append(find_mujoco(raw)[1].ctrl[muscles].copy())
 
-        visited = visit_policy_states(top, act, layout, episodes=1, stride=args.stride)
+        visited = policy.visit_states(stride=args.stride, on_action=record)
         check = check_manifold(
             raw, manifold_env, visited=visited, static_bases=statics, **_check_kwargs(args)
         )

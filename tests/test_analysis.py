@@ -694,6 +694,35 @@ def test_run_rollouts_record_the_muscle_commands_the_env_received(
     assert not np.array_equal(sampled.actions, rollouts.actions)
 
 
+@pytest.mark.parametrize("kind", ["latent", "raw"])
+def test_run_policy_visits_the_states_of_its_deterministic_episodes(kind, finger_runs):
+    """visit_states is visit_policy_states with the agent acting on its normalised observation
+    by hand, and reports every action it takes, in the agent's units, before the step."""
+    from jose_gym.analysis.trained import load_run_policy
+    from jose_gym.body.finite_difference import actuator_env
+    from jose_gym.check import visit_policy_states
+
+    with load_run_policy(finger_runs[kind], "MuscleFinger") as policy:
+        reported: list[np.ndarray] = []
+        visited = policy.visit_states(stride=30, episodes=2, on_action=reported.append)
+        env = policy.eval_env
+        by_hand: list[np.ndarray] = []
+
+        def act(obs):
+            action, _ = policy.agent.predict(policy.env.normalize_obs(obs), deterministic=True)
+            by_hand.append(action)
+            return action
+
+        layout = BodyLayout.from_env(actuator_env(env))
+        expected = visit_policy_states(env, act, layout, episodes=2, stride=30)
+    np.testing.assert_array_equal(visited.physics, expected.physics)
+    np.testing.assert_array_equal(visited.episode, expected.episode)
+    assert visited.episode.tolist() == [0, 0, 0, 1, 1, 1]  # two 100-step episodes
+    assert len(reported) == len(by_hand) == 200
+    np.testing.assert_array_equal(np.array(reported), np.array(by_hand))
+    assert reported[0].shape == ((3,) if kind == "latent" else (7,))
+
+
 def test_a_run_of_another_body_is_refused(finger_runs, tmp_path):
     from jose_gym.analysis.trained import load_run_policy
 

@@ -367,6 +367,7 @@ def test_jose_check_refuses_bad_command_lines_with_a_reason(tmp_path, capsys):
         ((FINGER, "--pretrained", "--states", "2"), ">= 3"),
         (("--env", CUSTOM, "--dynamics", str(full_path), "--states-of", "r"), "give its TASK"),
         ((FINGER, "--states-of", str(tmp_path / "no-run")), "--states-of"),
+        ((FINGER, "--states-of", str(tmp_path / "no-run"), "--states", "5"), "drop --states"),
     ]
     for argv, message in cases:
         code, _ = _jose(*argv, "--no-progress", "--out", str(tmp_path / "out"))

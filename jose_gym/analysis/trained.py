@@ -63,6 +63,7 @@ if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from jose_gym.check import VisitedStates
     from jose_gym.experiments.run import RunSpec
 
 __all__ = [
@@ -96,6 +97,12 @@ class RunPolicy:
     run_dir: Path
 
     @property
+    def eval_env(self) -> gym.Env:
+        """The one env under :attr:`env`'s ``VecNormalize``, in this process: the run's env
+        stack, from its action map down to the physics."""
+        return self.env.venv.envs[0]
+
+    @property
     def description(self) -> str:
         """What acts: ``"sac on JoSE-KeyTurnFixed-v0 (seed 0) after 100000 steps"``."""
         spec = self.spec
@@ -103,6 +110,47 @@ class RunPolicy:
             f"{spec.label} on {spec.env_id} (seed {spec.seed}) after "
             f"{self.agent.num_timesteps} steps"
         )
+
+    def visit_states(
+        self,
+        *,
+        stride: int,
+        episodes: int = 1,
+        on_action: Callable[[np.ndarray], None] | None = None,
+    ) -> VisitedStates:
+        """The states of the agent's deterministic episodes, one every ``stride`` steps.
+
+        :func:`jose_gym.check.visit_policy_states` on :attr:`eval_env`, the agent acting as
+        ``jose eval`` acts, so that :func:`jose_gym.check.check_manifold` can measure a
+        manifold where the trained agent goes.
+
+        Args:
+            stride: Steps between two kept states.
+            episodes: Episodes to roll out (each reset with its own seed; on a fixed-start
+                task all of them are the same episode).
+            on_action: Called with each action (the agent's units) before the env steps
+                with it, e.g. to record latents or the muscle command in force.
+
+        Returns:
+            The visited states.
+
+        Raises:
+            ValueError: On a bad size, or if no episode lasts ``stride`` steps.
+        """
+        from jose_gym.body.finite_difference import actuator_env
+        from jose_gym.check import visit_policy_states
+
+        act = _actor(self, stochastic=False)
+
+        def step(obs: Any) -> Any:
+            action = act(obs, False)
+            if on_action is not None:
+                on_action(action)
+            return action
+
+        env = self.eval_env
+        layout = BodyLayout.from_env(actuator_env(env))
+        return visit_policy_states(env, step, layout, episodes=episodes, stride=stride)
 
     def close(self) -> None:
         """Close the evaluation env."""
@@ -239,7 +287,7 @@ def collect_run_rollouts(
         ValueError: Neither or both of ``steps`` and ``episodes``, a non-positive size, or an
             unstable simulation.
     """
-    top = policy.env.venv.envs[0]  # the evaluation env, in this process
+    top = policy.eval_env
     n_steps = _rollout_steps(top, steps, episodes)
     mapper = _action_map(top)
     muscles = top if mapper is None else mapper.env

@@ -48,6 +48,9 @@ __all__ = ["DEFAULT_OUT", "add_parser", "load_env_class", "run"]
 DEFAULT_OUT = Path("checks")
 """Where ``jose check`` writes without ``--out``: ``checks/<env id or class name>``."""
 
+PLAY_STATES = 20
+"""Held-out states of pink-noise play a check measures at unless ``--states`` says."""
+
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
     """Add ``jose check`` to the ``jose`` subcommands."""
@@ -101,7 +104,12 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         help="manifold rank k of a full-rank model; unset: a JoSE task's, else the "
         "checkpoint's manifold_rank",
     )
-    parser.add_argument("--states", type=positive_int, default=20, help="held-out states (>= 3)")
+    parser.add_argument(
+        "--states",
+        type=positive_int,
+        default=None,
+        help=f"held-out states of pink-noise play (>= 3; default {PLAY_STATES})",
+    )
     parser.add_argument(
         "--states-of",
         type=Path,
@@ -301,22 +309,15 @@ def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
 def _policy_states(run_dir: Path, task: str, stride: int) -> Any:
     """The states of ``run_dir``'s deterministic episode, one every ``stride`` steps."""
     from jose_gym.analysis.trained import load_run_policy
-    from jose_gym.body.finite_difference import actuator_env
-    from jose_gym.body.mujoco_access import BodyLayout
-    from jose_gym.check import visit_policy_states
     from jose_gym.experiments.run import RunError
-    from jose_gym.rendering import agent_policy
 
     try:
         policy = load_run_policy(run_dir, task, device="cpu")
     except (ValueError, RunError) as error:
         raise UsageError(f"--states-of {run_dir}: {' '.join(str(error).split())}") from error
     with policy:
-        env = policy.env.venv.envs[0]  # one env: the run's own evaluation env
-        act = agent_policy(policy.agent, policy.env).act
-        layout = BodyLayout.from_env(actuator_env(env))
         try:
-            return visit_policy_states(env, lambda obs: act(obs)[0], layout, stride=stride)
+            return policy.visit_states(stride=stride)
         except ValueError as error:
             raise UsageError(f"--states-of {run_dir}: {error}") from error
 
@@ -362,6 +363,11 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     torch.set_num_threads(args.threads)
     if args.states_of is not None and args.task is None:
         raise UsageError("--states-of checks a run of a registered task: give its TASK")
+    if args.states_of is not None and args.states is not None:
+        raise UsageError(
+            "--states counts states of play; with --states-of the run's episode gives them, one "
+            "every --stride steps: drop --states and set --stride"
+        )
     env, path, settings, label, default = (_registered if args.task else _custom)(args)
     try:
         try:
@@ -388,7 +394,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
             check = check_manifold(
                 wrapper,
-                states=None if visited is not None else args.states,
+                states=None if visited is not None else args.states or PLAY_STATES,
                 visited=visited,
                 static_bases=_shipped_static_bases(path, wrapper.action_space.shape[0]) or None,
                 stride=args.stride,
