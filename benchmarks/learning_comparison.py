@@ -11,7 +11,9 @@ and ``--root/summary.md`` / ``.csv`` / ``.json`` (IQM with 95 % stratified-boots
 mean ± s.e.m. of the final evaluations) and prints the table; with ``--reference LABEL ...``
 also ``--root/comparison.md`` / ``.json`` / ``.png`` (:mod:`jose_gym.experiments.comparison`:
 final and area-under-curve scores, each reference's probability of improvement over each
-other configuration, performance profiles). ``--aggregate-only`` runs nothing. It needs the sweep's
+other configuration, performance profiles). A run of part of the matrix (one new seed, say)
+keeps a summary that also covers runs it was not given, and says so; ``--aggregate-only``
+runs nothing and rewrites the summary for the cells and seeds it is given. It needs the sweep's
 requirements (``make test`` installs them; ``pip install --no-deps -r
 requirements/sweep.txt``).
 
@@ -104,7 +106,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--root", type=Path, default=Path("benchmarks/runs/handreach"))
     args = parser.parse_args(argv)
 
-    from jose_gym.experiments.sweep import SweepError, aggregate_sweep, run_sweep, validate_trials
+    from jose_gym.experiments.sweep import (
+        SweepError,
+        aggregate_sweep,
+        kept_summary_message,
+        run_sweep,
+        validate_trials,
+    )
 
     todo = trials(args)
     try:
@@ -116,11 +124,14 @@ def main(argv: list[str] | None = None) -> int:
         complete = run_sweep(todo, args.root, address=args.address, jobs=args.jobs).complete
     title = f"{args.task}, {args.steps} steps"
     try:
-        summary = aggregate_sweep(args.root, todo, title=title)
+        summary = aggregate_sweep(args.root, todo, title=title, replace=args.aggregate_only)
     except SweepError as error:
         print(error, file=sys.stderr)
         return 1
     print(summary.markdown)
+    if summary.kept:  # so is the comparison of the whole matrix
+        print(kept_summary_message(args.root, summary.kept, "this script"))
+        return 0 if complete else 1
     print(f"plot: {args.root / 'learning_curves.png'}")
     if args.reference is not None:
         from jose_gym.experiments.comparison import compare_runs

@@ -254,6 +254,39 @@ def test_aggregation_of_several_tasks_draws_one_row_each(tmp_path):
         aggregate_sweep(tmp_path / "HandReach", expand_matrix(["X"], ["sac"], [0], steps=1))
 
 
+def test_a_sweep_of_part_of_the_matrix_keeps_the_wider_summary(tmp_path):
+    """replace=False (what a sweep that ran trials passes): a new seed alone does not write its
+    one-run table over the summary of the whole matrix; --aggregate-only does."""
+    from jose_gym.cli import build_parser
+    from jose_gym.cli.sweep import _trials
+
+    def cli_trials(*seeds: str):  # the trials jose sweep builds, with its default options
+        argv = ["sweep", TASK, "--algos", "sac", "--steps", "400", "--seeds", *seeds]
+        return _trials(build_parser().parse_args([*argv, "--root", str(tmp_path)]))
+
+    trials = cli_trials("0", "1", "2")
+    for trial in trials:
+        evaluations = [(200, -2.0, 0.0), (400, -1.0 - trial.seed, 0.5)]
+        fake_run(tmp_path / trial.name, trial, evaluations=evaluations, plot=True)
+    assert aggregate_sweep(tmp_path, trials[:2], reps=50).kept == []
+    before = {name: (tmp_path / name).read_bytes() for name in SUMMARY_FILES}
+    narrow = aggregate_sweep(tmp_path, trials[2:], reps=50, replace=False)
+    assert narrow.kept == sorted(t.name for t in trials[:2]) and narrow.paths == []
+    assert narrow.rows[0]["seeds"] == 1  # the table of what it was given, not written
+    assert {name: (tmp_path / name).read_bytes() for name in SUMMARY_FILES} == before
+    wider = aggregate_sweep(tmp_path, trials, reps=50, replace=False)  # covers them all
+    assert wider.kept == [] and wider.rows[0]["seeds"] == 3 and len(wider.paths) == 4
+    assert json.loads((tmp_path / "summary.json").read_text())["cells"][0]["seeds"] == 3
+
+    assert cli_trials("0") == trials[:1]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):  # an explicit aggregate of seed 0 rewrites it
+        code = main(["sweep", TASK, "--algos", "sac", "--steps", "400", "--seeds", "0",
+                     "--reps", "50", "--root", str(tmp_path), "--aggregate-only"])  # fmt: skip
+    assert code == 0 and "written:" in out.getvalue()
+    assert json.loads((tmp_path / "summary.json").read_text())["cells"][0]["seeds"] == 1
+
+
 # --------------------------------------------------------------------------- a real sweep
 
 

@@ -173,7 +173,13 @@ def _trials(args: argparse.Namespace) -> list:
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose sweep``; returns the exit code (1 when a trial failed)."""
-    from jose_gym.experiments.sweep import SweepError, aggregate_sweep, run_sweep, trial_status
+    from jose_gym.experiments.sweep import (
+        SweepError,
+        aggregate_sweep,
+        kept_summary_message,
+        run_sweep,
+        trial_status,
+    )
 
     if args.retries < 0:
         raise UsageError(f"--retries must be >= 0, got {args.retries}")
@@ -226,10 +232,13 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             return 130
         code = 0 if report.complete else 1
     try:
-        summary = aggregate_sweep(root, trials, reps=args.reps)
+        summary = aggregate_sweep(root, trials, reps=args.reps, replace=args.aggregate_only)
     except SweepError as error:
         print(f"jose sweep: {error}", file=sys.stderr)
         return code or 1
     print(summary.markdown)
-    print("written: " + ", ".join(str(path) for path in summary.paths))
+    if summary.kept:
+        print(kept_summary_message(root, summary.kept, "jose sweep"))
+    else:
+        print("written: " + ", ".join(str(path) for path in summary.paths))
     return code

@@ -76,6 +76,7 @@ from jose_gym.experiments.sweep.aggregate import (
     SUMMARY_FILES,
     SweepSummary,
     aggregate_sweep,
+    kept_summary_message,
 )
 from jose_gym.experiments.sweep.matrix import (
     Override,
@@ -121,6 +122,7 @@ __all__ = [
     "aggregate_sweep",
     "check_ray_address",
     "expand_matrix",
+    "kept_summary_message",
     "override_axis",
     "parse_options",
     "parse_overrides",

@@ -12,7 +12,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,14 @@ from jose_gym.experiments.run_directory import PLOT_FILE, csv_text
 from jose_gym.experiments.sweep.matrix import SweepError, Trial
 from jose_gym.experiments.sweep.status import FINISHED, trial_status
 
-__all__ = ["CSV_COLUMNS", "DEFAULT_REPS", "SUMMARY_FILES", "SweepSummary", "aggregate_sweep"]
+__all__ = [
+    "CSV_COLUMNS",
+    "DEFAULT_REPS",
+    "SUMMARY_FILES",
+    "SweepSummary",
+    "aggregate_sweep",
+    "kept_summary_message",
+]
 
 SUMMARY_FILES = ("summary.md", "summary.csv", "summary.json", PLOT_FILE)
 """What :func:`aggregate_sweep` writes into the sweep's root."""
@@ -43,7 +50,10 @@ class SweepSummary:
             (:func:`~jose_gym.experiments.statistics.interval_estimates`).
         missing: Trials without a finished run, left out.
         markdown: The table, as written to ``summary.md``.
-        paths: The files written.
+        paths: The files written (none when ``kept``).
+        kept: Runs the root's existing summary aggregates and these trials do not name; when
+            there are any and ``replace=False``, the existing summary was kept, not written
+            over with a narrower one.
     """
 
     rows: list[dict[str, Any]]
@@ -51,6 +61,7 @@ class SweepSummary:
     missing: list[str]
     markdown: str
     paths: list[Path]
+    kept: list[str] = field(default_factory=list)
 
 
 CSV_COLUMNS = (
@@ -96,6 +107,15 @@ def _finished_records(root: Path, trials: Sequence[Trial] | None) -> tuple[list[
     return records, missing
 
 
+def _summarised_runs(root: Path) -> set[str]:
+    """The runs ``root``'s ``summary.json`` aggregates (none if it has none, or a damaged one)."""
+    try:
+        data = json.loads((root / SUMMARY_FILES[2]).read_text())
+        return {str(run["name"]) for cell in data["cells"] for run in cell["runs"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        return set()
+
+
 def _final(record: Any, metric: str) -> float:
     """A run's final evaluation: the last row at its largest step."""
     steps = record.evaluations.timesteps
@@ -114,6 +134,7 @@ def aggregate_sweep(
     reps: int = DEFAULT_REPS,
     seed: int = 0,
     title: str | None = None,
+    replace: bool = True,
 ) -> SweepSummary:
     """Aggregate the finished trials into ``ROOT/summary.{md,csv,json}`` and
     ``ROOT/learning_curves.png``.
@@ -133,6 +154,9 @@ def aggregate_sweep(
         reps: Bootstrap resamples.
         seed: Seed of the bootstrap.
         title: Figure title (default: the tasks).
+        replace: Write over an existing summary that aggregates runs ``trials`` does not name.
+            ``False`` keeps it (:attr:`SweepSummary.kept` names those runs): a sweep of one
+            new seed does not replace the table of the whole matrix with its own.
 
     Raises:
         SweepError: No trial has finished yet.
@@ -196,6 +220,10 @@ def aggregate_sweep(
         ]
         rows.append(row)
     markdown = _markdown(rows, missing, backend, reps, CONFIDENCE, root)
+    if trials is not None and not replace:
+        kept = sorted(_summarised_runs(root) - {trial.name for trial in trials})
+        if kept:
+            return SweepSummary(rows, backend, missing, markdown, [], kept)
     data = {
         "backend": backend,
         "reps": reps,
@@ -212,6 +240,16 @@ def aggregate_sweep(
         _figure(records, root / SUMMARY_FILES[3], title),
     ]
     return SweepSummary(rows, backend, missing, markdown, paths)
+
+
+def kept_summary_message(root: Path, kept: Sequence[str], command: str) -> str:
+    """What to tell a user whose sweep kept the root's wider summary (:attr:`SweepSummary.kept`)."""
+    shown = ", ".join(kept[:4]) + (f" and {len(kept) - 4} more" if len(kept) > 4 else "")
+    return (
+        f"kept {root / SUMMARY_FILES[0]} and its siblings: they also aggregate {len(kept)} runs "
+        f"this command did not name ({shown}); the table above is this command's trials only. "
+        f"To rewrite them, run {command} with --aggregate-only and every cell and seed"
+    )
 
 
 def _markdown(
