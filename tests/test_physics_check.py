@@ -333,6 +333,13 @@ def test_jose_check_at_a_trained_runs_states(tmp_path):
     assert at["context"]["states_of"] == str(run)
     assert at["states"]["step"] == [25, 50, 75]  # it truncates at step 100, not kept
     code, _ = _jose(
+        FINGER, "--states-of", str(run), "--stride", "25", "--episodes", "2", *small,
+        "--out", str(tmp_path / "two"),
+    )  # fmt: skip
+    two = json.loads((tmp_path / "two" / "check.json").read_text())
+    assert code == 0 and two["states"]["step"] == [25, 50, 75] * 2
+    assert two["states"]["episode"] == [0, 0, 0, 1, 1, 1]
+    code, _ = _jose(
         FINGER, "--stride", "25", "--states", "4", *small, "--out", str(tmp_path / "play")
     )
     play = json.loads((tmp_path / "play" / "check.json").read_text())
@@ -368,6 +375,7 @@ def test_jose_check_refuses_bad_command_lines_with_a_reason(tmp_path, capsys):
         (("--env", CUSTOM, "--dynamics", str(full_path), "--states-of", "r"), "give its TASK"),
         ((FINGER, "--states-of", str(tmp_path / "no-run")), "--states-of"),
         ((FINGER, "--states-of", str(tmp_path / "no-run"), "--states", "5"), "drop --states"),
+        ((FINGER, "--episodes", "2"), "--states-of RUN"),
     ]
     for argv, message in cases:
         code, _ = _jose(*argv, "--no-progress", "--out", str(tmp_path / "out"))

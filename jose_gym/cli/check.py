@@ -7,7 +7,8 @@ latent id acts on by default (``--pretrained`` says the same, as before);
 RUN`` the manifold a ``jose train --learn-manifold`` run fine-tuned online, as its latest
 checkpoint holds it (on the run's task, from the checkpoint it started on). ``--states-of
 RUN`` checks at the states of a trained run's deterministic episode (one every ``--stride``
-steps) instead of pink-noise play's: where the agent goes, which is where the state dependence
+steps; ``--episodes N`` visits N, each from its own reset, for a task whose starts vary)
+instead of pink-noise play's: where the agent goes, which is where the state dependence
 has to pay. When the checked manifold is a shipped one with static subspaces beside it (the
 Fréchet mean and play PCA, at its rank), they are scored as rows of their own. ``--env
 module:Class`` checks a custom env instead, a class made without arguments (``jose_gym.envs.
@@ -117,6 +118,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         metavar="RUN",
         help="check at the states of a jose train run's deterministic episode, one every "
         "--stride steps, instead of --states of pink-noise play (TASK must be the run's body)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="with --states-of: episodes of the run to visit, each from its own reset "
+        "(default 1; on a fixed-start task all are the same episode)",
     )
     parser.add_argument(
         "--ls-samples", type=positive_int, default=1500, help="commands per least-squares fit"
@@ -306,8 +314,8 @@ def _manifold_rank(model: Any, rank: int | None, default: int | None) -> int:
     return model.rank if chosen is None else chosen
 
 
-def _policy_states(run_dir: Path, task: str, stride: int) -> Any:
-    """The states of ``run_dir``'s deterministic episode, one every ``stride`` steps."""
+def _policy_states(run_dir: Path, task: str, stride: int, episodes: int) -> Any:
+    """The states of ``run_dir``'s deterministic episodes, one every ``stride`` steps."""
     from jose_gym.analysis.trained import load_run_policy
     from jose_gym.experiments.run import RunError
 
@@ -317,7 +325,7 @@ def _policy_states(run_dir: Path, task: str, stride: int) -> Any:
         raise UsageError(f"--states-of {run_dir}: {' '.join(str(error).split())}") from error
     with policy:
         try:
-            return policy.visit_states(stride=stride)
+            return policy.visit_states(stride=stride, episodes=episodes)
         except ValueError as error:
             raise UsageError(f"--states-of {run_dir}: {error}") from error
 
@@ -363,6 +371,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     torch.set_num_threads(args.threads)
     if args.states_of is not None and args.task is None:
         raise UsageError("--states-of checks a run of a registered task: give its TASK")
+    if args.episodes is not None and args.states_of is None:
+        raise UsageError("--episodes counts a run's episodes: give the run with --states-of RUN")
     if args.states_of is not None and args.states is not None:
         raise UsageError(
             "--states counts states of play; with --states-of the run's episode gives them, one "
@@ -389,7 +399,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         settings.update(rank=rank, learn=False, thompson="off")
         visited = None
         if args.states_of is not None:  # last: a bad checkpoint or rank is refused before it
-            visited = _policy_states(args.states_of, args.task, args.stride)
+            visited = _policy_states(args.states_of, args.task, args.stride, args.episodes or 1)
         try:
             wrapper = JoSEActionWrapper(env, dynamics=model, **settings)
             check = check_manifold(
