@@ -60,6 +60,7 @@ def test_train_eval_plot_and_an_interrupted_run_resumed(tmp_path, monkeypatch):
     code, out, err = run_cli(*TRAIN, "--out", str(tmp_path / "runs" / "a"))
     assert code == 0, out
     assert "final evaluation at 300 steps: fraction solved" in out
+    assert "the policy chose 3 numbers a step: latents of its manifold" in out  # JoSEPi's k
     assert "WARNING" not in err  # a healthy manifold: no fallback warning
 
     original = session_module.TrainingSession.on_rollout_end
@@ -247,15 +248,18 @@ def test_rank_sets_the_k_of_a_latent_env_on_a_full_rank_manifold(tmp_path):
     shapes = {}
     for rank in ("2", "task", "auto"):
         out = tmp_path / f"rank-{rank}"
-        code, _, err = run_cli(
+        code, out_text, err = run_cli(
             "train", "JoSE-MuscleFinger-v0", "--algo", "sac", "--dynamics", str(full),
             "--rank", rank, "--steps", "100", "--learning-starts", "50", "--batch-size", "16",
             "--hidden", "16", "--eval-freq", "0", "--out", str(out), "--no-progress",
         )  # fmt: skip
         assert code == 0, err
-        spec = json.loads((out / "run.json").read_text())["spec"]
+        meta = json.loads((out / "run.json").read_text())
         agent = run_module.load_trained(out)[0]
-        shapes[rank] = (spec["manifold"].get("rank"), agent.action_space.shape)
+        shapes[rank] = (meta["spec"]["manifold"].get("rank"), agent.action_space.shape)
+        assert (meta["policy_action_dim"],) == agent.action_space.shape  # the k auto chose
+        chose = f"the policy chose {agent.action_space.shape[0]} numbers a step: latents"
+        assert chose in out_text
     auto = gym.make("JoSE-MuscleFinger-v0", dynamics=str(full), rank="auto")
     assert shapes == {
         "2": (2, (2,)),
@@ -281,3 +285,19 @@ def test_a_missing_cuda_device_is_a_usage_error_for_every_algorithm(tmp_path, al
         "train", "MuscleFinger", "--algo", algo, "--device", "cuda", "--out", str(out)
     )
     assert code == 2 and "--device: device 'cuda' was asked for" in err and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("task", "algo", "what"),
+    [
+        ("JoSE-KeyTurnFixed-Muscles-v0", "josepi", "latents of its manifold"),
+        ("JoSE-KeyTurnFixed-Muscles-v0", "sar", "synergy weights"),
+        ("JoSE-KeyTurnFixed-v0", "sac", "latents of the env's manifold"),
+        ("JoSE-KeyTurnFixed-Muscles-v0", "sac", "the env's actuator commands"),
+    ],
+)
+def test_the_report_names_what_the_policy_chose(task, algo, what):
+    from jose_gym.cli.train import _policy_action
+    from jose_gym.experiments.run import RunSpec
+
+    assert _policy_action(RunSpec(task, algo)).startswith(what)

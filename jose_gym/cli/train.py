@@ -54,7 +54,7 @@ from jose_gym.dynamics import (
     resolve_device,
 )
 from jose_gym.envs.latent import SUBSPACES
-from jose_gym.envs.registration import same_body_ids
+from jose_gym.envs.registration import same_body_ids, split_latent_id
 from jose_gym.experiments.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.experiments.checkpoint import CheckpointError
 from jose_gym.experiments.factory import UnknownTaskError, default_rank, latent_task, resolve_task
@@ -68,6 +68,7 @@ from jose_gym.experiments.run import (
     stopped_before_checkpoint,
 )
 from jose_gym.experiments.run_directory import EVALUATIONS_FILE, PLOT_FILE
+from jose_gym.experiments.run_spec import read_run
 from jose_gym.manifold import ManifoldConfig
 
 __all__ = ["add_parser", "run"]
@@ -444,10 +445,25 @@ def _report(run_dir: Path) -> None:
             f"{evaluations.return_mean[-1]:.2f} ± {evaluations.return_sem[-1]:.2f} "
             f"({int(evaluations.episodes[-1])} episodes, deterministic policy)"
         )
+    spec, meta = read_run(run_dir)
+    dim = meta.get("policy_action_dim")  # none in runs from before it was recorded
+    if dim is not None:
+        print(f"the policy chose {dim} numbers a step: {_policy_action(spec)}")
     print(f"run directory: {run_dir}  (evaluations: {EVALUATIONS_FILE}, plot: {PLOT_FILE})")
     warning = fallback_warning(run_dir)
     if warning is not None:
         print(f"\n{warning}\n", file=sys.stderr)
+
+
+def _policy_action(spec: RunSpec) -> str:
+    """What the numbers a run's policy chose were."""
+    if spec.algo == "josepi":
+        return "latents of its manifold, sent as muscle commands"
+    if spec.algo in ("sar", "sdsar"):
+        return "synergy weights"
+    if split_latent_id(spec.env_id)[0] != spec.env_id:
+        return "latents of the env's manifold"
+    return "the env's actuator commands"
 
 
 def _envs(spec: RunSpec) -> str:

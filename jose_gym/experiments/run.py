@@ -3,7 +3,8 @@
 A run directory is written in the format of :mod:`jose_gym.experiments.run_directory` (its
 names, columns and line ends): ``run.json`` holds the :class:`RunSpec`, the command and, for a
 latent id, what the manifold was (``"manifold"``: shipped or given, frozen or fine-tuned online
-with its settings); JoSEPi runs also keep their dynamics model at every checkpoint in
+with its settings), and how many numbers the policy chose a step (``"policy_action_dim"``,
+:func:`policy_action_dim`: the ``k`` of ``rank="auto"``, JoSEPi's latents); JoSEPi runs also keep their dynamics model at every checkpoint in
 ``dynamics_snapshots/``, and a latent env's online manifold (``--learn-manifold``) is part of
 each checkpoint (:mod:`~jose_gym.experiments.online_manifold`).
 
@@ -61,6 +62,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 import os
 import shlex
 import shutil
@@ -112,6 +114,7 @@ __all__ = [
     "RunSpec",
     "fallback_warning",
     "load_trained",
+    "policy_action_dim",
     "read_spec",
     "resume_run",
     "start_run",
@@ -228,6 +231,7 @@ def start_run(
         "n_envs": spec.n_envs,
         "label": spec.label,
         "manifold": manifold_record(plan.env_id, spec.manifold),
+        "policy_action_dim": policy_action_dim(agent),
         "run_id": run_id,
         "spec": spec.to_json(),
         "command": shlex.join(command) if command else None,
@@ -239,6 +243,14 @@ def start_run(
     agent.set_logger(make_logger(run_dir, 0))
     TrainingSession(run_dir, plan, agent, synergies, progress, run_id=run_id).learn()
     return run_dir
+
+
+def policy_action_dim(agent: BaseAlgorithm) -> int:
+    """How many numbers the agent's policy chooses a step: the latents of a latent id (the
+    ``k`` that ``rank="auto"`` chose, say) or of JoSEPi's manifold, SAR's synergy weights, or
+    the muscles of a raw id. ``run.json`` records it as ``policy_action_dim``."""
+    latent = getattr(agent, "latent_dim", None)  # JoSEPi samples latents, sends muscles
+    return int(latent) if latent is not None else math.prod(agent.action_space.shape)
 
 
 def resume_run(
