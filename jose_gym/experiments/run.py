@@ -4,9 +4,10 @@ A run directory is written in the format of :mod:`jose_gym.experiments.run_direc
 names, columns and line ends): ``run.json`` holds the :class:`RunSpec`, the command and, for a
 latent id, what the manifold was (``"manifold"``: shipped or given, frozen or fine-tuned online
 with its settings), and how many numbers the policy chose a step (``"policy_action_dim"``,
-:func:`policy_action_dim`: the ``k`` of ``rank="auto"``, JoSEPi's latents); JoSEPi runs also keep their dynamics model at every checkpoint in
-``dynamics_snapshots/``, and a latent env's online manifold (``--learn-manifold``) is part of
-each checkpoint (:mod:`~jose_gym.experiments.online_manifold`).
+:func:`policy_action_dim`: the ``k`` of ``rank="auto"``, JoSEPi's latents); JoSEPi runs also
+keep their dynamics model at every checkpoint in ``dynamics_snapshots/``, and a latent env's
+online manifold (``--learn-manifold``) is part of each checkpoint
+(:mod:`~jose_gym.experiments.online_manifold`).
 
 Checkpoints are taken at the end of a rollout (the first at or past every
 ``checkpoint_freq`` env steps, and at the end); :func:`resume_run` rebuilds the envs from
