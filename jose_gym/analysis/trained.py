@@ -63,7 +63,7 @@ if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from jose_gym.check import VisitedStates
+    import jose_gym.check  # one name of VisitedStates for the docs' cross-reference
     from jose_gym.experiments.run import RunSpec
 
 __all__ = [
@@ -117,7 +117,7 @@ class RunPolicy:
         stride: int,
         episodes: int = 1,
         on_action: Callable[[np.ndarray], None] | None = None,
-    ) -> VisitedStates:
+    ) -> jose_gym.check.VisitedStates:
         """The states of the agent's deterministic episodes, one every ``stride`` steps.
 
         :func:`jose_gym.check.visit_policy_states` on :attr:`eval_env`, the agent acting as
