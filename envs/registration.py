@@ -74,6 +74,7 @@ __all__ = [
     "MyoHandTask",
     "UnknownTaskError",
     "default_rank",
+    "is_latent_id",
     "latent_env_id",
     "pretrained_name",
     "raw_env_id",
@@ -390,6 +391,17 @@ def split_latent_id(env_id: str) -> tuple[str, dict[str, Any]]:
         return env_id, {}
     internal = ("raw_id", "pretrained_name")
     return spec.kwargs["raw_id"], {k: v for k, v in spec.kwargs.items() if k not in internal}
+
+
+def is_latent_id(env_id: str) -> bool:
+    """Whether ``env_id`` is a registered latent JoSE id (not its raw twin, nor another id).
+
+    Example:
+        >>> _ = register_jose_envs()
+        >>> is_latent_id("JoSE-MuscleFinger-v0"), is_latent_id("JoSE-MuscleFinger-Muscles-v0")
+        (True, False)
+    """
+    return split_latent_id(env_id)[0] != env_id
 
 
 def _latent_spec(env_id: str) -> EnvSpec | None:

@@ -54,7 +54,7 @@ from jose_gym.dynamics import (
     resolve_device,
 )
 from jose_gym.envs.latent import SUBSPACES
-from jose_gym.envs.registration import same_body_ids, split_latent_id
+from jose_gym.envs.registration import is_latent_id, same_body_ids
 from jose_gym.experiments.algorithms import ALGORITHMS, NET_ARCH, TABLE_I
 from jose_gym.experiments.checkpoint import CheckpointError
 from jose_gym.experiments.factory import UnknownTaskError, default_rank, latent_task, resolve_task
@@ -461,7 +461,7 @@ def _policy_action(spec: RunSpec) -> str:
         return "latents of its manifold, sent as muscle commands"
     if spec.algo in ("sar", "sdsar"):
         return "synergy weights"
-    if split_latent_id(spec.env_id)[0] != spec.env_id:
+    if is_latent_id(spec.env_id):
         return "latents of the env's manifold"
     return "the env's actuator commands"
 

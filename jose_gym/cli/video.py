@@ -158,7 +158,7 @@ def _looks_like_path(text: str) -> bool:
 
 def _from_run(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     """(env, policy, what, seed, closer) of ``jose video RUN``."""
-    from jose_gym.envs.registration import split_latent_id
+    from jose_gym.envs.registration import is_latent_id
     from jose_gym.experiments.run import EVALUATION_SEED_OFFSET, RunError, load_trained
     from jose_gym.rendering import agent_policy
 
@@ -171,7 +171,7 @@ def _from_run(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
         raise UsageError(str(error)) from error
     env = vec_env.venv.envs[0]  # the run's one evaluation env, in this process
     seed = spec.seed + EVALUATION_SEED_OFFSET if args.seed is None else args.seed
-    latent = split_latent_id(spec.env_id)[0] != spec.env_id  # acting on a latent env
+    latent = is_latent_id(spec.env_id)  # acting on a latent env
     what = (
         f"{spec.label} on {spec.env_id} (seed {spec.seed}) after {agent.num_timesteps} steps, "
         "deterministic policy"
@@ -187,10 +187,10 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     from jose_gym.envs.latent import uses_shipped_manifold
     from jose_gym.envs.registration import (
         UnknownTaskError,
+        is_latent_id,
         latent_env_id,
         pretrained_name,
         resolve_task,
-        split_latent_id,
         task_names,
     )
     from jose_gym.rendering import random_policy
@@ -200,7 +200,7 @@ def _from_task(args: argparse.Namespace) -> tuple[Any, Any, str, int, Any]:
     except UnknownTaskError as error:
         raise UsageError(f"{error} (and {args.target} is no run directory)") from error
     env_id = latent_env_id(args.target) if args.target in task_names() else args.target
-    latent = split_latent_id(env_id)[0] != env_id
+    latent = is_latent_id(env_id)
     if (args.pretrained or args.from_scratch) and not latent:
         flag = "--pretrained" if args.pretrained else "--from-scratch"
         raise UsageError(f"{flag} needs a latent task (JoSE-<task>-v0), not {env_id}")

@@ -41,7 +41,7 @@ from typing import Any, BinaryIO
 import torch
 
 from jose_gym.envs.latent import ONLINE_LEARNING_SETTINGS
-from jose_gym.envs.registration import pretrained_name, split_latent_id
+from jose_gym.envs.registration import is_latent_id, pretrained_name
 from jose_gym.experiments import checkpoint as ckpt
 from jose_gym.manifold import ManifoldConfig
 
@@ -82,7 +82,7 @@ def manifold_record(env_id: str, manifold: Mapping[str, Any]) -> dict[str, Any] 
             id, or a raw one (JoSEPi, SAR, a raw task), which has no manifold to record.
         manifold: Its latent env settings (``RunSpec.manifold``, already checked).
     """
-    if split_latent_id(env_id)[0] == env_id:
+    if not is_latent_id(env_id):
         return None
     subspace = manifold.get("subspace", "state")
     dynamics = manifold.get("dynamics")
