@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 import jose_gym
+from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.baselines.static_subspace import mean_subspace_basis, pca_basis
 from jose_gym.body.play import collect_play_data
 from jose_gym.envs.registration import FIXED_MANIPULATION_TASKS, MYOHAND_TASKS, SMALL_BUDGET_TASKS
@@ -89,8 +90,9 @@ def ship(name: str, steps: int, states: int, seed: int) -> dict:
             "pca_to_frechet_distance": between,
             "command": command,
         }
-        np.save(PRETRAINED / f"{name}_{kind}.npy", basis.astype(np.float32))
-        (PRETRAINED / f"{name}_{kind}.json").write_text(json.dumps(record, indent=2) + "\n")
+        stored = basis.astype(np.float32)
+        atomic_write(PRETRAINED / f"{name}_{kind}.npy", lambda file, b=stored: np.save(file, b))
+        atomic_write_text(PRETRAINED / f"{name}_{kind}.json", json.dumps(record, indent=2) + "\n")
         out[kind] = record
     env.close()
     return out
