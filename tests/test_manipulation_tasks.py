@@ -35,6 +35,10 @@ from jose_gym.pretrained import (
 
 FIXED = [task.name for task in FIXED_MANIPULATION_TASKS]
 MANIFOLDS = sorted({task.pretrained for task in FIXED_MANIPULATION_TASKS})
+WITH_STATIC_BASES = sorted(  # every manifold a static basis ships beside, not only the fixed tasks'
+    path.name.removesuffix("_frechet.npy")
+    for path in static_basis_path("keyturn_rank15", "frechet").parent.glob("*_frechet.npy")
+)
 BODIES = {  # task: its manifold, the raw id that manifold was played on, the body's state size
     "KeyTurnFixed": ("keyturn_rank15", "JoSE-KeyTurn-Muscles-v0", 87),
     "PenTwirlFixed": ("pentwirl_rank15", "JoSE-PenTwirl-Muscles-v0", 97),
@@ -150,7 +154,11 @@ def test_objhold_is_a_body_of_its_own():
         gym.make("JoSE-ObjHoldFixed-v0", dynamics=str(pretrained_path("pentwirl_rank15")))
 
 
-@pytest.mark.parametrize("name", MANIFOLDS)
+def test_every_fixed_task_has_its_static_bases():
+    assert set(MANIFOLDS) <= set(WITH_STATIC_BASES)
+
+
+@pytest.mark.parametrize("name", WITH_STATIC_BASES)
 @pytest.mark.parametrize("kind", STATIC_SUBSPACES)
 def test_shipped_static_bases_are_orthonormal_and_recorded(name, kind):
     basis = load_static_basis(name, kind)
