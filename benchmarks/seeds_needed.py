@@ -23,6 +23,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import shlex
 import sys
@@ -33,6 +34,7 @@ from typing import Any
 from jose_gym.atomic import atomic_write, atomic_write_text
 from jose_gym.experiments.comparison import SCORES
 from jose_gym.experiments.power import improvement_power
+from jose_gym.progress import progress_bar
 
 ROOT = Path(__file__).resolve().parent
 
@@ -64,14 +66,14 @@ def power_table(
         raise ValueError(
             f"no cell {', '.join(missing)} in the comparison (cells: {', '.join(scores)})"
         )
-    table = {}
-    for label in over:
-        rows = []
-        for n in seeds:
+    table: dict[str, list[dict[str, Any]]] = {label: [] for label in over}
+    with progress_bar(total=len(over) * len(seeds), desc="seeds needed", file=sys.stderr) as bar:
+        for label, n in itertools.product(over, seeds):
             found = improvement_power(
                 scores[reference], scores[label], n, experiments=experiments, reps=reps
             )
-            rows.append(
+            bar.update()
+            table[label].append(
                 {
                     "seeds": n,
                     "power": found.power,
@@ -79,7 +81,6 @@ def power_table(
                     "median_high": found.median_interval[1],
                 }
             )
-        table[label] = rows
     return table
 
 
