@@ -193,7 +193,8 @@ class JoSEPi(SAC):
             file of one) to act on at every state instead of the model's ``theta(s)``, its
             columns of unit norm and linearly independent. Everything else about the agent
             stays (its critic on the muscles, the density on the manifold, the gain), so a
-            learner on it differs from JoSEPi by the state dependence alone;
+            learner on it differs from JoSEPi with ``thompson=False`` by the state dependence
+            alone (a fixed basis has no dropout to sample);
             ``benchmarks/josepi_static_precoder.py`` makes the one nearest a model's
             precoders. The model is then not read, so ``learn_dynamics`` must be ``False``.
         overlap_dynamics: Run the dynamics backward pass and Adam step in a worker thread
