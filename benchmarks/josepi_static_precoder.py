@@ -4,8 +4,9 @@ JoSEPi acts on ``tanh(theta(s) z)`` with the paper's precoder (for a full-rank m
 unit-norm rows of ``Q^-1/2 G(s)``, one column per DoF), and its critic sees the muscle command.
 The SAC cells' Fréchet-mean subspace differs from it in more than the state dependence (its
 ``k``, its gain, its critic, its orthonormal basis). This script makes the control that
-differs from JoSEPi by the state dependence alone, for ``jose train josepi
---static-precoder``:
+differs from JoSEPi with ``--no-thompson`` by the state dependence alone (JoSEPi's Thompson
+draws of ``theta(s)`` are a second difference: ``benchmarks/thompson_spread.py`` sizes them),
+for ``jose train josepi --static-precoder``:
 
 - its span is the chordal Fréchet mean of the spans of ``theta(s)`` over ``--states`` play
   states (the one static subspace nearest the manifold);
