@@ -12,8 +12,8 @@
   :mod:`~jose_gym.experiments.parallel` (``--n-envs``), :mod:`~jose_gym.experiments.checkpoint`,
   :mod:`~jose_gym.experiments.episodes`, :mod:`~jose_gym.experiments.evaluation`.
 - Sweeps: :mod:`~jose_gym.experiments.sweep` (``jose sweep`` on Ray), and the statistics of a
-  comparison, :mod:`~jose_gym.experiments.statistics` and
-  :mod:`~jose_gym.experiments.comparison`.
+  comparison, :mod:`~jose_gym.experiments.statistics`, :mod:`~jose_gym.experiments.comparison`
+  and :mod:`~jose_gym.experiments.power` (how many seeds would separate two cells).
 - The run directory's format: :mod:`~jose_gym.experiments.run_directory` (names, columns,
   rows written and read).
 - Results: :mod:`~jose_gym.experiments.results` (run directories read back, statistics across
