@@ -242,7 +242,7 @@ def test_subspace_bad_inputs_are_clear_errors(tmp_path):
     with pytest.raises(TypeError, match="goal_tth"):
         gym.make("JoSE-KeyTurnFixed-v0", subspace="pca", goal_tth=1.0)
     with pytest.raises(ValueError, match=r"benchmarks/ship_static_bases\.py"):
-        static_basis_path("baoding_rank15", "frechet")
+        static_basis_path("diereorient_rank15", "frechet")
 
 
 def test_jose_train_subspace_refuses_a_raw_id_and_a_dynamics(capsys, tmp_path):
