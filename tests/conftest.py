@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from types import ModuleType
+
 import gymnasium as gym
 import pytest
 import torch
@@ -19,6 +25,34 @@ SMALL_FINGER_JOSEPI = {
     "dynamics_hidden_sizes": (32, 32),
 }
 """A small JoSEPi on the seven-muscle finger (:func:`finger_josepi`'s defaults)."""
+
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+@pytest.fixture(scope="module")
+def benchmark_script() -> Iterator[Callable[[str], ModuleType]]:
+    """Imports a script of ``benchmarks/`` (not a package) by name: ``benchmark_script("soak")``.
+
+    Each loaded script sits in ``sys.modules`` while the test module runs (a dataclass looks its
+    module up there) and is removed afterwards.
+    """
+    loaded: list[str] = []
+
+    def load(stem: str) -> ModuleType:
+        name = f"benchmarks_{stem}"
+        if name in sys.modules:
+            return sys.modules[name]
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{stem}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        loaded.append(name)
+        spec.loader.exec_module(module)
+        return module
+
+    yield load
+    for name in loaded:
+        sys.modules.pop(name, None)
 
 
 @pytest.fixture

@@ -3,17 +3,13 @@ benchmark that tabulates it by seeds (benchmarks/seeds_needed.py)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from jose_gym.experiments.power import improvement_power
-
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "seeds_needed.py"
 
 
 def _power_by_explicit_resampling(x, y, seeds, experiments, reps, seed):
@@ -79,15 +75,8 @@ def test_bad_input_names_the_problem(x, seeds, match):
 
 
 @pytest.fixture(scope="module")
-def seeds_needed():
-    spec = importlib.util.spec_from_file_location("seeds_needed", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        del sys.modules[spec.name]
+def seeds_needed(benchmark_script):
+    return benchmark_script("seeds_needed")
 
 
 def _comparison(folder: Path, cells: dict[str, list[float]]) -> None:

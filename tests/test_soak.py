@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-_SOAK_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "soak.py"
-
 
 @pytest.fixture(scope="module")
-def soak():
-    """benchmarks/soak.py as a module (benchmarks/ is not a package)."""
-    spec = importlib.util.spec_from_file_location("jose_soak_benchmark", _SOAK_PATH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    yield module
-    sys.modules.pop(spec.name, None)
+def soak(benchmark_script):
+    return benchmark_script("soak")
 
 
 def _check_rows(soak, path: Path, steps: list[int], capacity: int) -> dict[str, np.ndarray]:

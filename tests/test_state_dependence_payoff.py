@@ -2,27 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "state_dependence_payoff.py"
-
 
 @pytest.fixture(scope="module")
-def payoff_module():
-    spec = importlib.util.spec_from_file_location("state_dependence_payoff", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclass looks its module up
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        del sys.modules[spec.name]
+def payoff_module(benchmark_script):
+    return benchmark_script("state_dependence_payoff")
 
 
 def _check(path: Path, manifold, frechet, spread: float) -> None:

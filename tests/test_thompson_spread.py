@@ -2,26 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "thompson_spread.py"
-
 
 @pytest.fixture(scope="module")
-def spread_module():
-    spec = importlib.util.spec_from_file_location("thompson_spread", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        del sys.modules[spec.name]
+def spread_module(benchmark_script):
+    return benchmark_script("thompson_spread")
 
 
 def test_orthogonal_lines_are_as_far_apart_as_spans_get(spread_module):

@@ -5,24 +5,12 @@ A smoke test only: nothing here is a speed figure, and nothing asserts on one.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
-
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "training_loop_throughput.py"
 
 
 @pytest.fixture(scope="module")
-def benchmark():
-    """The script as a module (benchmarks/ is not a package)."""
-    spec = importlib.util.spec_from_file_location("jose_training_loop_benchmark", _PATH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    yield module
-    sys.modules.pop(spec.name, None)
+def benchmark(benchmark_script):
+    return benchmark_script("training_loop_throughput")
 
 
 def test_sac_cadence_is_one_update_per_four_env_steps(benchmark):
