@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -130,25 +128,22 @@ def test_a_static_basis_with_a_learning_model_or_an_unreadable_file_is_refused(t
         static_agent(str(tmp_path / "basis.npy"))
 
 
-def load_script():
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "josepi_static_precoder.py"
-    spec = importlib.util.spec_from_file_location("josepi_static_precoder", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+@pytest.fixture(scope="module")
+def script(benchmark_script):
+    return benchmark_script("josepi_static_precoder")
 
 
-def test_the_static_precoder_of_identical_precoders_is_that_precoder():
+def test_the_static_precoder_of_identical_precoders_is_that_precoder(script):
     basis = finger_basis(3)
-    made = load_script().static_precoder(np.broadcast_to(basis, (5, 7, 3)).copy())
+    made = script.static_precoder(np.broadcast_to(basis, (5, 7, 3)).copy())
     np.testing.assert_allclose(made, basis, atol=1e-10)
 
 
-def test_the_static_precoder_spans_the_frechet_mean_with_unit_columns():
+def test_the_static_precoder_spans_the_frechet_mean_with_unit_columns(script):
     rng = np.random.default_rng(2)
     centre = rng.normal(size=(9, 3))
     precoders = np.stack([unit_columns(centre + 0.3 * rng.normal(size=(9, 3))) for _ in range(40)])
-    made = load_script().static_precoder(precoders)
+    made = script.static_precoder(precoders)
     np.testing.assert_allclose(np.linalg.norm(made, axis=0), 1.0, atol=1e-12)
     mean = mean_subspace_basis(precoders)
     np.testing.assert_allclose(made @ np.linalg.pinv(made), mean @ mean.T, atol=1e-10)

@@ -311,16 +311,10 @@ def test_run_spec_refuses_what_it_cannot_checkpoint():
     }
 
 
-def test_a_sweep_configuration_passes_learn_manifold_through_jose_train():
-    import importlib.util
-    from pathlib import Path
-
+def test_a_sweep_configuration_passes_learn_manifold_through_jose_train(benchmark_script):
     from jose_gym.experiments.sweep import Trial, validate_trials
 
-    path = Path(__file__).parents[1] / "benchmarks" / "learning_comparison.py"
-    module_spec = importlib.util.spec_from_file_location("learning_comparison", path)
-    comparison = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(comparison)
+    comparison = benchmark_script("learning_comparison")
     label, algo, task, extra = comparison._parse_config(
         "jose-ft=sac:learn-manifold,manifold-lr=1e-4"
     )
