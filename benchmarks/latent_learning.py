@@ -585,13 +585,11 @@ def _fmt(value: float, digits: int) -> str:
 
 def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000) -> str:
     """Write ``summary.md`` and ``learning_curves.png`` of the complete runs; returns the table."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
+    from jose_gym.atomic import atomic_savefig
     from jose_gym.experiments.statistics import interval_estimates
     from jose_gym.experiments.statistics import rliable_version as _rliable_version
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     task_dir = root / _slug(task)
     runs = _complete_runs(task_dir, variants)
@@ -723,7 +721,8 @@ def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000
     keys = ["solved_mean", "return_mean"]
     if all(np.isfinite(c["distance"]).all() for cs in curves.values() for c in cs):
         keys.append("distance")
-    fig, axes = plt.subplots(1, len(keys), figsize=(5.5 * len(keys), 4))
+    fig = Figure(figsize=(5.5 * len(keys), 4))
+    axes = fig.subplots(1, len(keys))
     for v in runs:
         steps = curves[v][0]["timesteps"]
         n = min(len(c["timesteps"]) for c in curves[v])
@@ -743,8 +742,7 @@ def aggregate(task: str, variants: Sequence[str], root: Path, reps: int = 20_000
     axes[-1].legend()
     fig.suptitle(f"{task}: SB3 {base['algo'].upper()}, mean ± s.e.m. over seeds")
     fig.tight_layout()
-    fig.savefig(task_dir / "learning_curves.png", dpi=120)
-    plt.close(fig)
+    atomic_savefig(fig, task_dir / "learning_curves.png", dpi=120)
     return "\n".join(table("final", "Final evaluation"))
 
 

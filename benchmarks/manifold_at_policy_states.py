@@ -50,7 +50,7 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.analysis.trained import load_run_policy
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write, atomic_write_text
 from jose_gym.body.finite_difference import actuator_env
 from jose_gym.body.mujoco_access import BodyLayout, find_mujoco
 from jose_gym.check import PhysicsCheck, check_manifold, measures
@@ -277,7 +277,7 @@ def summary_plot(results: list[dict[str, Any]], path: Path) -> None:
     figure.suptitle(
         "The shipped manifold and fixed subspaces at play's states and at trained policies' states"
     )
-    atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
+    atomic_savefig(figure, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> int:

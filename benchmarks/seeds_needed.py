@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write_text
 from jose_gym.experiments.comparison import SCORES
 from jose_gym.experiments.power import improvement_power
 from jose_gym.progress import progress_bar
@@ -115,12 +115,10 @@ def markdown(
 
 
 def figure(table: dict[str, list[dict[str, Any]]], reference: str, score: str, path: Path) -> Path:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.0, 4.0))
+    fig = Figure(figsize=(6.0, 4.0))
+    ax = fig.subplots()
     for label, rows in table.items():
         ax.plot([r["seeds"] for r in rows], [r["power"] for r in rows], "o-", label=label)
     ax.axhline(0.8, color="grey", linewidth=0.8, linestyle="--")
@@ -130,10 +128,7 @@ def figure(table: dict[str, list[dict[str, Any]]], reference: str, score: str, p
     ax.set_title(f"{reference} over each cell: power by seeds ({score})")
     ax.legend(title="over")
     fig.tight_layout()
-    try:
-        return atomic_write(path, lambda file: fig.savefig(file, format="png", dpi=130))
-    finally:
-        plt.close(fig)
+    return atomic_savefig(fig, path, dpi=130)
 
 
 def main(argv: list[str] | None = None) -> int:

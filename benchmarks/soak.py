@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from jose_gym.atomic import atomic_savefig
 from jose_gym.experiments.run_directory import append_row, read_csv
 
 __all__ = [
@@ -405,14 +406,12 @@ def format_summary(name: str, summary: SoakSummary) -> str:
 
 def plot_soak(rows: dict[str, np.ndarray], path: Path, title: str) -> None:
     """RSS (and its peak) and step time against env steps, with the memory-full line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    from matplotlib.figure import Figure
 
     summary = summarize(rows)
     steps = rows["env_steps"]
-    figure, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    figure = Figure(figsize=(8, 6))
+    top, bottom = figure.subplots(2, 1, sharex=True)
     top.plot(steps, rows["rss_mib"], label="RSS (VmRSS)")
     top.plot(steps, rows["hwm_mib"], "--", label="peak RSS (VmHWM)", alpha=0.7)
     top.set_ylabel("MiB")
@@ -434,8 +433,7 @@ def plot_soak(rows: dict[str, np.ndarray], path: Path, title: str) -> None:
     )
     top.set_title(f"{title}\n{growth}", fontsize="medium")
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
+    atomic_savefig(figure, path, dpi=110)
 
 
 def report(

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write_text
 
 ROOT = Path(__file__).resolve().parent
 CHECKED_CELLS = ("jose", "frechet")
@@ -172,12 +172,10 @@ def markdown(rows: list[dict[str, Any]], score: str) -> str:
 
 
 def figure(rows: list[dict[str, Any]], score: str, path: Path) -> Path:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    fig = Figure(figsize=(6.0, 4.2))
+    ax = fig.subplots()
     for row in rows:
         gain = row["improvement"]
         x, y = row["margin"], gain["point"]
@@ -200,10 +198,7 @@ def figure(rows: list[dict[str, Any]], score: str, path: Path) -> Path:
     ax.set_ylim(0, 1)
     ax.set_title("Where the state dependence pays")
     fig.tight_layout()
-    try:
-        return atomic_write(path, lambda file: fig.savefig(file, format="png", dpi=130))
-    finally:
-        plt.close(fig)
+    return atomic_savefig(fig, path, dpi=130)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,4 @@
-"""Atomic file writes: a crash never leaves a half-written checkpoint or data file behind."""
+"""Atomic file writes: a crash never leaves a half-written checkpoint, table or figure behind."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
-__all__ = ["atomic_write", "atomic_write_text"]
+__all__ = ["atomic_savefig", "atomic_write", "atomic_write_text"]
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> Path:
@@ -58,3 +58,37 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """
     data = text.encode("utf-8")
     return atomic_write(path, lambda file: file.write(data))
+
+
+def atomic_savefig(figure: Any, path: str | os.PathLike[str], *, dpi: int = 150) -> Path:
+    """Save a matplotlib figure to ``path`` atomically, as :func:`atomic_write` does.
+
+    The format is the path's suffix (``.png``, ``.pdf``, ``.svg``). The figure is left open:
+    one built as ``matplotlib.figure.Figure(...)`` (as every figure in jose_gym is) holds no
+    pyplot state and is freed with its last reference, so there is nothing to close.
+
+    Args:
+        figure: A :class:`matplotlib.figure.Figure`.
+        path: Destination file; its suffix names the format.
+        dpi: Resolution of raster formats.
+
+    Returns:
+        The destination path.
+
+    Raises:
+        ValueError: If ``path`` has no suffix to name the format.
+
+    Example:
+        >>> import tempfile
+        >>> from matplotlib.figure import Figure
+        >>> figure = Figure(figsize=(2, 2))
+        >>> _ = figure.subplots().plot([0, 1], [1, 0])
+        >>> target = atomic_savefig(figure, Path(tempfile.mkdtemp()) / "line.png", dpi=50)
+        >>> target.read_bytes()[:4]
+        b'\\x89PNG'
+    """
+    path = Path(path)
+    if not path.suffix:
+        raise ValueError(f"{path} has no suffix to name the figure's format: add .png or .pdf")
+    fmt = path.suffix[1:].lower()
+    return atomic_write(path, lambda file: figure.savefig(file, format=fmt, dpi=dpi))

@@ -111,6 +111,23 @@ def test_compare_runs_writes_tables_and_plot(tmp_path):
         compare_runs(records, tmp_path / "out", references="josepi")
 
 
+def test_compare_runs_leaves_the_users_matplotlib_backend_alone(tmp_path):
+    """A notebook's backend must survive a comparison plot: compare_runs once set Agg."""
+    import matplotlib
+
+    records = [_record(tmp_path, "jose", s, [s, 10 + s, 20 + s], [0, 0, 1]) for s in range(3)] + [
+        _record(tmp_path, "raw", s, [s, s, s], [0, 0, 0]) for s in range(3)
+    ]
+    previous = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        compare_runs(records, tmp_path / "out", references="jose", reps=200)
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(previous)
+    assert (tmp_path / "out" / "comparison.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_compare_runs_with_two_references_gives_a_table_for_each(tmp_path):
     records = [_record(tmp_path, "jose", s, [s, 10 + s, 20 + s], [0, 0.5, 1]) for s in range(3)] + [
         _record(tmp_path, "raw", s, [s, s, s], [0, 0, 0]) for s in range(3)

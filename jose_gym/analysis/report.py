@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write_text
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -151,7 +151,7 @@ def write_report(
         "md": out / f"{report.name}.md",
         "json": out / f"{report.name}.json",
     }
-    atomic_write(paths["png"], lambda f: report.figure.savefig(f, format="png", dpi=150))
+    atomic_savefig(report.figure, paths["png"])
     atomic_write_text(paths["md"], text)
     atomic_write_text(paths["json"], encoded)
     return paths

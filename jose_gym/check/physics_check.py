@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_savefig
 from jose_gym.body.finite_difference import STATE_SPEC, actuator_env
 from jose_gym.body.mujoco_access import find_mujoco, physics_state
 from jose_gym.check import measures
@@ -273,8 +273,7 @@ class PhysicsCheck:
 
     def plot(self, path: str | os.PathLike[str]) -> Path:
         """Write :meth:`figure` as a PNG to ``path`` (atomically); returns the path."""
-        figure = self.figure()
-        return atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=120))
+        return atomic_savefig(self.figure(), path, dpi=120)
 
 
 def _states_source(settings: dict[str, Any]) -> str:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write_text
 from jose_gym.experiments.results import Evaluations, RunRecord
 from jose_gym.experiments.statistics import (
     CONFIDENCE,
@@ -255,12 +255,10 @@ def _figure(
     reps: int,
     seed: int,
 ) -> Path:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(1, 4, figsize=(18, 4.2))
+    figure = Figure(figsize=(18, 4.2))
+    axes = figure.subplots(1, 4)
     for index, (label, runs) in enumerate(cells.items()):
         colour = f"C{index}"
         for axis, metric in zip(axes[:2], ("return", "solved"), strict=True):
@@ -290,11 +288,4 @@ def _figure(
     if title:
         figure.suptitle(title)
     figure.tight_layout()
-
-    def save(file: Any) -> None:
-        figure.savefig(file, format="png", dpi=110)
-
-    try:
-        return atomic_write(path, save)
-    finally:
-        plt.close(figure)
+    return atomic_savefig(figure, path, dpi=110)

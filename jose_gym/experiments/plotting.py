@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from jose_gym.atomic import atomic_write
+from jose_gym.atomic import atomic_savefig
 from jose_gym.experiments.results import RunRecord, find_runs, group_by_label, learning_curve
 
 if TYPE_CHECKING:
@@ -152,7 +152,7 @@ def plot_learning_curves(
     if runs and not all(isinstance(run, RunRecord) for run in runs):
         runs = find_runs(runs)
     figure = learning_curves_figure(runs, title=title)
-    return atomic_write(out_path, lambda file: figure.savefig(file, format=fmt, dpi=150))
+    return atomic_savefig(figure, out_path)
 
 
 def _pick_source(group: Sequence[RunRecord]) -> tuple[str | None, list[RunRecord]]:

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jose_gym.atomic import atomic_write, atomic_write_text
+from jose_gym.atomic import atomic_savefig, atomic_write_text
 from jose_gym.experiments.run_directory import PLOT_FILE, csv_text
 from jose_gym.experiments.sweep.matrix import SweepError, Trial
 from jose_gym.experiments.sweep.status import FINISHED, trial_status
@@ -341,4 +341,4 @@ def _figure(records: Sequence[Any], path: Path, title: str | None) -> Path:
         axes[0].set_ylim(-0.05, 1.05)
         axes[1].legend(loc="best", fontsize="small")
     figure.suptitle(title if title is not None else ", ".join(tasks))
-    return atomic_write(path, lambda file: figure.savefig(file, format="png", dpi=150))
+    return atomic_savefig(figure, path)
