@@ -14,10 +14,8 @@ and JoSEPi's dynamics snapshots).
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import shutil
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -26,34 +24,32 @@ import pytest
 
 from jose_gym.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _harness():
-    spec = importlib.util.spec_from_file_location("kill_resume", ROOT / "benchmarks/kill_resume.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+@pytest.fixture(scope="module")
+def kr(benchmark_script):
+    """The harness of ``benchmarks/kill_resume.py``."""
+    return benchmark_script("kill_resume")
 
 
-kr = _harness()
-BUDGET = kr.Budget(
-    steps=300,
-    checkpoint_freq=150,
-    eval_freq=150,
-    eval_episodes=1,
-    learning_starts=100,
-    batch_size=32,
-    hidden="32",
-)
+def _budget(kr):
+    return kr.Budget(
+        steps=300,
+        checkpoint_freq=150,
+        eval_freq=150,
+        eval_episodes=1,
+        learning_starts=100,
+        batch_size=32,
+        hidden="32",
+    )
+
+
 # (kill kind, when, expected checkpoint step to continue from: None = none, start again)
 KILLS = (("write", 1, None), ("step", 200, 150), ("write", 2, 300))
 
 
-def _victim(algo: str, work: Path) -> list[dict]:
+def _victim(kr, algo: str, work: Path) -> list[dict]:
     """Kill a victim run as :data:`KILLS` says and let it finish; what each kill left."""
     run_dir = work / "victim"
     found = []
@@ -62,7 +58,7 @@ def _victim(algo: str, work: Path) -> list[dict]:
         argv = (
             ["train", "--resume", "--out", str(run_dir), "--no-progress"]
             if resume
-            else kr.train_argv(algo, run_dir, BUDGET)
+            else kr.train_argv(algo, run_dir, _budget(kr))
         )
         step_file = work / f"steps-{attempt}"
         process = kr.launch(argv, work / "victim.log", step_file)
@@ -87,12 +83,13 @@ def _victim(algo: str, work: Path) -> list[dict]:
 
 
 @pytest.mark.parametrize("algos", [("sac", "josepi")])
-def test_three_kills_each_resumed_end_equal_to_the_uninterrupted_run(tmp_path, algos):
+def test_three_kills_each_resumed_end_equal_to_the_uninterrupted_run(kr, tmp_path, algos):
     for algo in algos:  # the twins, in this process
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            assert main(kr.train_argv(algo, tmp_path / algo / "twin", BUDGET)) == 0
+            assert main(kr.train_argv(algo, tmp_path / algo / "twin", _budget(kr))) == 0
     with ThreadPoolExecutor(max_workers=2) as pool:  # the victims, one process each at a time
-        results = dict(zip(algos, pool.map(lambda a: _victim(a, tmp_path / a), algos), strict=True))
+        victims = pool.map(lambda algo: _victim(kr, algo, tmp_path / algo), algos)
+        results = dict(zip(algos, victims, strict=True))
     for algo, found in results.items():
         *kills, end = found
         assert end["finished"] == 0, f"{algo}: the last resume failed:\n{end['log']}"
@@ -143,7 +140,7 @@ def test_a_run_killed_while_writing_its_run_json_starts_again(tmp_path):
 
 
 def test_a_josepi_run_killed_between_a_checkpoint_and_its_snapshot_gets_the_snapshot(
-    tmp_path, monkeypatch
+    kr, tmp_path, monkeypatch
 ):
     """The dynamics snapshot is written after the checkpoint's swap: a kill between the two
     resumes from that checkpoint, and the resume writes the snapshot it lacks."""
@@ -175,7 +172,7 @@ def test_a_josepi_run_killed_between_a_checkpoint_and_its_snapshot_gets_the_snap
 
 
 def test_a_kill_while_the_old_checkpoint_is_deleted_leaves_no_half_deleted_checkpoint(
-    tmp_path, monkeypatch
+    kr, tmp_path, monkeypatch
 ):
     """After the swap, the previous checkpoint is deleted file by file: a kill among those
     deletions used to leave a ``checkpoint.old/`` without its manifest beside the new one. It
@@ -209,7 +206,7 @@ def test_a_kill_while_the_old_checkpoint_is_deleted_leaves_no_half_deleted_check
 
 
 @pytest.mark.parametrize("n_envs", [1, 2])
-def test_a_ppo_run_killed_after_its_last_checkpoint_resumes_equal(tmp_path, n_envs):
+def test_a_ppo_run_killed_after_its_last_checkpoint_resumes_equal(kr, tmp_path, n_envs):
     """PPO's last checkpoint follows its last update, which flattens the rollout buffer:
     resuming from it (a kill before the run's plot, or any resume of a finished run) failed
     on the flattened shapes, and with several envs the save kept only their first rows."""
