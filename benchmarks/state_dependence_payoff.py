@@ -71,6 +71,11 @@ TASKS = (
         "results/manifold_at_policy_states_objhold",
         "runs/manipulation/objhold_fixed/comparison.json",
     ),
+    TaskFiles(
+        "Baoding",
+        "results/manifold_at_policy_states_baoding",
+        "runs/manipulation/baoding/comparison.json",
+    ),
 )
 
 
