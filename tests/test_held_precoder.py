@@ -179,7 +179,10 @@ def test_the_precoder_changes_only_every_n_steps_and_resets_with_the_episode():
             np.testing.assert_array_equal(acted, held)
             assert not np.allclose(acted, fresh, atol=1e-4), t  # the state has moved on
         held = acted
-        expected = manifold.action_map.to_inner(z, acted)[0]  # only the map on a held step
+        # Only the map on a held step, through the precoders as the wrapper holds them: a
+        # C-ordered copy of that column-major array takes another matmul kernel, whose last
+        # bit differs on some CPUs (one float32 ulp on an AMD EPYC).
+        expected = manifold.action_map.to_inner(z[None], manifold.acting_precoders)[0][0]
         np.testing.assert_array_equal(info["jose"]["muscle_action"], expected)
 
 
