@@ -44,6 +44,29 @@ def test_probability_of_improvement_is_rliables_with_a_bootstrap_interval():
     assert again == (point, low, high)
 
 
+@pytest.mark.parametrize("ties", [False, True])
+def test_probability_of_improvement_is_bit_for_bit_rliables_own_metric(ties):
+    """Our statistic in rliable's bootstrap against ``rliable.metrics``' own, seeded alike."""
+    from rliable import metrics
+
+    from jose_gym.experiments import statistics
+
+    if ties:
+        x, y = rng.integers(0, 4, 9) / 4.0, rng.integers(0, 3, 7) / 4.0
+    else:
+        x, y = rng.normal(0.3, 1, 9), rng.normal(0.0, 1, 7)
+    found, backend = probability_of_improvement(x, y, reps=300, seed=5)
+    adapt = "adapted" in backend
+    with statistics._rliable(5, adapt) as rly:
+        points, intervals = rly.get_interval_estimates(
+            {"pair": [x[:, None], y[:, None]]},
+            lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+            reps=300,
+            random_state=np.random.RandomState(5),
+        )
+    assert found == (float(points["pair"][0]), *map(float, intervals["pair"][:, 0]))
+
+
 def test_probability_of_improvement_interval_by_monte_carlo():
     """The bootstrap percentiles against an independent resampling of each side."""
     x, y = rng.normal(1.0, 1, 10), rng.normal(0.0, 1, 10)

@@ -214,6 +214,12 @@ def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
     return float(((x > y) + 0.5 * (x == y)).mean())
 
 
+def _improvement_of_columns(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """rliable's ``metrics.probability_of_improvement`` of two ``runs x 1 task`` matrices,
+    without its scipy call (:func:`probability_of_improvement`)."""
+    return np.array([improvement_probability(x[:, 0], y[:, 0])])
+
+
 def probability_of_improvement(
     x: Sequence[float] | np.ndarray,
     y: Sequence[float] | np.ndarray,
@@ -222,9 +228,17 @@ def probability_of_improvement(
 ) -> tuple[Estimate, str]:
     """The probability that a run of ``x`` scores above a run of ``y``, with its 95 % CI.
 
-    rliable's ``metrics.probability_of_improvement`` (ties count one half) and its stratified
-    bootstrap, which resamples the runs of ``x`` and of ``y`` independently; a CI above 0.5
-    says ``x`` improves on ``y`` (Agarwal et al. 2021, section 4).
+    rliable's statistic (``metrics.probability_of_improvement``: ties count one half) and its
+    stratified bootstrap, which resamples the runs of ``x`` and of ``y`` independently; a CI
+    above 0.5 says ``x`` improves on ``y`` (Agarwal et al. 2021, section 4).
+
+    Each resample's statistic is :func:`improvement_probability`, not rliable's own function:
+    that calls ``scipy.stats.mannwhitneyu``, whose argument checks took 94 % of the time, about
+    1.6 ms a resample, so one comparison at 10 000 resamples took 16 s and a folder of 13 cells
+    against three references (``benchmarks/learning_comparison.py --reference``) half an hour.
+    Both count the same pairs (half-integers over ``n m``, exact in float64), so every
+    resample, and hence the interval, is the same to the bit
+    (``benchmarks/improvement_speed.py`` checks it and times both).
 
     Args:
         x: One score per run of the first variant.
@@ -244,15 +258,10 @@ def probability_of_improvement(
     y = np.asarray(y, np.float64).reshape(-1)
 
     def with_rliable(adapt: bool) -> Estimate:
-        from rliable import metrics
-
-        def pair(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-            return np.array([metrics.probability_of_improvement(a, b)])
-
         with _rliable(seed, adapt) as rly:
             points, intervals = rly.get_interval_estimates(
                 {"pair": [_column(x), _column(y)]},
-                pair,
+                _improvement_of_columns,
                 reps=reps,
                 confidence_interval_size=CONFIDENCE,
                 random_state=np.random.RandomState(seed),
