@@ -12,6 +12,8 @@ from jose_gym.experiments.comparison import SCORES, compare_runs, run_scores
 from jose_gym.experiments.results import Episodes, Evaluations, RunRecord
 from jose_gym.experiments.statistics import (
     improvement_probability,
+    interval_estimates,
+    iqm,
     performance_profiles,
     probability_of_improvement,
     rliable_version,
@@ -65,6 +67,36 @@ def test_probability_of_improvement_is_bit_for_bit_rliables_own_metric(ties):
             random_state=np.random.RandomState(5),
         )
     assert found == (float(points["pair"][0]), *map(float, intervals["pair"][:, 0]))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 7, 8, 10, 11, 20, 25])
+def test_iqm_is_bit_for_bit_scipys_trim_mean(n):
+    from scipy.stats import trim_mean
+
+    for values in (rng.normal(0, 1, n), rng.integers(0, 3, n) / 4.0):  # and with ties
+        assert iqm(values) == float(trim_mean(values, 0.25, axis=None))
+
+
+def test_iqm_of_nothing_or_of_a_nan_is_nan():
+    assert np.isnan(iqm([])) and np.isnan(iqm([1.0, np.nan, 2.0, 3.0]))
+
+
+def test_iqm_interval_is_bit_for_bit_rliables_own_metric():
+    """Our IQM in rliable's bootstrap against ``rliable.metrics.aggregate_iqm``, seeded alike."""
+    from rliable import metrics
+
+    from jose_gym.experiments import statistics
+
+    x = np.concatenate([rng.normal(0, 1, 6), [0.25, 0.25, 0.25]])
+    found, backend = interval_estimates({"a": x}, reps=300, seed=4)
+    with statistics._rliable(4, "adapted" in backend) as rly:
+        points, intervals = rly.get_interval_estimates(
+            {"a": x[:, None]},
+            lambda a: np.array([metrics.aggregate_iqm(a)]),
+            reps=300,
+            random_state=np.random.RandomState(4),
+        )
+    assert found["a"] == (float(points["a"][0]), *map(float, intervals["a"][:, 0]))
 
 
 def test_probability_of_improvement_interval_by_monte_carlo():
