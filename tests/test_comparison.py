@@ -166,6 +166,20 @@ def test_compare_runs_writes_tables_and_plot(tmp_path):
         compare_runs(records, tmp_path / "out", references="josepi")
 
 
+def test_compare_runs_gives_the_same_intervals_whatever_the_order_of_the_runs(tmp_path):
+    """The paths of seeds 0-10 sort s0, s1, s10, s2, ...: the bootstrap must not see that."""
+    draws = np.random.default_rng(2)
+    records = [
+        _record(tmp_path, label, s, draws.normal(shift, 1, 3), draws.uniform(0, 1, 3))
+        for label, shift in (("jose", 0.5), ("raw", 0.0))
+        for s in range(11)
+    ]
+    shuffled = [records[i] for i in draws.permutation(len(records))]
+    first = compare_runs(records, tmp_path / "a", references="jose", reps=300)
+    again = compare_runs(shuffled, tmp_path / "b", references="jose", reps=300)
+    assert again.improvement == first.improvement and again.cells == first.cells
+
+
 def test_compare_runs_leaves_the_users_matplotlib_backend_alone(tmp_path):
     """A notebook's backend must survive a comparison plot: compare_runs once set Agg."""
     import matplotlib

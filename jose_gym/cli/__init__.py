@@ -8,6 +8,7 @@
 | ``jose sweep TASK... --algos A...`` | a matrix of ``jose train`` runs on Ray, aggregated |
 | ``jose eval RUN`` | fraction solved of a run's deterministic policy |
 | ``jose plot RUN...`` | learning curves (mean ± s.e.m. over seeds) as PNG, and a table |
+| ``jose compare RUN... --reference L`` | IQM with CIs, probability of improvement, profiles |
 | ``jose analyze NAME TASK`` | analyses of a dynamics model on rollouts (paper appendix G) |
 | ``jose check TASK`` or ``--env M:C`` | a manifold against the simulator at held-out states |
 | ``jose video RUN`` or ``TASK`` | episodes of a run or of random latents as MP4 or GIF |
@@ -23,7 +24,18 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from jose_gym.cli import analyze, check, evaluate, play, plot, pretrain, sweep, train, video
+from jose_gym.cli import (
+    analyze,
+    check,
+    compare,
+    evaluate,
+    play,
+    plot,
+    pretrain,
+    sweep,
+    train,
+    video,
+)
 from jose_gym.cli._common import JoseArgumentParser, UsageError
 from jose_gym.dynamics.fit_report import baseline_nll, whitened_spectrum
 
@@ -38,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="jose", description="Joint-Space Empowerment (JoSE) tools for MuJoCo bodies."
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (play, pretrain, train, sweep, evaluate, plot, analyze, check, video):
+    for module in (play, pretrain, train, sweep, evaluate, plot, compare, analyze, check, video):
         module.add_parser(commands)
     return parser
 

@@ -99,10 +99,17 @@ class Comparison:
 
 
 def _labelled(records: Sequence[RunRecord]) -> dict[str, list[RunRecord]]:
+    """The runs by label, in order of first appearance, each label's by seed (then name).
+
+    The bootstrap draws run indices, so the same runs in another order give another interval
+    (0.97 against 0.98 for one bound at 10 000 resamples): sorting makes it the runs' alone.
+    """
     cells: dict[str, list[RunRecord]] = {}
     for record in records:
         cells.setdefault(record.label, []).append(record)
-    return cells
+    return {
+        label: sorted(runs, key=lambda r: (r.seed, r.path.name)) for label, runs in cells.items()
+    }
 
 
 def compare_runs(
@@ -124,8 +131,8 @@ def compare_runs(
             other label is reported: the variant a study is about, and where it helps a
             second one (an agent beside SAC on the same latent, say).
         reps: Bootstrap resamples.
-        seed: Seed of every bootstrap (each interval on its own: the same scores give the same
-            interval whatever else is compared).
+        seed: Seed of every bootstrap (each interval on its own: the same runs give the same
+            interval whatever else is compared, and in whatever order they are passed).
         title: Figure title.
 
     Raises:

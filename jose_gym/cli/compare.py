@@ -1,0 +1,127 @@
+"""``jose compare``: one or more reference variants against the others, over finished runs.
+
+The statistics of :func:`~jose_gym.experiments.comparison.compare_runs` (rliable's IQM with
+95 % stratified-bootstrap CIs of the final and area-under-curve return and fraction solved, each
+reference's probability of improvement over every other label, performance profiles), on run
+directories grouped by label, wherever they were trained: ``jose train``, ``jose sweep`` or
+``benchmarks/learning_comparison.py``. A run that has not reached its planned steps is left
+out, and named, so a folder with runs still going compares what has finished.
+
+Example:
+    ``jose compare benchmarks/runs/manipulation/keyturn_fixed --reference josepi-det
+    --labels josepi-det josepi-static raw``
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from jose_gym.cli._common import UsageError, positive_int
+
+if TYPE_CHECKING:
+    from jose_gym.experiments.results import RunRecord
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(commands: argparse._SubParsersAction) -> None:
+    """Add ``jose compare`` to the ``jose`` subcommands."""
+    parser = commands.add_parser(
+        "compare",
+        help="compare runs by label: IQM with CIs, probability of improvement, profiles",
+        description=(
+            "Read run directories (or folders holding them), keep the finished runs, group "
+            "them by label, and write comparison.md / .json / .png: each label's IQM with its "
+            "95 %% stratified-bootstrap CI (final and area-under-curve return and fraction "
+            "solved) and each reference's probability of improvement over every other label."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("runs", metavar="RUN", nargs="+", type=Path, help="run directories")
+    parser.add_argument(
+        "--reference",
+        nargs="+",
+        required=True,
+        metavar="LABEL",
+        help="the labels whose probability of improvement over each other label is reported",
+    )
+    parser.add_argument(
+        "--labels", nargs="+", default=None, metavar="LABEL", help="compare only these labels"
+    )
+    parser.add_argument(
+        "--seeds", nargs="+", type=int, default=None, metavar="SEED", help="only these seeds"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for comparison.* (default: RUN if one folder of runs is given, else .)",
+    )
+    parser.add_argument("--reps", type=positive_int, default=10_000, help="bootstrap resamples")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every bootstrap")
+    parser.add_argument("--title", default=None)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    """Run ``jose compare``; returns the exit code."""
+    from jose_gym.experiments.comparison import compare_runs
+    from jose_gym.experiments.results import find_runs
+    from jose_gym.experiments.run_directory import (
+        RunDirectoryError,
+        is_run_directory,
+        verify_logs,
+    )
+
+    try:
+        runs = find_runs(args.runs)
+        for record in runs:  # each CSV as its last checkpoint recorded it
+            verify_logs(record.path)
+    except RunDirectoryError as error:
+        raise UsageError(str(error)) from error
+    wanted = set(args.labels or ()) | set(args.reference)
+    if args.labels is not None:
+        missing = sorted(wanted - {r.label for r in runs})
+        if missing:
+            raise UsageError(
+                f"no run is labelled {', '.join(map(repr, missing))}; labels found: "
+                f"{', '.join(sorted({r.label for r in runs}))}"
+            )
+        runs = [r for r in runs if r.label in wanted]
+    if args.seeds is not None:
+        runs = [r for r in runs if r.seed in set(args.seeds)]
+    finished = [r for r in runs if _reached(r)]
+    unfinished = [r for r in runs if not _reached(r)]
+    if unfinished:
+        runs_word = "run" if len(unfinished) == 1 else "runs"
+        print(f"left out {len(unfinished)} unfinished {runs_word} (steps evaluated / planned):")
+        for r in unfinished:
+            last = int(r.evaluations.timesteps.max()) if len(r.evaluations.timesteps) else 0
+            print(f"  {r.path}: {last} / {r.total_timesteps}")
+    order = {label: i for i, label in enumerate(args.labels or ())}
+    finished.sort(key=lambda r: (order.get(r.label, len(order)), r.label, r.seed))
+    single = len(args.runs) == 1 and not is_run_directory(args.runs[0])
+    out = args.out or (args.runs[0] if single else Path("."))
+    try:
+        comparison = compare_runs(
+            finished,
+            out,
+            references=args.reference,
+            reps=args.reps,
+            seed=args.seed,
+            title=args.title,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from error
+    print(comparison.markdown)
+    print("wrote " + ", ".join(str(path) for path in comparison.paths))
+    return 0
+
+
+def _reached(record: RunRecord) -> bool:
+    """Whether a run's evaluations reach its planned steps (a finished run)."""
+    steps = record.evaluations.timesteps
+    return len(steps) > 0 and int(steps.max()) >= record.total_timesteps
