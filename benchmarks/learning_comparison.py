@@ -13,7 +13,9 @@ also ``--root/comparison.md`` / ``.json`` / ``.png`` (:mod:`jose_gym.experiments
 final and area-under-curve scores, each reference's probability of improvement over each
 other configuration, performance profiles). A run of part of the matrix (one new seed, say)
 keeps a summary that also covers runs it was not given, and says so; ``--aggregate-only``
-runs nothing and rewrites the summary for the cells and seeds it is given. It needs the sweep's
+runs nothing and rewrites the summary for the cells and seeds it is given (``jose compare
+ROOT --reference LABEL`` reads the same comparison off whatever has finished, without the
+sweep's configurations). It needs the sweep's
 requirements (``make test`` installs them; ``pip install --no-deps -r
 requirements/sweep.txt``).
 
