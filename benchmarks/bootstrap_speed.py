@@ -23,6 +23,7 @@ import datetime
 import json
 import os
 import platform
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,6 +32,9 @@ import numpy as np
 
 from jose_gym.atomic import atomic_write_text
 from jose_gym.experiments import statistics
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from machine_info import cpu_model  # the helper beside this script
 
 CELLS = ((5, 5), (10, 11), (20, 20))
 """Runs of the two variants compared (the IQM takes the first): this project's cell sizes."""
@@ -92,16 +96,8 @@ def timed(function: Callable, *args) -> tuple[Estimate, float]:
 
 
 def machine() -> str:
-    cpu = "CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     return (
-        f"{os.cpu_count()}-core {cpu}; Python {platform.python_version()}, "
+        f"{os.cpu_count()}-core {cpu_model()}; Python {platform.python_version()}, "
         f"numpy {np.__version__}, rliable {statistics.rliable_version()}"
     )
 

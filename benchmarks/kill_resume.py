@@ -72,6 +72,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from machine_info import cpu_model  # the helper beside this script
+
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ("josepi", "sac", "td3", "ppo", "sar", "sdsar", "lattice")
 OFF_POLICY = frozenset({"josepi", "sac", "td3", "sar", "sdsar", "lattice"})
@@ -713,17 +716,8 @@ def table(summaries: Sequence[dict[str, Any]]) -> str:
 
 def machine() -> str:
     """The machine, in words."""
-    cores = os.cpu_count()
-    try:
-        model = next(
-            line.split(":", 1)[1].strip()
-            for line in Path("/proc/cpuinfo").read_text().splitlines()
-            if line.startswith("model name")
-        )
-    except (OSError, StopIteration):
-        model = platform.processor() or platform.machine()
     system = f"{platform.system()} {platform.release()}"
-    return f"{model}, {cores} cores, {system}, Python {platform.python_version()}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, {system}, Python {platform.python_version()}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

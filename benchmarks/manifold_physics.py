@@ -138,6 +138,9 @@ from jose_gym.math.precoding import (
 )
 from jose_gym.pretrained import pretrained_path
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from machine_info import cpu_model  # the helper beside this script
+
 BODIES = (
     "PenTwirl",
     "Baoding",
@@ -896,16 +899,8 @@ def machine() -> str:
     import mujoco
     import myosuite
 
-    cpu = "CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     return (
-        f"{os.cpu_count()}-core {cpu} shared with other jobs, no GPU; Python "
+        f"{os.cpu_count()}-core {cpu_model()} shared with other jobs, no GPU; Python "
         f"{platform.python_version()}, torch {torch.__version__} (1 thread), mujoco "
         f"{mujoco.__version__}, myosuite {getattr(myosuite, '__version__', '3.0.0')}"
     )

@@ -1,4 +1,5 @@
-"""Argument types, the argument parser and errors shared by the ``jose`` subcommands."""
+"""Argument types, the argument parser, errors and the checked loading of runs shared by the
+``jose`` subcommands."""
 
 from __future__ import annotations
 
@@ -10,7 +11,10 @@ import math
 import os
 import sys
 from collections.abc import Iterator, Sequence
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
+
+if TYPE_CHECKING:
+    from jose_gym.experiments.results import RunRecord
 
 __all__ = [
     "JoseArgumentParser",
@@ -18,6 +22,7 @@ __all__ = [
     "add_play_shaping",
     "fraction",
     "hidden_sizes",
+    "load_checked_runs",
     "positive_float",
     "positive_int",
     "rank",
@@ -264,3 +269,22 @@ def add_play_shaping(parser: argparse.ArgumentParser) -> None:
             "the Reorient bodies need it, e.g. 50 rad/s)"
         ),
     )
+
+
+def load_checked_runs(paths: Sequence[os.PathLike[str]]) -> list[RunRecord]:
+    """The runs under ``paths`` (:func:`~jose_gym.experiments.results.find_runs`), each CSV
+    checked against what its last checkpoint recorded (``jose plot`` and ``jose compare``).
+
+    Raises:
+        UsageError: A path holds no run, or a run's logs were cut or replaced (it names which).
+    """
+    from jose_gym.experiments.results import find_runs
+    from jose_gym.experiments.run_directory import RunDirectoryError, verify_logs
+
+    try:
+        runs = find_runs(paths)
+        for record in runs:  # each CSV as its last checkpoint recorded it, and appended to
+            verify_logs(record.path)
+    except RunDirectoryError as error:
+        raise UsageError(str(error)) from error
+    return runs

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from jose_gym.cli._common import UsageError, positive_int
+from jose_gym.cli._common import UsageError, load_checked_runs, positive_int
 
 if TYPE_CHECKING:
     from jose_gym.experiments.results import RunRecord
@@ -69,19 +69,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose compare``; returns the exit code."""
     from jose_gym.experiments.comparison import compare_runs
-    from jose_gym.experiments.results import find_runs
-    from jose_gym.experiments.run_directory import (
-        RunDirectoryError,
-        is_run_directory,
-        verify_logs,
-    )
+    from jose_gym.experiments.run_directory import is_run_directory
 
-    try:
-        runs = find_runs(args.runs)
-        for record in runs:  # each CSV as its last checkpoint recorded it
-            verify_logs(record.path)
-    except RunDirectoryError as error:
-        raise UsageError(str(error)) from error
+    runs = load_checked_runs(args.runs)
     wanted = set(args.labels or ()) | set(args.reference)
     if args.labels is not None:
         missing = sorted(wanted - {r.label for r in runs})

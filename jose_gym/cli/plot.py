@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from jose_gym.cli._common import UsageError
+from jose_gym.cli._common import UsageError, load_checked_runs
 
 __all__ = ["add_parser", "run"]
 
@@ -37,20 +37,10 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose plot``; returns the exit code."""
     from jose_gym.experiments.plotting import plot_learning_curves
-    from jose_gym.experiments.results import find_runs, format_summary_table
-    from jose_gym.experiments.run_directory import (
-        PLOT_FILE,
-        RunDirectoryError,
-        is_run_directory,
-        verify_logs,
-    )
+    from jose_gym.experiments.results import format_summary_table
+    from jose_gym.experiments.run_directory import PLOT_FILE, is_run_directory
 
-    try:
-        runs = find_runs(args.runs)
-        for record in runs:  # each CSV as its last checkpoint recorded it, and appended to
-            verify_logs(record.path)
-    except RunDirectoryError as error:
-        raise UsageError(str(error)) from error
+    runs = load_checked_runs(args.runs)
     single = len(args.runs) == 1 and is_run_directory(args.runs[0])
     out = args.out or (args.runs[0] / PLOT_FILE if single else Path(PLOT_FILE))
     try:
