@@ -77,6 +77,14 @@ def test_iqm_is_bit_for_bit_scipys_trim_mean(n):
         assert iqm(values) == float(trim_mean(values, 0.25, axis=None))
 
 
+def test_improvement_with_a_nan_score_is_nan_as_in_rliable():
+    from rliable import metrics
+
+    x, y = np.array([1.0, np.nan, 3.0]), np.array([0.0, 2.0])
+    assert np.isnan(metrics.probability_of_improvement(x[:, None], y[:, None]))
+    assert np.isnan(improvement_probability(x, y)) and np.isnan(improvement_probability(y, x))
+
+
 def test_iqm_of_nothing_or_of_a_nan_is_nan():
     assert np.isnan(iqm([])) and np.isnan(iqm([1.0, np.nan, 2.0, 3.0]))
 

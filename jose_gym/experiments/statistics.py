@@ -68,9 +68,10 @@ def iqm(scores: Sequence[float] | np.ndarray) -> float:
     """The interquartile mean of all ``scores``, as rliable computes it
     (``scipy.stats.trim_mean(scores, 0.25)`` over every entry; NaN if one is NaN).
 
-    The same partition and mean as scipy's, without its argument checks: rliable's bootstrap
-    calls it once a resample, and through scipy the checks took 88 % of the time, 0.37 ms a
-    resample (``benchmarks/bootstrap_speed.py`` checks that the two agree to the bit).
+    The same partition and mean as scipy's, without scipy's per-call machinery: rliable's
+    bootstrap calls it once a resample, and scipy's decorator (argument handling, signature
+    inspection) took 88 % of that, 0.37 ms a resample (``benchmarks/bootstrap_speed.py``
+    checks that the two agree to the bit).
     """
     values = np.asarray(scores, np.float64).reshape(-1)
     if values.size == 0 or np.isnan(values).any():
@@ -216,9 +217,12 @@ def interval_estimates(
 
 def improvement_probability(x: np.ndarray, y: np.ndarray) -> float:
     """``P(X > Y) + P(X = Y) / 2`` over every pair of runs (the Mann-Whitney U statistic over
-    ``n m``): rliable's probability of improvement on one task."""
+    ``n m``): rliable's probability of improvement on one task (NaN if a score is NaN, as
+    there)."""
     x = np.asarray(x, np.float64).reshape(-1, 1)
     y = np.asarray(y, np.float64).reshape(1, -1)
+    if np.isnan(x).any() or np.isnan(y).any():
+        return math.nan
     return float(((x > y) + 0.5 * (x == y)).mean())
 
 
@@ -241,12 +245,13 @@ def probability_of_improvement(
     above 0.5 says ``x`` improves on ``y`` (Agarwal et al. 2021, section 4).
 
     Each resample's statistic is :func:`improvement_probability`, not rliable's own function:
-    that calls ``scipy.stats.mannwhitneyu``, whose argument checks took 94 % of the time, about
-    1.6 ms a resample, so one comparison at 10 000 resamples took 16 s and a folder of 13 cells
-    against three references (``benchmarks/learning_comparison.py --reference``) half an hour.
-    Both count the same pairs (half-integers over ``n m``, exact in float64), so every
-    resample, and hence the interval, is the same to the bit
-    (``benchmarks/bootstrap_speed.py`` checks it and times both).
+    that calls ``scipy.stats.mannwhitneyu``, which took 94 % of the time (most of it argument
+    handling and a rank sort), 1.6 ms a resample, so one comparison at 10 000 resamples took
+    16 s and a folder of 13 cells against three references
+    (``benchmarks/learning_comparison.py --reference``) half an hour. Both count the same pairs
+    (half-integers over ``n m``, exact in float64) and give NaN for a NaN score, so every
+    resample, and hence the interval, is the same to the bit (``benchmarks/bootstrap_speed.py``
+    checks it and times both).
 
     Args:
         x: One score per run of the first variant.
