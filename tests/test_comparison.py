@@ -107,6 +107,13 @@ def test_iqm_interval_is_bit_for_bit_rliables_own_metric():
     assert found["a"] == (float(points["a"][0]), *map(float, intervals["a"][:, 0]))
 
 
+def test_an_entrys_interval_does_not_depend_on_the_other_entries():
+    x, y = rng.normal(0, 1, 8), rng.normal(3, 2, 5)
+    alone, _ = interval_estimates({"x": x}, reps=300, seed=1)
+    together, _ = interval_estimates({"y": y, "x": x}, reps=300, seed=1)
+    assert together["x"] == alone["x"]
+
+
 def test_probability_of_improvement_interval_by_monte_carlo():
     """The bootstrap percentiles against an independent resampling of each side."""
     x, y = rng.normal(1.0, 1, 10), rng.normal(0.0, 1, 10)

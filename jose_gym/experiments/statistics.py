@@ -153,20 +153,25 @@ def _column(scores: Any) -> np.ndarray:
 def _rliable_intervals(
     scores: Mapping[str, np.ndarray], reps: int, seed: int, adapt: bool
 ) -> dict[str, Estimate]:
-    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task)."""
+    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task), one bootstrap
+    an entry, each seeded ``seed``: in one call rliable draws every entry's resamples from one
+    generator in turn, so an entry's interval would depend on the entries before it."""
 
     def aggregate(x: np.ndarray) -> np.ndarray:  # metrics.aggregate_iqm, without scipy (iqm)
         return np.array([iqm(x)])
 
-    with _rliable(seed, adapt) as rly:
-        points, intervals = rly.get_interval_estimates(
-            {key: _column(s) for key, s in scores.items()},
-            aggregate,
-            reps=reps,
-            confidence_interval_size=CONFIDENCE,
-            random_state=np.random.RandomState(seed),
-        )
-    return {key: (float(points[key][0]), *map(float, intervals[key][:, 0])) for key in scores}
+    found = {}
+    for key, values in scores.items():
+        with _rliable(seed, adapt) as rly:
+            points, intervals = rly.get_interval_estimates(
+                {key: _column(values)},
+                aggregate,
+                reps=reps,
+                confidence_interval_size=CONFIDENCE,
+                random_state=np.random.RandomState(seed),
+            )
+        found[key] = (float(points[key][0]), *map(float, intervals[key][:, 0]))
+    return found
 
 
 def _with_rliable(
@@ -201,7 +206,8 @@ def interval_estimates(
     Args:
         scores: ``{name: scores}``, one 1-d array (one value per run, e.g. per seed) each.
         reps: Bootstrap resamples.
-        seed: Seed of the resampling (the same scores and seed give the same interval).
+        seed: Seed of the resampling (the same scores and seed give the same interval, whatever
+            the other entries).
 
     Returns:
         ``({name: (IQM, low, high)}, backend)``, the backend naming what computed them
