@@ -70,8 +70,8 @@ def iqm(scores: Sequence[float] | np.ndarray) -> float:
 
     The same partition and mean as scipy's, without scipy's per-call machinery: rliable's
     bootstrap calls it once a resample, and scipy's decorator (argument handling, signature
-    inspection) took 88 % of that, 0.37 ms a resample (``benchmarks/bootstrap_speed.py``
-    checks that the two agree to the bit).
+    inspection) took 88 % of that; an interval at 10 000 resamples takes a fifth of the time
+    (``benchmarks/bootstrap_speed.py`` times both and checks that they agree to the bit).
     """
     values = np.asarray(scores, np.float64).reshape(-1)
     if values.size == 0 or np.isnan(values).any():
@@ -252,12 +252,12 @@ def probability_of_improvement(
 
     Each resample's statistic is :func:`improvement_probability`, not rliable's own function:
     that calls ``scipy.stats.mannwhitneyu``, which took 94 % of the time (most of it argument
-    handling and a rank sort), 1.6 ms a resample, so one comparison at 10 000 resamples took
-    16 s and a folder of 13 cells against three references
-    (``benchmarks/learning_comparison.py --reference``) half an hour. Both count the same pairs
-    (half-integers over ``n m``, exact in float64) and give NaN for a NaN score, so every
-    resample, and hence the interval, is the same to the bit (``benchmarks/bootstrap_speed.py``
-    checks it and times both).
+    handling and a rank sort): 4.7 s for one comparison at 10 000 resamples on an idle core,
+    13 times this, and half an hour for a folder of 13 cells against three references
+    (``benchmarks/learning_comparison.py --reference``) beside two learning runs. Both count
+    the same pairs (half-integers over ``n m``, exact in float64) and give NaN for a NaN score,
+    so every resample, and hence the interval, is the same to the bit
+    (``benchmarks/bootstrap_speed.py`` checks it and times both).
 
     Args:
         x: One score per run of the first variant.
