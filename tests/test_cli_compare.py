@@ -55,7 +55,8 @@ def runs(tmp_path: Path) -> Path:
     return folder
 
 
-def test_compare_writes_what_compare_runs_writes_over_the_finished_runs(runs):
+def test_compare_writes_what_compare_runs_writes_over_the_finished_runs(runs, monkeypatch):
+    monkeypatch.chdir(runs)  # the default --out
     code, out, err = run_cli("compare", str(runs), "--reference", "jose", "--reps", "300")
     assert code == 0, err
     assert "left out 1 unfinished run (" in out and "jose-s11: 1000 / 3000" in out

@@ -58,7 +58,8 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         "--out",
         type=Path,
         default=None,
-        help="folder for comparison.* (default: RUN if one folder of runs is given, else .)",
+        help="folder for comparison.md / .json / .png (default: the current folder, so that a "
+        "comparison of part of a folder's runs does not replace the folder's own)",
     )
     parser.add_argument("--reps", type=positive_int, default=10_000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="seed of every bootstrap")
@@ -69,7 +70,6 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose compare``; returns the exit code."""
     from jose_gym.experiments.comparison import compare_runs
-    from jose_gym.experiments.run_directory import is_run_directory
 
     runs = load_checked_runs(args.runs)
     wanted = set(args.labels or ()) | set(args.reference)
@@ -93,12 +93,10 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             print(f"  {r.path}: {last} / {r.total_timesteps}")
     order = {label: i for i, label in enumerate(args.labels or ())}
     finished.sort(key=lambda r: (order.get(r.label, len(order)), r.label, r.seed))
-    single = len(args.runs) == 1 and not is_run_directory(args.runs[0])
-    out = args.out or (args.runs[0] if single else Path("."))
     try:
         comparison = compare_runs(
             finished,
-            out,
+            args.out or Path("."),
             references=args.reference,
             reps=args.reps,
             seed=args.seed,
