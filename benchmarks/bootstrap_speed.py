@@ -5,7 +5,8 @@
 :func:`~jose_gym.experiments.statistics.improvement_probability` as each resample's statistic,
 in place of ``rliable.metrics.aggregate_iqm`` and ``rliable.metrics.probability_of_improvement``
 (which call ``scipy.stats.trim_mean`` and ``scipy.stats.mannwhitneyu``, and spend most of each
-call in scipy's argument checks). This script runs both through the same rliable bootstrap,
+call in scipy's per-call machinery), and counts a performance profile's thresholds in one
+comparison where rliable loops over them. This script runs both through the same rliable bootstrap,
 seeded alike, in alternating rounds of one process, for the cell sizes of this project's
 learning comparisons, with and without ties. It checks that the point and both bounds agree to
 the bit, and prints the seconds of each and their ratio. With ``--out`` it writes the figures
@@ -75,6 +76,29 @@ def rliable_improvement(x: np.ndarray, y: np.ndarray, reps: int, seed: int) -> E
     return through_rliable([x[:, None], y[:, None]], metrics.probability_of_improvement, reps, seed)
 
 
+TAUS = np.linspace(-3.0, 3.0, 61)
+"""Thresholds of the performance profiles (a comparison's figure draws 100)."""
+
+
+def rliable_profile(x: np.ndarray, reps: int, seed: int) -> tuple:
+    """rliable's ``create_performance_profile`` with its own score distributions."""
+
+    def compute(adapt: bool) -> tuple:
+        with statistics._rliable(seed, adapt) as rly:
+            points, intervals = rly.create_performance_profile({"c": x[:, None]}, TAUS, reps=reps)
+        return tuple(np.concatenate([points["c"], *intervals["c"]]).tolist())
+
+    try:
+        return compute(False)
+    except Exception:
+        return compute(True)
+
+
+def ours_profile(x: np.ndarray, reps: int, seed: int) -> tuple:
+    found = statistics.performance_profiles({"c": x}, TAUS, reps, seed)[0]["c"]
+    return tuple(np.concatenate(found).tolist())
+
+
 def ours_iqm(x: np.ndarray, reps: int, seed: int) -> Estimate:
     return statistics.interval_estimates({"c": x}, reps, seed)[0]["c"]
 
@@ -114,13 +138,14 @@ def main(argv: list[str] | None = None) -> int:
     pairs = {
         "iqm": (ours_iqm, rliable_iqm),
         "probability_of_improvement": (ours_improvement, rliable_improvement),
+        "performance_profile": (ours_profile, rliable_profile),
     }
     rows = []
     for n, m in CELLS:
         for ties in (False, True):
             x, y = scores(rng, n, m, ties)
             for name, (ours_fn, theirs_fn) in pairs.items():
-                data = (x,) if name == "iqm" else (x, y)
+                data = (x, y) if name == "probability_of_improvement" else (x,)
                 ours_s, theirs_s = [], []
                 for _ in range(args.rounds):
                     ours, seconds = timed(ours_fn, *data, args.reps, args.seed)
@@ -129,22 +154,27 @@ def main(argv: list[str] | None = None) -> int:
                     theirs_s.append(seconds)
                 row = {
                     "statistic": name,
-                    "runs": [n] if name == "iqm" else [n, m],
+                    "runs": [n, m] if name == "probability_of_improvement" else [n],
                     "ties": ties,
-                    "ours": list(ours),
-                    "rliable_metric": list(theirs),
                     "identical": ours == theirs,
                     "seconds_ours": float(np.median(ours_s)),
                     "seconds_rliable_metric": float(np.median(theirs_s)),
                 }
+                if name == "performance_profile":
+                    row["thresholds"] = len(TAUS)
+                    shown = f"{len(TAUS)} thresholds"
+                else:
+                    row["ours"] = list(ours)
+                    row["rliable_metric"] = list(theirs)
+                    shown = f"{ours[0]:.4f} [{ours[1]:.4f}, {ours[2]:.4f}]"
                 row["speedup"] = row["seconds_rliable_metric"] / row["seconds_ours"]
                 rows.append(row)
                 size = " x ".join(map(str, row["runs"]))
                 print(
-                    f"{name:<26} {size:<7} {'ties' if ties else 'no ties':<7} "
-                    f"{ours[0]:.4f} [{ours[1]:.4f}, {ours[2]:.4f}]  identical: "
-                    f"{row['identical']}  rliable's metric {row['seconds_rliable_metric']:.2f} s, "
-                    f"ours {row['seconds_ours']:.3f} s: {row['speedup']:.1f}x"
+                    f"{name:<26} {size:<7} {'ties' if ties else 'no ties':<7} {shown:<26} "
+                    f"identical: {row['identical']}  rliable's own "
+                    f"{row['seconds_rliable_metric']:.2f} s, ours {row['seconds_ours']:.3f} s: "
+                    f"{row['speedup']:.1f}x"
                 )
     backend = statistics.probability_of_improvement([0.0], [1.0], 10, 0)[1]
     print(f"backend: {backend}; {args.reps} resamples, median of {args.rounds} rounds")

@@ -142,6 +142,24 @@ def test_performance_profiles_count_runs_above_each_threshold():
         assert np.all(low <= profile + 1e-12) and np.all(profile <= high + 1e-12)
 
 
+def test_performance_profiles_are_bit_for_bit_rliables_own_and_each_entry_alone():
+    from jose_gym.experiments import statistics
+
+    scores = {"a": np.round(rng.normal(0, 1, 9), 1), "b": rng.normal(1, 1, 6)}  # ties at taus
+    taus = np.linspace(-2, 3, 51)
+    found, backend = performance_profiles(scores, taus, reps=300, seed=2)
+    for key, values in scores.items():
+        with statistics._rliable(2, "adapted" in backend) as rly:
+            points, intervals = rly.create_performance_profile(
+                {key: values[:, None]}, taus, reps=300
+            )
+        np.testing.assert_array_equal(found[key][0], points[key])
+        np.testing.assert_array_equal(found[key][1], intervals[key][0])
+        np.testing.assert_array_equal(found[key][2], intervals[key][1])
+    alone, _ = performance_profiles({"b": scores["b"]}, taus, reps=300, seed=2)
+    np.testing.assert_array_equal(alone["b"][1], found["b"][1])
+
+
 def _record(tmp_path, label, seed, returns, solved):
     steps = np.arange(1, len(returns) + 1) * 1000.0
     zeros = np.zeros(len(returns))

@@ -301,6 +301,12 @@ def probability_of_improvement(
     return _with_rliable(with_rliable, with_numpy, "the same statistic and bootstrap")
 
 
+def _fraction_above(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """rliable's ``score_distributions``: the fraction of all ``scores`` above each of
+    ``taus``, for every threshold in one comparison."""
+    return (np.asarray(scores).reshape(-1, 1) > np.asarray(taus).reshape(1, -1)).mean(axis=0)
+
+
 def performance_profiles(
     scores: Mapping[str, Sequence[float] | np.ndarray],
     taus: Sequence[float] | np.ndarray,
@@ -310,7 +316,10 @@ def performance_profiles(
     """Performance profiles: the fraction of runs scoring above each threshold, with 95 % CIs.
 
     rliable's ``library.create_performance_profile`` (score distributions, stratified
-    bootstrap over runs).
+    bootstrap over runs), one bootstrap an entry, each seeded ``seed`` (as
+    :func:`interval_estimates`). The profile of each resample is counted for every threshold
+    at once (:func:`_fraction_above`) in place of rliable's loop over thresholds, which took
+    nine tenths of a comparison's figure; the counts, and so the bands, are the same to the bit.
 
     Returns:
         ``({name: (profile, low, high)}, backend)``, each array of ``len(taus)``.
@@ -324,11 +333,17 @@ def performance_profiles(
     taus = np.asarray(taus, np.float64)
 
     def with_rliable(adapt: bool) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        with _rliable(seed, adapt) as rly:
-            points, intervals = rly.create_performance_profile(
-                {key: _column(s) for key, s in scores.items()}, taus, reps=reps
-            )
-        return {key: (points[key], intervals[key][0], intervals[key][1]) for key in scores}
+        found = {}
+        for key, values in scores.items():
+            with _rliable(seed, adapt) as rly:
+                points, intervals = rly.create_performance_profile(
+                    {key: _column(values)},
+                    taus,
+                    custom_profile_func=_fraction_above,
+                    reps=reps,
+                )
+            found[key] = (points[key], intervals[key][0], intervals[key][1])
+        return found
 
     def with_numpy() -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         rng = np.random.default_rng(seed)
