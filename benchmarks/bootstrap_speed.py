@@ -28,6 +28,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -58,9 +59,15 @@ def through_rliable(samples: list[np.ndarray], statistic: Callable, reps: int, s
             )
         return float(points["c"][0]), *map(float, intervals["c"][:, 0])
 
+    return as_installed(compute)
+
+
+def as_installed(compute: Callable[[bool], Any]) -> Any:
+    """``compute(adapt=False)``, else with rliable's bootstrap adapted to the installed arch
+    (:mod:`jose_gym.experiments.statistics` docs)."""
     try:
         return compute(False)
-    except Exception:  # the installed arch wants the adapted bootstrap (statistics docs)
+    except Exception:
         return compute(True)
 
 
@@ -88,10 +95,7 @@ def rliable_profile(x: np.ndarray, reps: int, seed: int) -> tuple:
             points, intervals = rly.create_performance_profile({"c": x[:, None]}, TAUS, reps=reps)
         return tuple(np.concatenate([points["c"], *intervals["c"]]).tolist())
 
-    try:
-        return compute(False)
-    except Exception:
-        return compute(True)
+    return as_installed(compute)
 
 
 def ours_profile(x: np.ndarray, reps: int, seed: int) -> tuple:
