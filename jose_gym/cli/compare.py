@@ -35,12 +35,14 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
         description=(
             "Read run directories (or folders holding them), keep the finished runs, group "
             "them by label, and write comparison.md / .json / .png: each label's IQM with its "
-            "95 %% stratified-bootstrap CI (final and area-under-curve return and fraction "
+            "95 % stratified-bootstrap CI (final and area-under-curve return and fraction "
             "solved) and each reference's probability of improvement over every other label."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("runs", metavar="RUN", nargs="+", type=Path, help="run directories")
+    parser.add_argument(
+        "runs", metavar="RUN", nargs="+", type=Path, help="run directories or folders holding them"
+    )
     parser.add_argument(
         "--reference",
         nargs="+",
@@ -57,9 +59,9 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--out",
         type=Path,
-        default=None,
-        help="folder for comparison.md / .json / .png (default: the current folder, so that a "
-        "comparison of part of a folder's runs does not replace the folder's own)",
+        default=Path("."),
+        help="folder for comparison.md / .json / .png; the current folder by default, so that a "
+        "comparison of part of a folder's runs does not replace the folder's own",
     )
     parser.add_argument("--reps", type=positive_int, default=10_000, help="bootstrap resamples")
     parser.add_argument("--seed", type=int, default=0, help="seed of every bootstrap")
@@ -96,7 +98,7 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     try:
         comparison = compare_runs(
             finished,
-            args.out or Path("."),
+            args.out,
             references=args.reference,
             reps=args.reps,
             seed=args.seed,
