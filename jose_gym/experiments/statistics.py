@@ -150,28 +150,43 @@ def _column(scores: Any) -> np.ndarray:
     return np.asarray(scores, np.float64).reshape(-1)[:, None]
 
 
+def _each_entry(
+    scores: Mapping[str, np.ndarray],
+    seed: int,
+    adapt: bool,
+    estimate: Callable[[Any, dict[str, np.ndarray]], Any],
+) -> dict[str, Any]:
+    """``estimate(rly, {key: column})`` for each entry on its own, rliable seeded ``seed``
+    afresh each time: in one call rliable draws every entry's resamples from one generator in
+    turn, so an entry's interval would depend on the entries before it."""
+    found = {}
+    for key, values in scores.items():
+        with _rliable(seed, adapt) as rly:
+            found[key] = estimate(rly, {key: _column(values)})
+    return found
+
+
 def _rliable_intervals(
     scores: Mapping[str, np.ndarray], reps: int, seed: int, adapt: bool
 ) -> dict[str, Estimate]:
-    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task), one bootstrap
-    an entry, each seeded ``seed``: in one call rliable draws every entry's resamples from one
-    generator in turn, so an entry's interval would depend on the entries before it."""
+    """rliable's IQM and stratified-bootstrap percentile CIs (runs x 1 task), an entry at a
+    time (:func:`_each_entry`)."""
 
     def aggregate(x: np.ndarray) -> np.ndarray:  # metrics.aggregate_iqm, without scipy (iqm)
         return np.array([iqm(x)])
 
-    found = {}
-    for key, values in scores.items():
-        with _rliable(seed, adapt) as rly:
-            points, intervals = rly.get_interval_estimates(
-                {key: _column(values)},
-                aggregate,
-                reps=reps,
-                confidence_interval_size=CONFIDENCE,
-                random_state=np.random.RandomState(seed),
-            )
-        found[key] = (float(points[key][0]), *map(float, intervals[key][:, 0]))
-    return found
+    def estimate(rly: Any, entry: dict[str, np.ndarray]) -> Estimate:
+        (key,) = entry
+        points, intervals = rly.get_interval_estimates(
+            entry,
+            aggregate,
+            reps=reps,
+            confidence_interval_size=CONFIDENCE,
+            random_state=np.random.RandomState(seed),
+        )
+        return float(points[key][0]), *map(float, intervals[key][:, 0])
+
+    return _each_entry(scores, seed, adapt, estimate)
 
 
 def _with_rliable(
@@ -332,18 +347,15 @@ def performance_profiles(
     scores = {key: np.asarray(value, np.float64).reshape(-1) for key, value in scores.items()}
     taus = np.asarray(taus, np.float64)
 
+    def profile(rly: Any, entry: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+        (key,) = entry
+        points, intervals = rly.create_performance_profile(
+            entry, taus, custom_profile_func=_fraction_above, reps=reps
+        )
+        return points[key], intervals[key][0], intervals[key][1]
+
     def with_rliable(adapt: bool) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        found = {}
-        for key, values in scores.items():
-            with _rliable(seed, adapt) as rly:
-                points, intervals = rly.create_performance_profile(
-                    {key: _column(values)},
-                    taus,
-                    custom_profile_func=_fraction_above,
-                    reps=reps,
-                )
-            found[key] = (points[key], intervals[key][0], intervals[key][1])
-        return found
+        return _each_entry(scores, seed, adapt, profile)
 
     def with_numpy() -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         rng = np.random.default_rng(seed)
