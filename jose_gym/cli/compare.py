@@ -17,12 +17,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from jose_gym.cli._common import UsageError, load_checked_runs, positive_int
-
-if TYPE_CHECKING:
-    from jose_gym.experiments.results import RunRecord
 
 __all__ = ["add_parser", "run"]
 
@@ -85,8 +81,8 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
         runs = [r for r in runs if r.label in wanted]
     if args.seeds is not None:
         runs = [r for r in runs if r.seed in set(args.seeds)]
-    finished = [r for r in runs if _reached(r)]
-    unfinished = [r for r in runs if not _reached(r)]
+    finished = [r for r in runs if r.evaluated_to_its_end]
+    unfinished = [r for r in runs if not r.evaluated_to_its_end]
     if unfinished:
         runs_word = "run" if len(unfinished) == 1 else "runs"
         print(f"left out {len(unfinished)} unfinished {runs_word} (steps evaluated / planned):")
@@ -109,9 +105,3 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     print(comparison.markdown)
     print("wrote " + ", ".join(str(path) for path in comparison.paths))
     return 0
-
-
-def _reached(record: RunRecord) -> bool:
-    """Whether a run's evaluations reach its planned steps (a finished run)."""
-    steps = record.evaluations.timesteps
-    return len(steps) > 0 and int(steps.max()) >= record.total_timesteps

@@ -151,6 +151,14 @@ class RunRecord:
     episodes: Episodes
     config: Mapping[str, Any] = field(default_factory=dict, repr=False)
 
+    @property
+    def evaluated_to_its_end(self) -> bool:
+        """Whether its evaluations reach its planned steps: the run trained to the end (its
+        checkpoints may since have been dropped)."""
+        return len(self.evaluations) > 0 and self.evaluations.timesteps.max() >= (
+            self.total_timesteps
+        )
+
 
 @dataclass(frozen=True)
 class FinalSummary:

@@ -362,10 +362,10 @@ def performance_profiles(
         out = {}
         for key, s in scores.items():
             boot = np.array(
-                [(s[rng.integers(0, s.size, s.size)][:, None] > taus).mean(0) for _ in range(reps)]
+                [_fraction_above(s[rng.integers(0, s.size, s.size)], taus) for _ in range(reps)]
             )
             low, high = np.percentile(boot, [2.5, 97.5], axis=0)
-            out[key] = ((s[:, None] > taus).mean(0), low, high)
+            out[key] = (_fraction_above(s, taus), low, high)
         return out
 
     return _with_rliable(with_rliable, with_numpy, "the same score distributions and bootstrap")

@@ -88,11 +88,7 @@ def _finished_records(root: Path, trials: Sequence[Trial] | None) -> tuple[list[
             records = find_runs(root)
         except RunDirectoryError:
             return [], []
-        done = [
-            r
-            for r in records
-            if len(r.evaluations) and r.evaluations.timesteps.max() >= r.total_timesteps
-        ]
+        done = [r for r in records if r.evaluated_to_its_end]
         missing = [str(r.path.relative_to(root)) for r in records if r not in done]
         return done, missing
     records, missing = [], []
