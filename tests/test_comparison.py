@@ -160,6 +160,29 @@ def test_performance_profiles_are_bit_for_bit_rliables_own_and_each_entry_alone(
     np.testing.assert_array_equal(alone["b"][1], found["b"][1])
 
 
+def test_without_a_working_rliable_numpy_gives_the_same_statistics(monkeypatch):
+    """The fallback of every statistic: named as numpy, the same points, sensible bands."""
+    from jose_gym.experiments import statistics
+
+    def broken(seed, adapt):
+        raise ImportError("no rliable here")
+
+    monkeypatch.setattr(statistics, "_rliable", broken)
+    x, y = rng.normal(0.5, 1, 9), rng.normal(0.0, 1, 7)
+    taus = np.linspace(-2, 3, 11)
+    profiles, backend = performance_profiles({"x": x}, taus, reps=300, seed=0)
+    assert backend.startswith("numpy") and "no rliable here" in backend
+    profile, low, high = profiles["x"]
+    np.testing.assert_array_equal(profile, [(x > t).mean() for t in taus])
+    assert np.all(low <= profile) and np.all(profile <= high)
+    (point, low, high), backend = probability_of_improvement(x, y, reps=300, seed=0)
+    assert backend.startswith("numpy") and point == _brute_force_improvement(x, y)
+    assert low <= point <= high
+    found, backend = interval_estimates({"x": x}, reps=300, seed=0)
+    point, low, high = found["x"]
+    assert backend.startswith("numpy") and point == iqm(x) and low <= point <= high
+
+
 def _record(tmp_path, label, seed, returns, solved):
     steps = np.arange(1, len(returns) + 1) * 1000.0
     zeros = np.zeros(len(returns))
