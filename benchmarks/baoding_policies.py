@@ -60,24 +60,19 @@ def _baoding(env: Any) -> Any:
 
 def episode(policy: Any) -> dict[str, np.ndarray]:
     """One deterministic episode: per step the balls' and the targets' positions in the
-    targets' body frame, and the solved flags; the balls' positions at the reset too."""
+    targets' body frame and the solved flags; and :func:`held_still` from the reset."""
     env = policy.eval_env
     normalize = policy.env.normalize_obs
     obs, _ = env.reset(seed=policy.spec.seed)
     baoding = _baoding(env)
     model, data = baoding.model, baoding.data
     body = model.site_bodyid[baoding.target1_sid]  # the orbit's body (a wrist bone)
-    balls, targets = (
-        (baoding.object1_sid, baoding.object2_sid),
-        (
-            baoding.target1_sid,
-            baoding.target2_sid,
-        ),
-    )
+    balls = [baoding.object1_sid, baoding.object2_sid]
+    targets = [baoding.target1_sid, baoding.target2_sid]
 
     def balls_on_hand() -> np.ndarray:
         frame = data.xmat[body].reshape(3, 3)
-        return (data.site_xpos[list(balls)] - data.xpos[body]) @ frame
+        return (data.site_xpos[balls] - data.xpos[body]) @ frame
 
     found: dict[str, Any] = {"balls": [], "targets": [], "solved": []}
     found["held"] = held_still(baoding, balls_on_hand())
@@ -85,7 +80,7 @@ def episode(policy: Any) -> dict[str, np.ndarray]:
         action, _ = policy.agent.predict(normalize(obs[None]), deterministic=True)
         obs, _, terminated, truncated, info = env.step(action[0])
         found["balls"].append(balls_on_hand())
-        found["targets"].append(model.site_pos[list(targets)].copy())  # set by the env, local
+        found["targets"].append(model.site_pos[targets].copy())  # set by the env, local
         found["solved"].append(bool(info["solved"]))
         if terminated or truncated:
             break
