@@ -32,7 +32,7 @@ Run (the runs need their local checkpoints)::
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import shlex
 import sys
 import time
@@ -43,9 +43,11 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.analysis.trained import load_run_policy
 from jose_gym.atomic import atomic_savefig, atomic_write_text
 from jose_gym.check.measures import mean_sem
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from run_records import cell_and_seed, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "baoding_policies"
 HORIZON = 200
@@ -159,7 +161,7 @@ FIGURES = (
 
 
 def _cell(run: str) -> str:
-    return run.rsplit("-s", 1)[0]
+    return cell_and_seed(run)[0]
 
 
 def summary(results: list[dict[str, Any]]) -> str:
@@ -218,24 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    results = []
-    for run in args.runs:
-        run = run.resolve()
-        path = args.out / f"{run.name}.json"
-        if not path.exists():
-            if not (run / "checkpoint").is_dir():
-                print(f"{run.name}: no local checkpoint, skipped", file=sys.stderr)
-                continue
-            with load_run_policy(run, task="Baoding", device="cpu") as policy:
-                record = {"run": run.name, "policy": policy.description}
-                record.update(behaviour(episode(policy)))
-            atomic_write_text(path, json.dumps(record, indent=2) + "\n")
-            print(f"{run.name}: " + ", ".join(f"{f} {record[f]}" for f in FIGURES[:4]))
-        results.append(json.loads(path.read_text()))
+    results = measured_runs(
+        args.runs, args.out, lambda policy: behaviour(episode(policy)), task="Baoding"
+    )
     if not results:
-        parser.error("no run had a local checkpoint")
-    results.sort(key=lambda r: (_cell(r["run"]), int(r["run"].rsplit("-s", 1)[1])))
+        parser.error("no run had a record or a local checkpoint")
     given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "benchmarks/baoding_policies.py", *given])
     text = (

@@ -34,7 +34,7 @@ Run (the runs need their local checkpoints)::
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import shlex
 import sys
 import time
@@ -45,9 +45,11 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.analysis.trained import load_run_policy
 from jose_gym.atomic import atomic_write_text
 from jose_gym.check.measures import mean_sem
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from run_records import cell_and_seed, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "critic_at_policy_states"
 ACTION_SAMPLES = 64
@@ -151,7 +153,7 @@ def summary(results: list[dict[str, Any]]) -> str:
         lines.append(f"| {r['run']} | {r['steps']} | {r['return']:.0f} | {cells} |")
     cells_of: dict[str, list[dict[str, Any]]] = {}
     for r in results:
-        cells_of.setdefault(r["run"].rsplit("-s", 1)[0], []).append(r)
+        cells_of.setdefault(cell_and_seed(r["run"])[0], []).append(r)
     lines += [
         "",
         "Per cell, mean ± s.e.m. over its runs:",
@@ -174,27 +176,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the probe actions")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    results = []
-    for run in args.runs:
-        run = run.resolve()
-        path = args.out / f"{run.name}.json"
-        if not path.exists():
-            if not (run / "checkpoint").is_dir():
-                print(f"{run.name}: no local checkpoint, skipped", file=sys.stderr)
-                continue
-            start = time.perf_counter()
-            with load_run_policy(run, device="cpu") as policy:
-                record = {
-                    "run": run.name,
-                    "policy": policy.description,
-                    **critic_figures(policy.agent, episode(policy), args.seed),
-                }
-            record["seconds"] = time.perf_counter() - start
-            atomic_write_text(path, json.dumps(record, indent=2) + "\n")
-            print(f"{run.name}: " + ", ".join(f"{f} {record[f]:+.3f}" for f in FIGURES))
-        results.append(json.loads(path.read_text()))
-    results.sort(key=lambda r: (r["run"].rsplit("-s", 1)[0], int(r["run"].rsplit("-s", 1)[1])))
+
+    def measure(policy: Any) -> dict[str, Any]:
+        return critic_figures(policy.agent, episode(policy), args.seed)
+
+    results = measured_runs(args.runs, args.out, measure)
     given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "benchmarks/critic_at_policy_states.py", *given])
     text = (
