@@ -18,7 +18,8 @@ local x-y plane, where the env places the targets.
 - ``hold_solved_steps`` and ``hold_window``: an independent reference, the steps of the
   200 (and the first and last of them) a hand would score that kept both balls exactly where
   they lay on the palm at the reset (:func:`held_still`): the targets start away from the
-  balls and pass over them. A policy that only holds the balls cannot score much more.
+  balls and pass over them. A hand that only holds the balls scores about that; one that turns
+  them with the targets could be solved on all 200.
 
 Output (``--out``, default ``benchmarks/results/baoding_policies``): one ``<run>.json`` a run
 (skipped when present), ``summary.md`` (per run and per cell) and ``turns.png`` (the balls'
