@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from jose_gym.atomic import atomic_savefig, atomic_write_text
+from jose_gym.experiments.comparison import read_improvement
 
 ROOT = Path(__file__).resolve().parent
 SCORES = {"return_auc": "area under the return curve", "solved_auc": "area under the solved curve"}
@@ -85,18 +86,9 @@ def improvement(contrast: Contrast, root: Path = ROOT) -> dict[str, Any]:
         ValueError: When the file lacks the reference or the control; it names the aggregate
             that would write them.
     """
-    path = root / contrast.comparison
-    data = json.loads(path.read_text())
-    try:
-        scores = data["improvement"][contrast.reference][contrast.control]
-        cells = (contrast.reference, contrast.control)
-        seeds = {label: len(data["cells"][label]["seeds"]) for label in cells}
-    except KeyError as error:
-        raise ValueError(
-            f"{path} has no improvement of {contrast.reference} over {contrast.control}: "
-            f"aggregate the folder with --reference {contrast.reference} and both cells in "
-            "--configs"
-        ) from error
+    scores, seeds = read_improvement(
+        root / contrast.comparison, contrast.reference, contrast.control
+    )
     row: dict[str, Any] = {**vars(contrast), "seeds": seeds}
     for score in SCORES:
         point, low, high = scores[score]

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from jose_gym.atomic import atomic_savefig, atomic_write_text
+from jose_gym.experiments.comparison import read_improvement
 
 ROOT = Path(__file__).resolve().parent
 CHECKED_CELLS = ("jose", "frechet")
@@ -114,15 +115,13 @@ SCORES = {
 def learning_improvement(comparison: Path, score: str) -> dict[str, Any]:
     """JoSE over its Fréchet mean on ``score``: ``point``, ``low``, ``high`` and the seeds
     behind it."""
-    data = json.loads(comparison.read_text())
-    try:
-        point, low, high = data["improvement"]["jose"]["frechet"][score]
-    except KeyError as error:
+    by_score, seeds = read_improvement(comparison, "jose", "frechet")
+    if score not in by_score:
         raise ValueError(
-            f"{comparison} has no improvement of jose over frechet on the {SCORES[score]} "
-            f"({score}): aggregate the folder with --reference jose and both cells"
-        ) from error
-    seeds = {label: len(data["cells"][label]["seeds"]) for label in ("jose", "frechet")}
+            f"{comparison} has no {SCORES[score]} ({score}) for jose over frechet: aggregate "
+            "the folder again with --reference jose"
+        )
+    point, low, high = by_score[score]
     return {"point": point, "low": low, "high": high, "seeds": seeds}
 
 

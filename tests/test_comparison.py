@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from jose_gym.experiments.comparison import SCORES, compare_runs, run_scores
+from jose_gym.experiments.comparison import SCORES, compare_runs, read_improvement, run_scores
 from jose_gym.experiments.results import Episodes, Evaluations, RunRecord
 from jose_gym.experiments.statistics import (
     improvement_probability,
@@ -220,6 +220,21 @@ def test_compare_runs_writes_tables_and_plot(tmp_path):
     assert "Probability of improvement of **jose**" in comparison.markdown
     with pytest.raises(ValueError, match="no finished run is labelled 'josepi'; labels: jose, raw"):
         compare_runs(records, tmp_path / "out", references="josepi")
+
+
+def test_read_improvement_gives_back_what_compare_runs_wrote(tmp_path):
+    draws = np.random.default_rng(5)
+    records = [
+        _record(tmp_path, label, s, draws.normal(shift, 1, 3), draws.uniform(0, 1, 3))
+        for label, shift, seeds in (("jose", 0.5, 5), ("raw", 0.0, 3))
+        for s in range(seeds)
+    ]
+    comparison = compare_runs(records, tmp_path / "out", references="jose", reps=300)
+    by_score, seeds = read_improvement(tmp_path / "out" / "comparison.json", "jose", "raw")
+    assert by_score == comparison.improvement["jose"]["raw"]  # JSON keeps a float exactly
+    assert seeds == {"jose": 5, "raw": 3}
+    with pytest.raises(ValueError, match="no improvement of raw over jose: .*--reference raw"):
+        read_improvement(tmp_path / "out" / "comparison.json", "raw", "jose")
 
 
 def test_compare_runs_gives_the_same_intervals_whatever_the_order_of_the_runs(tmp_path):

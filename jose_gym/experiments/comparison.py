@@ -50,7 +50,7 @@ from jose_gym.experiments.statistics import (
     probability_of_improvement,
 )
 
-__all__ = ["SCORES", "Comparison", "compare_runs", "run_scores"]
+__all__ = ["SCORES", "Comparison", "compare_runs", "read_improvement", "run_scores"]
 
 SCORES = ("return_final", "return_auc", "solved_final", "solved_auc")
 """The scores of a run: final evaluation and area under the curve, of return and solved."""
@@ -211,6 +211,46 @@ def compare_runs(
         _figure(cells, scores, out / FILES[2], title, reps, seed),
     ]
     return Comparison(table, improvement, references, backend, markdown, paths)
+
+
+def read_improvement(
+    path: str | os.PathLike[str], reference: str, control: str
+) -> tuple[dict[str, tuple[float, float, float]], dict[str, int]]:
+    """One contrast back from a ``comparison.json`` that :func:`compare_runs` wrote.
+
+    Args:
+        path: The ``comparison.json``.
+        reference: The label whose probability of improvement is read.
+        control: The label it is measured against.
+
+    Returns:
+        Per score of :data:`SCORES`, ``(P, low, high)``; and the seeds of each of the two
+        labels.
+
+    Raises:
+        ValueError: The file holds no such contrast; the message names the aggregate that
+            would write it.
+
+    Example:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> path = Path(tempfile.mkdtemp()) / "comparison.json"
+        >>> _ = path.write_text(json.dumps({
+        ...     "improvement": {"jose": {"raw": {"return_auc": [0.9, 0.6, 1.0]}}},
+        ...     "cells": {"jose": {"seeds": [0, 1]}, "raw": {"seeds": [0]}}}))
+        >>> read_improvement(path, "jose", "raw")
+        ({'return_auc': (0.9, 0.6, 1.0)}, {'jose': 2, 'raw': 1})
+    """
+    data = json.loads(Path(path).read_text())
+    try:
+        by_score = data["improvement"][reference][control]
+        seeds = {label: len(data["cells"][label]["seeds"]) for label in (reference, control)}
+    except KeyError as error:
+        raise ValueError(
+            f"{path} has no improvement of {reference} over {control}: aggregate the folder "
+            f"with --reference {reference} and both cells in --configs"
+        ) from error
+    return {name: tuple(value) for name, value in by_score.items()}, seeds
 
 
 def _one(found: tuple[dict[str, Any], str]) -> tuple[tuple[float, float, float], str]:
