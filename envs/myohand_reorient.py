@@ -191,21 +191,9 @@ class JoSEReorient100Env(_ReorientTaskMixin, Geometries100EnvV0Gymnasium):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env`:
-
-    | index | key | meaning |
-    |---|---|---|
-    | 0-22 | ``hand_jnt`` | 23 hand joint angles (rad) |
-    | 23-25 | ``obj_pos`` | object body position (m, world) |
-    | 26-31 | ``obj_vel`` | object joint velocities x step length |
-    | 32-34 | ``obj_rot`` | unit object axis |
-    | 35-37 | ``obj_des_rot`` | unit target axis |
-    | 38-40 | ``obj_err_pos`` | object position minus the target ball centre |
-    | 41-43 | ``obj_err_rot`` | ``obj_rot - obj_des_rot`` |
-    | 44-82 | ``mlen`` | 39 muscle-tendon lengths |
-    | 83-121 | ``mvel`` | 39 muscle-tendon velocities |
-    | 122-160 | ``mforce`` | 39 muscle forces |
-    | 161-199 | ``act`` | 39 muscle activations |
+    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env` (its table:
+    hand joints, object pose and error, then the 39 muscles' lengths, velocities, forces and
+    activations).
 
     ## Rewards
 
@@ -260,21 +248,9 @@ class JoSEReorientIDEnv(_ReorientTaskMixin, InDistribution):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env`:
-
-    | index | key | meaning |
-    |---|---|---|
-    | 0-22 | ``hand_jnt`` | 23 hand joint angles (rad) |
-    | 23-25 | ``obj_pos`` | object body position (m, world) |
-    | 26-31 | ``obj_vel`` | object joint velocities x step length |
-    | 32-34 | ``obj_rot`` | unit object axis |
-    | 35-37 | ``obj_des_rot`` | unit target axis |
-    | 38-40 | ``obj_err_pos`` | object position minus the target ball centre |
-    | 41-43 | ``obj_err_rot`` | ``obj_rot - obj_des_rot`` |
-    | 44-82 | ``mlen`` | 39 muscle-tendon lengths |
-    | 83-121 | ``mvel`` | 39 muscle-tendon velocities |
-    | 122-160 | ``mforce`` | 39 muscle forces |
-    | 161-199 | ``act`` | 39 muscle activations |
+    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env` (its table:
+    hand joints, object pose and error, then the 39 muscles' lengths, velocities, forces and
+    activations).
 
     ## Rewards
 
@@ -330,21 +306,9 @@ class JoSEReorientOODEnv(_ReorientTaskMixin, OutofDistribution):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env`:
-
-    | index | key | meaning |
-    |---|---|---|
-    | 0-22 | ``hand_jnt`` | 23 hand joint angles (rad) |
-    | 23-25 | ``obj_pos`` | object body position (m, world) |
-    | 26-31 | ``obj_vel`` | object joint velocities x step length |
-    | 32-34 | ``obj_rot`` | unit object axis |
-    | 35-37 | ``obj_des_rot`` | unit target axis |
-    | 38-40 | ``obj_err_pos`` | object position minus the target ball centre |
-    | 41-43 | ``obj_err_rot`` | ``obj_rot - obj_des_rot`` |
-    | 44-82 | ``mlen`` | 39 muscle-tendon lengths |
-    | 83-121 | ``mvel`` | 39 muscle-tendon velocities |
-    | 122-160 | ``mforce`` | 39 muscle forces |
-    | 161-199 | ``act`` | 39 muscle activations |
+    ``Box(-inf, inf, (200,), float32)``, the layout of :class:`JoSEReorient8Env` (its table:
+    hand joints, object pose and error, then the 39 muscles' lengths, velocities, forces and
+    activations).
 
     ## Rewards
 
