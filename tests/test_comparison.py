@@ -233,7 +233,7 @@ def test_read_improvement_gives_back_what_compare_runs_wrote(tmp_path):
     by_score, seeds = read_improvement(tmp_path / "out" / "comparison.json", "jose", "raw")
     assert by_score == comparison.improvement["jose"]["raw"]  # JSON keeps a float exactly
     assert seeds == {"jose": 5, "raw": 3}
-    with pytest.raises(ValueError, match="no improvement of raw over jose: .*--reference raw"):
+    with pytest.raises(ValueError, match=r"no improvement of raw over jose: .*--reference raw"):
         read_improvement(tmp_path / "out" / "comparison.json", "raw", "jose")
 
 

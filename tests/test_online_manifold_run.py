@@ -312,7 +312,8 @@ def test_run_spec_refuses_what_it_cannot_checkpoint():
 
 
 def test_a_sweep_configuration_passes_learn_manifold_through_jose_train(benchmark_script):
-    from jose_gym.experiments.sweep import Trial, validate_trials
+    from jose_gym.cli.sweep import validate_trials
+    from jose_gym.experiments.sweep import Trial
 
     comparison = benchmark_script("learning_comparison")
     label, algo, task, extra = comparison._parse_config(

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from jose_gym.cli import main
+from jose_gym.cli.sweep import validate_trials
 from jose_gym.experiments.statistics import iqm, mean_sem
 from jose_gym.experiments.sweep import (
     FINISHED,
@@ -33,7 +34,6 @@ from jose_gym.experiments.sweep import (
     parse_overrides,
     run_sweep,
     trial_status,
-    validate_trials,
 )
 from jose_gym.experiments.sweep import runner as sweep_runner
 

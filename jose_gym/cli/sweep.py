@@ -21,16 +21,22 @@ Example:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
+import io
 import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from jose_gym.cli._common import UsageError, positive_float, positive_int
+from jose_gym.cli._common import JoseArgumentParser, UsageError, positive_float, positive_int
 from jose_gym.experiments.algorithms import ALGORITHMS
 
-__all__ = ["add_parser", "run"]
+if TYPE_CHECKING:
+    from jose_gym.experiments.sweep import Trial
+
+__all__ = ["add_parser", "run", "validate_trials"]
 
 
 def add_parser(commands: argparse._SubParsersAction) -> None:
@@ -141,12 +147,59 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(run=run)
 
 
+def validate_trials(trials: Sequence[Trial]) -> None:
+    """Check every trial's ``jose train`` command before anything runs: the task is known,
+    the algorithm and every option exist and parse, as ``jose train`` parses them.
+
+    Args:
+        trials: The sweep's trials (:func:`~jose_gym.experiments.sweep.expand_matrix`).
+
+    Raises:
+        SweepError: One line naming the first bad task, algorithm or option (with the
+            nearest valid name where there is one) and the trial it is in.
+
+    Example:
+        >>> from jose_gym.experiments.sweep import expand_matrix
+        >>> validate_trials(expand_matrix(["MuscleFinger"], ["sac"], [0], steps=900))
+        >>> typo = expand_matrix(["MuscleFingr"], ["sac"], [0], steps=900)
+        >>> validate_trials(typo)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        jose_gym.experiments.sweep.matrix.SweepError: unknown task 'MuscleFingr'...
+    """
+    from jose_gym.cli import train as train_cli
+    from jose_gym.envs.registration import UnknownTaskError, resolve_task
+    from jose_gym.experiments.sweep import SweepError
+
+    parser = JoseArgumentParser(prog="jose")
+    commands = parser.add_subparsers(dest="command", required=True)
+    train_cli.add_parser(commands)
+    for task in dict.fromkeys(trial.task for trial in trials):
+        try:
+            resolve_task(task)
+        except UnknownTaskError as error:
+            raise SweepError(" ".join(str(error).split())) from None
+    seen: set[tuple[str, ...]] = set()
+    for trial in trials:
+        key = (trial.task, trial.algo, *trial.options)
+        if key in seen:
+            continue
+        seen.add(key)
+        stderr = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(stderr):
+                parser.parse_args(trial.argv("RUN"))
+        except SystemExit:
+            lines = [line for line in stderr.getvalue().splitlines() if line.strip()]
+            why = lines[-1] if lines else "its options do not parse"
+            raise SweepError(f"trial {trial.name}: {why}") from None
+
+
 def _trials(args: argparse.Namespace) -> list:
     from jose_gym.experiments.sweep import (
         expand_matrix,
         parse_options,
         parse_overrides,
-        validate_trials,
     )
 
     common: list[str] = []

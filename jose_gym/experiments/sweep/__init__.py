@@ -87,7 +87,6 @@ from jose_gym.experiments.sweep.matrix import (
     parse_options,
     parse_overrides,
     trial_name,
-    validate_trials,
 )
 from jose_gym.experiments.sweep.ray_connection import (
     RAY_CONNECT_TIMEOUT,  # noqa: F401  (public before the split, never in __all__)
@@ -129,5 +128,4 @@ __all__ = [
     "run_sweep",
     "trial_name",
     "trial_status",
-    "validate_trials",
 ]

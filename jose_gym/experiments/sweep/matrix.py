@@ -4,7 +4,8 @@ An :class:`Override` is a named set of ``jose train`` options; overrides come in
 (:func:`parse_overrides`, :func:`override_axis`) and :func:`expand_matrix` takes one override
 of every axis for each task, algorithm and seed. Every :class:`Trial` knows its run directory
 below the sweep's root (:func:`trial_name`) and its ``jose train`` command
-(:meth:`Trial.argv`); :func:`validate_trials` parses those commands as ``jose train`` would.
+(:meth:`Trial.argv`); :func:`jose_gym.cli.sweep.validate_trials` parses those commands as
+``jose train`` would.
 
 Example:
     >>> axes = parse_overrides(["rank=2,3"])
@@ -15,8 +16,6 @@ Example:
 
 from __future__ import annotations
 
-import contextlib
-import io
 import itertools
 import os
 import re
@@ -33,7 +32,6 @@ __all__ = [
     "parse_options",
     "parse_overrides",
     "trial_name",
-    "validate_trials",
 ]
 
 _SWEEP_OPTIONS = {
@@ -265,40 +263,3 @@ def _check_sweep_options(options: Sequence[str], where: str) -> None:
         name = token.split("=", 1)[0]
         if name in _SWEEP_OPTIONS:
             raise SweepError(f"{where} sets {name}: {_SWEEP_OPTIONS[name]}")
-
-
-def validate_trials(trials: Sequence[Trial]) -> None:
-    """Check every trial's ``jose train`` command before anything runs: the task is known,
-    the algorithm and every option exist and parse.
-
-    Raises:
-        SweepError: One line naming the first bad task, algorithm or option (with the
-            nearest valid name where there is one) and the trial it is in.
-    """
-    from jose_gym.cli import train as train_cli
-    from jose_gym.cli._common import JoseArgumentParser
-    from jose_gym.envs.registration import UnknownTaskError, resolve_task
-
-    parser = JoseArgumentParser(prog="jose")
-    commands = parser.add_subparsers(dest="command", required=True)
-    train_cli.add_parser(commands)
-    for task in dict.fromkeys(trial.task for trial in trials):
-        try:
-            resolve_task(task)
-        except UnknownTaskError as error:
-            raise SweepError(" ".join(str(error).split())) from None
-    seen: set[tuple[str, ...]] = set()
-    for trial in trials:
-        argv = tuple(trial.argv("RUN"))
-        key = (trial.task, trial.algo, *trial.options)
-        if key in seen:
-            continue
-        seen.add(key)
-        stderr = io.StringIO()
-        try:
-            with contextlib.redirect_stderr(stderr):
-                parser.parse_args(list(argv))
-        except SystemExit:
-            lines = [line for line in stderr.getvalue().splitlines() if line.strip()]
-            why = lines[-1] if lines else "its options do not parse"
-            raise SweepError(f"trial {trial.name}: {why}") from None

@@ -118,7 +118,7 @@ def run_sweep(
 
     Args:
         trials: The trials (:func:`expand_matrix`), checked first with
-            :func:`validate_trials` by the ``jose sweep`` command.
+            :func:`jose_gym.cli.sweep.validate_trials` by the ``jose sweep`` command.
         root: The sweep's folder; on a cluster, a shared filesystem path that every node
             mounts at the same path.
         address: ``None``: a local Ray with ``jobs`` CPUs (started here and shut down at the
