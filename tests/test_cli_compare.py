@@ -96,6 +96,28 @@ def test_compare_usage_errors_name_the_problem(runs, tmp_path):
     code, _, err = run_cli("compare", str(tmp_path / "nowhere"), "--reference", "jose")
     assert code == 2 and "nowhere" in err
     code, _, err = run_cli("compare", str(runs), "--reps", "10")
-    assert code == 2 and "--reference" in err
+    assert code == 2 and "give --reference LABEL" in err and "--per-run" in err
     code, _, err = run_cli("compare", str(runs), "--reference", "jose", "--reps", "0")
     assert code == 2 and "--reps" in err
+
+
+def test_per_run_prints_each_finished_runs_scores_and_writes_nothing(runs, monkeypatch):
+    monkeypatch.chdir(runs)
+    code, out, err = run_cli(
+        "compare", str(runs), "--labels", "pca", "jose", "--seeds", "0", "1", "2", "11",
+        "--per-run",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "jose-s11: 1000 / 3000" in out  # unfinished: named, not scored
+    rows = [line.split(" | ") for line in out.splitlines() if line.startswith(("| pca", "| jose"))]
+    assert [(row[0], row[1]) for row in rows] == [
+        ("| pca", "0"), ("| pca", "1"), ("| pca", "2"),
+        ("| jose", "0"), ("| jose", "1"), ("| jose", "2"),
+    ]  # fmt: skip
+    by_run = {(r.label, r.seed): r for r in find_runs(runs)}
+    for row in rows:
+        evaluations = by_run[(row[0].removeprefix("| "), int(row[1]))].evaluations
+        assert float(row[3]) == pytest.approx(evaluations.return_mean.mean(), abs=0.5)
+        assert float(row[5]) == pytest.approx(evaluations.solved_mean.mean(), abs=5e-4)
+        assert row[6] == "1000 |"  # every fixture run solves at its first evaluation
+    assert not list(runs.glob("comparison.*"))

@@ -8,7 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from jose_gym.experiments.comparison import SCORES, compare_runs, read_improvement, run_scores
+from jose_gym.experiments.comparison import (
+    SCORES,
+    compare_runs,
+    first_solved,
+    per_run_markdown,
+    read_improvement,
+    run_scores,
+)
 from jose_gym.experiments.results import Episodes, Evaluations, RunRecord
 from jose_gym.experiments.statistics import (
     improvement_probability,
@@ -202,6 +209,21 @@ def test_run_scores_final_and_area(tmp_path):
         "solved_final": 1.0,
         "solved_auc": pytest.approx(1 / 3),
     }
+
+
+def test_per_run_table_rows_by_label_then_seed_with_the_first_solved_step(tmp_path):
+    records = [
+        _record(tmp_path, "raw", 1, [0, 0, 0], [0, 0, 0]),
+        _record(tmp_path, "jose", 1, [1, 2, 3], [0, 0, 0.25]),
+        _record(tmp_path, "raw", 0, [4, 5, 6], [0, 1, 1]),
+    ]
+    assert [first_solved(r.evaluations) for r in records] == [None, 3000, 2000]
+    rows = per_run_markdown(records).splitlines()[2:]
+    assert rows == [
+        "| raw | 0 | 6 | 5 | 1.000 | 0.667 | 2000 |",
+        "| raw | 1 | 0 | 0 | 0.000 | 0.000 | never |",
+        "| jose | 1 | 3 | 2 | 0.250 | 0.083 | 3000 |",
+    ]
 
 
 def test_compare_runs_writes_tables_and_plot(tmp_path):

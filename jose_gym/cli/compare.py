@@ -7,9 +7,14 @@ directories grouped by label, wherever they were trained: ``jose train``, ``jose
 ``benchmarks/learning_comparison.py``. A run that has not reached its planned steps is left
 out, and named, so a folder with runs still going compares what has finished.
 
+``--per-run`` prints one row per finished run instead (its four scores and the step it first
+solved) and writes nothing: what may be read of an experiment whose test waits for its last
+seeds.
+
 Example:
     ``jose compare benchmarks/runs/manipulation/keyturn_fixed --reference josepi-det
-    --labels josepi-det josepi-static raw``
+    --labels josepi-det josepi-static raw``; ``jose compare
+    benchmarks/runs/manipulation/keyturn_fixed --labels josepi-det --per-run``
 """
 
 from __future__ import annotations
@@ -42,9 +47,15 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--reference",
         nargs="+",
-        required=True,
+        default=(),
         metavar="LABEL",
-        help="the labels whose probability of improvement over each other label is reported",
+        help="the labels whose probability of improvement over each other label is reported "
+        "(required unless --per-run)",
+    )
+    parser.add_argument(
+        "--per-run",
+        action="store_true",
+        help="print each finished run's scores and first solved step; no statistics, no files",
     )
     parser.add_argument(
         "--labels", nargs="+", default=None, metavar="LABEL", help="compare only these labels"
@@ -67,8 +78,13 @@ def add_parser(commands: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Run ``jose compare``; returns the exit code."""
-    from jose_gym.experiments.comparison import compare_runs
+    from jose_gym.experiments.comparison import compare_runs, per_run_markdown
 
+    if not args.reference and not args.per_run:
+        raise UsageError(
+            "give --reference LABEL [LABEL ...] (the variants to test), or --per-run for the "
+            "per-run table"
+        )
     runs = load_checked_runs(args.runs)
     wanted = set(args.labels or ()) | set(args.reference)
     if args.labels is not None:
@@ -91,6 +107,9 @@ def run(args: argparse.Namespace, argv: Sequence[str]) -> int:
             print(f"  {r.path}: {last} / {r.total_timesteps}")
     order = {label: i for i, label in enumerate(args.labels or ())}
     finished.sort(key=lambda r: (order.get(r.label, len(order)), r.label, r.seed))
+    if args.per_run:
+        print(per_run_markdown(finished), end="")
+        return 0
     try:
         comparison = compare_runs(
             finished,

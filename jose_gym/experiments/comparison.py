@@ -50,7 +50,15 @@ from jose_gym.experiments.statistics import (
     probability_of_improvement,
 )
 
-__all__ = ["SCORES", "Comparison", "compare_runs", "read_improvement", "run_scores"]
+__all__ = [
+    "SCORES",
+    "Comparison",
+    "compare_runs",
+    "first_solved",
+    "per_run_markdown",
+    "read_improvement",
+    "run_scores",
+]
 
 SCORES = ("return_final", "return_auc", "solved_final", "solved_auc")
 """The scores of a run: final evaluation and area under the curve, of return and solved."""
@@ -72,6 +80,60 @@ def run_scores(evaluations: Evaluations) -> dict[str, float]:
         out[f"{metric}_final"] = float(values[last])
         out[f"{metric}_auc"] = float(np.mean(values))
     return out
+
+
+def first_solved(evaluations: Evaluations) -> int | None:
+    """The step of a run's first evaluation that solved any of its episode steps, or ``None``.
+
+    Example:
+        >>> import numpy as np
+        >>> from jose_gym.experiments.results import Evaluations
+        >>> ev = Evaluations(*(np.array(v, float) for v in (
+        ...     [1, 2, 3], [0, 2, 4], [0, 0, 0], [0, 0.5, 1], [0, 0, 0], [1, 1, 1])))
+        >>> first_solved(ev)
+        2
+    """
+    solved = np.flatnonzero(evaluations.solved_mean > 0)
+    return int(evaluations.timesteps[solved[0]]) if len(solved) else None
+
+
+def per_run_markdown(records: Sequence[RunRecord]) -> str:
+    """One row per run, by label then seed: its :data:`SCORES` and :func:`first_solved` step.
+
+    No statistics: this is what may be read of runs while an experiment's test waits for its
+    last seeds (``jose compare --per-run``).
+
+    Example:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> from jose_gym.experiments.results import load_run
+        >>> run = Path(tempfile.mkdtemp()) / "jose-s0"
+        >>> run.mkdir()
+        >>> _ = (run / "run.json").write_text(json.dumps(
+        ...     {"task": "T", "algo": "sac", "seed": 0, "label": "jose", "total_timesteps": 2}))
+        >>> _ = (run / "evaluations.csv").write_text(
+        ...     "timesteps,return_mean,return_sem,solved_mean,solved_sem,episodes\\n"
+        ...     "1,-5,0,0,0,1\\n2,15,0,0.5,0,1\\n")
+        >>> print(per_run_markdown([load_run(run)]).splitlines()[-1])
+        | jose | 0 | 15 | 5 | 0.500 | 0.250 | 2 |
+    """
+    header = ["label", "seed", *SCORES, "first solved"]
+    lines = [
+        "| " + " | ".join(header) + " |",
+        "|---|---:|" + "---:|" * (len(SCORES) + 1),
+    ]
+    for label, runs in _labelled(records).items():
+        for run in runs:
+            scores = run_scores(run.evaluations)
+            cells = [
+                f"{scores[name]:.3f}" if name.startswith("solved") else f"{scores[name]:.0f}"
+                for name in SCORES
+            ]
+            first = first_solved(run.evaluations)
+            lines.append(
+                f"| {label} | {run.seed} | " + " | ".join(cells) + f" | {first or 'never'} |"
+            )
+    return "\n".join(lines) + "\n"
 
 
 @dataclass(frozen=True)
