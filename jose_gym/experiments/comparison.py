@@ -83,7 +83,7 @@ def run_scores(evaluations: Evaluations) -> dict[str, float]:
 
 
 def first_solved(evaluations: Evaluations) -> int | None:
-    """The step of a run's first evaluation that solved any of its episode steps, or ``None``.
+    """The step of a run's first evaluation whose solved score is above 0 (``None``: never).
 
     Example:
         >>> import numpy as np
