@@ -1,0 +1,174 @@
+"""How far does a latent of unit size move the joints through JoSEPi's own map? ``theta(s)``
+against the same frozen at another state and against its static control, at trained agents'
+states, the simulator stepped from each.
+
+On KeyTurnFixed ``josepi-det`` (JoSEPi on ``theta(s)``, no Thompson draws) leans ahead of its
+static control (the same agent on one fixed ``m x 23`` basis). The two share critic, entropy
+target and map ``a = tanh(B z)``; only ``B`` differs. The physics check's reach cannot tell them
+apart (at ``k = 23`` every sensible span reaches the per-state oracle's spread), but it goes
+through the *wrapper's* map, an orthonormal basis at gain 2.26. JoSEPi's map is gain 1 on unit,
+non-orthogonal columns, so the state dependence could change how far and how evenly a latent
+of unit size moves the joints. This script measures that, per state of a run's deterministic
+episode (stride ``--stride``), with the same ``--samples`` latents ``z ~ N(0, I)`` (the scale of
+the actor's Gaussian before it learns its own) for every basis:
+
+- ``reach``: ``1/2 logdet(Cov(qvel') + floor I)`` of the next joint velocities reached, in nats
+  (:func:`jose_gym.check.measures.reach_nats`, the physics check's own measure);
+- ``saturated``: the fraction of muscle commands with ``|tanh(B z)| > 0.95``, where the squash
+  has flattened the map.
+
+Rows: ``theta`` (the model's precoder at the state), ``theta-other`` (the precoder of another
+state of the episode, :func:`jose_gym.check.measures.other_state_index`: what the state
+dependence adds) and ``static`` (the static control's basis).
+
+Output: ``--out/<run>.json`` per run and ``--out/summary.md``. The runs need their local
+checkpoints (:mod:`run_records`).
+
+Example:
+    ``python benchmarks/josepi_own_map_reach.py
+    benchmarks/runs/manipulation/keyturn_fixed/josepi-det-s12
+    --static-rows benchmarks/results/josepi_static/keyturn_rank15_frechet_rows.npy``
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import jose_gym  # noqa: F401  (registers the ids)
+from jose_gym.atomic import atomic_write_text
+from jose_gym.body.mujoco_access import BodyLayout
+from jose_gym.check import VisitedStates, measures, restore_state
+from jose_gym.dynamics import load_dynamics
+from jose_gym.pretrained import pretrained_path
+from jose_gym.wrappers import find_jose_wrapper
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_records import measured_runs  # the helper beside this script
+
+OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
+ROWS = ("theta", "theta-other", "static")
+SATURATED = 0.95
+"""``|tanh(x)|`` above this counts as saturated (``|x| > 1.83``)."""
+
+
+def own_map_figures(
+    env: Any,
+    layout: BodyLayout,
+    visited: VisitedStates,
+    bases: dict[str, np.ndarray],
+    *,
+    samples: int,
+    seed: int,
+) -> dict[str, dict[str, list[float]]]:
+    """Per basis, per state: ``reach`` and ``saturated`` of ``tanh(B(s) z)`` (module docs).
+
+    Args:
+        env: The muscle env the states belong to (it is moved to each state).
+        layout: Its actuators and DoFs.
+        visited: The states.
+        bases: Name to ``[S, m, k]`` bases, one per state.
+        samples: Latents per state, the same for every basis at a state.
+        seed: Seed of the latents (state ``i`` draws from
+            :func:`~jose_gym.check.measures.latent_generator` ``(seed, i)``).
+
+    Returns:
+        ``{name: {"reach": [S], "saturated": [S]}}``.
+    """
+    found = {name: {"reach": [], "saturated": []} for name in bases}
+    k = next(iter(bases.values())).shape[-1]
+    for index in range(len(visited)):
+        latents = measures.latent_generator(seed, index).standard_normal((samples, k))
+        for name, basis in bases.items():
+            units = np.tanh(latents @ basis[index].T)
+            restore_state(env, visited, index)
+            targets = measures.next_targets(env, layout, units)
+            reach = measures.reach_nats(measures.velocity_spectrum(targets))
+            found[name]["reach"].append(float(reach))
+            found[name]["saturated"].append(float(np.mean(np.abs(units) > SATURATED)))
+    return found
+
+
+def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
+    """One run's figures at the states of its deterministic episode."""
+    visited = policy.visit_states(stride=args.stride)
+    env = gym.make(f"JoSE-{args.task}-v0")  # its wrapper holds the body's layout
+    env.reset(seed=0)
+    wrapper = find_jose_wrapper(env)
+    model = load_dynamics(pretrained_path(args.dynamics))
+    with torch.no_grad():
+        theta = model.precoder(torch.as_tensor(visited.physics, dtype=model.dtype))
+    theta = theta.double().numpy()
+    bases = {
+        "theta": theta,
+        "theta-other": theta[measures.other_state_index(len(visited))],
+        "static": np.repeat(np.load(args.static_rows)[None], len(visited), 0),
+    }
+    figures = own_map_figures(
+        wrapper.env, wrapper.manifold.layout, visited, bases, samples=args.samples, seed=args.seed
+    )
+    env.close()
+    return {"states": len(visited), "stride": args.stride, "figures": figures}
+
+
+def summary(records: list[dict], command: str) -> str:
+    """Per run, each row's mean over its states; then the paired per-run differences."""
+    lines = [
+        "# Reach through JoSEPi's own map `tanh(B z)`, gain 1, `z ~ N(0, I)`",
+        "",
+        f"Command: `{command}`. Cells: reach in nats / fraction of saturated muscle commands, "
+        "mean over the episode's states.",
+        "",
+        "| run | states | " + " | ".join(ROWS) + " |",
+        "|---|---:|" + "---|" * len(ROWS),
+    ]
+    for record in records:
+        cells = [
+            f"{np.mean(record['figures'][row]['reach']):.2f} / "
+            f"{np.mean(record['figures'][row]['saturated']):.3f}"
+            for row in ROWS
+        ]
+        lines.append(f"| {record['run']} | {record['states']} | " + " | ".join(cells) + " |")
+    lines += ["", "Paired over the runs (mean ± s.e.m. of the per-run difference):", ""]
+    for fixed in ROWS[1:]:
+        for figure, unit in (("reach", " nats"), ("saturated", "")):
+            gaps = [
+                np.mean(r["figures"]["theta"][figure]) - np.mean(r["figures"][fixed][figure])
+                for r in records
+            ]
+            mean, sem = measures.mean_sem(gaps)
+            lines.append(f"- {figure}, `theta` − `{fixed}`: {mean:+.3f} ± {sem:.3f}{unit}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="trained runs with local checkpoints")
+    parser.add_argument("--task", default="KeyTurnFixed", help="the runs' task name")
+    parser.add_argument("--dynamics", default="keyturn_rank15", help="the shipped model")
+    parser.add_argument("--static-rows", type=Path, required=True, help="JoSEPi's static basis")
+    parser.add_argument("--stride", type=int, default=20, help="steps between two states")
+    parser.add_argument("--samples", type=int, default=256, help="latents a state")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the latents")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    command = shlex.join(["python", "benchmarks/josepi_own_map_reach.py", *sys.argv[1:]])
+    records = measured_runs(
+        args.runs, args.out, lambda policy: measure(policy, args), task=args.task
+    )
+    text = summary(records, command)
+    atomic_write_text(args.out / "summary.md", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
