@@ -51,7 +51,7 @@ from jose_gym.pretrained import pretrained_path
 from jose_gym.wrappers import find_jose_wrapper
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_records import measured_runs  # the helper beside this script
+from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
 ROWS = ("theta", "theta-other", "static")
@@ -150,11 +150,7 @@ def summary(records: list[dict], command: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="trained runs with local checkpoints")
-    parser.add_argument("--task", default="KeyTurnFixed", help="the runs' task name")
-    parser.add_argument("--dynamics", default="keyturn_rank15", help="the shipped model")
-    parser.add_argument("--static-rows", type=Path, required=True, help="JoSEPi's static basis")
-    parser.add_argument("--stride", type=int, default=20, help="steps between two states")
+    add_josepi_run_arguments(parser)
     parser.add_argument("--samples", type=int, default=256, help="latents a state")
     parser.add_argument("--seed", type=int, default=1, help="seed of the latents")
     parser.add_argument("--out", type=Path, default=OUT)

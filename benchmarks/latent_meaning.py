@@ -36,7 +36,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -46,13 +45,16 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.analysis.trained import load_run_policy
+from jose_gym.analysis.trained import RunPolicy
 from jose_gym.atomic import atomic_write_text
 from jose_gym.body.play import collect_play_data
 from jose_gym.check import check_manifold
 from jose_gym.check.measures import mean_sem
 from jose_gym.dynamics import load_dynamics
 from jose_gym.pretrained import load_static_basis, pretrained_path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "latent_meaning"
 BASES = {
@@ -99,10 +101,9 @@ def joint_aligned(spans: np.ndarray, gains: np.ndarray, reference: np.ndarray) -
     return spans @ (u @ wh)
 
 
-def measure(run: Path, args: argparse.Namespace) -> dict:
-    """One run's record: its states, then each basis's figures at them."""
-    with load_run_policy(run, args.task, device="cpu") as policy:
-        visited = policy.visit_states(stride=args.stride)
+def measure(policy: RunPolicy, args: argparse.Namespace) -> dict:
+    """One run's figures: its states, then each basis's figures at them."""
+    visited = policy.visit_states(stride=args.stride)
     env = gym.make(f"JoSE-{args.task}-v0")  # the shipped manifold, k = 15
     check = check_manifold(
         env, visited=visited, ls_samples=args.ls_samples, reach_samples=8, refit=False
@@ -125,7 +126,7 @@ def measure(run: Path, args: argparse.Namespace) -> dict:
         "joint-aligned": joint_aligned(check.subspaces["manifold"], model_gains.numpy(), reference),
     }
     figures = {name: meaning(check.references @ basis) for name, basis in bases.items()}
-    return {"run": run.name, "states": states, "stride": args.stride, "figures": figures}
+    return {"states": states, "stride": args.stride, "figures": figures}
 
 
 def summary(records: list[dict], command: str) -> str:
@@ -167,29 +168,17 @@ def summary(records: list[dict], command: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="trained runs with local checkpoints")
-    parser.add_argument("--task", default="KeyTurnFixed", help="the runs' task name")
-    parser.add_argument("--dynamics", default="keyturn_rank15", help="the shipped manifold")
-    parser.add_argument("--static-rows", type=Path, required=True, help="JoSEPi's static basis")
-    parser.add_argument("--stride", type=int, default=20, help="steps between two states")
+    add_josepi_run_arguments(parser)
     parser.add_argument("--ls-samples", type=int, default=600, help="commands per reference")
     parser.add_argument("--play-steps", type=int, default=2000, help="play for the joint map")
     parser.add_argument("--seed", type=int, default=1, help="seed of that play")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    args.out.mkdir(parents=True, exist_ok=True)
     command = shlex.join(["python", "benchmarks/latent_meaning.py", *sys.argv[1:]])
-    records = []
-    for run in args.runs:
-        path = args.out / f"{run.name}.json"
-        if path.exists():
-            records.append(json.loads(path.read_text()))
-            continue
-        record = measure(run, args)
-        atomic_write_text(path, json.dumps(record, indent=2) + "\n")
-        records.append(record)
-        print(f"{run.name}: measured", file=sys.stderr)
+    records = measured_runs(
+        args.runs, args.out, lambda policy: measure(policy, args), task=args.task
+    )
     text = summary(records, command)
     atomic_write_text(args.out / "summary.md", text)
     print(text)

@@ -8,6 +8,7 @@ back. Imported by the scripts beside it (``from run_records import measured_runs
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -17,6 +18,17 @@ from typing import Any
 
 from jose_gym.analysis.trained import RunPolicy, load_run_policy
 from jose_gym.atomic import atomic_write_text
+
+
+def add_josepi_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of the scripts that measure JoSEPi runs against its static control
+    (``latent_meaning.py``, ``josepi_own_map_reach.py``): the runs, their task, the shipped model
+    whose precoder they act on, the static basis and the stride of the states."""
+    parser.add_argument("runs", nargs="+", type=Path, help="trained runs with local checkpoints")
+    parser.add_argument("--task", default="KeyTurnFixed", help="the runs' task name")
+    parser.add_argument("--dynamics", default="keyturn_rank15", help="the shipped model")
+    parser.add_argument("--static-rows", type=Path, required=True, help="JoSEPi's static basis")
+    parser.add_argument("--stride", type=int, default=20, help="steps between two states")
 
 
 def cell_and_seed(run: str) -> tuple[str, int]:
