@@ -19,7 +19,8 @@ the actor's Gaussian before it learns its own) for every basis:
 
 Rows: ``theta`` (the model's precoder at the state), ``theta-other`` (the precoder of another
 state of the episode, :func:`jose_gym.check.measures.other_state_index`: what the state
-dependence adds) and ``static`` (the static control's basis).
+dependence adds), ``static`` (the static control's basis) and ``random`` (``k`` random unit
+columns at each state, the scale's zero: what any basis of this shape reaches).
 
 Output: ``--out/<run>.json`` per run and ``--out/summary.md``. The runs need their local
 checkpoints (:mod:`run_records`).
@@ -54,7 +55,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
-ROWS = ("theta", "theta-other", "static")
+ROWS = ("theta", "theta-other", "static", "random")
 SATURATED = 0.95
 """``|tanh(x)|`` above this counts as saturated (``|x| > 1.83``)."""
 
@@ -96,6 +97,18 @@ def own_map_figures(
     return found
 
 
+def random_unit_columns(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """Bases ``shape = [S, m, k]`` of Gaussian columns scaled to unit norm, as ``theta``'s are.
+
+    Example:
+        >>> bases = random_unit_columns((2, 5, 3), np.random.default_rng(0))
+        >>> np.allclose(np.linalg.norm(bases, axis=1), 1.0)
+        True
+    """
+    bases = rng.standard_normal(shape)
+    return bases / np.linalg.norm(bases, axis=-2, keepdims=True)
+
+
 def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
     """One run's figures at the states of its deterministic episode."""
     visited = policy.visit_states(stride=args.stride)
@@ -110,6 +123,7 @@ def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
         "theta": theta,
         "theta-other": theta[measures.other_state_index(len(visited))],
         "static": np.repeat(np.load(args.static_rows)[None], len(visited), 0),
+        "random": random_unit_columns(theta.shape, measures.random_generator(args.seed)),
     }
     figures = own_map_figures(
         wrapper.env, wrapper.manifold.layout, visited, bases, samples=args.samples, seed=args.seed

@@ -53,3 +53,9 @@ def test_a_zero_basis_reaches_only_the_floor_and_a_huge_one_saturates(script, fi
     assert figures["zero"]["saturated"] == [0.0] * len(visited)
     assert min(figures["huge"]["saturated"]) > 0.99
     assert min(figures["huge"]["reach"]) > floor + 1.0
+
+
+def test_random_bases_have_unit_columns_and_differ_from_state_to_state(script):
+    bases = script.random_unit_columns((3, 6, 4), np.random.default_rng(0))
+    assert np.allclose(np.linalg.norm(bases, axis=1), 1.0)
+    assert not np.allclose(bases[0], bases[1])
