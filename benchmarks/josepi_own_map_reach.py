@@ -159,6 +159,18 @@ def summary(records: list[dict], command: str) -> str:
             ]
             mean, sem = measures.mean_sem(gaps)
             lines.append(f"- {figure}, `theta` − `{fixed}`: {mean:+.3f} ± {sem:.3f}{unit}")
+    lines += ["", "Reach on the scale of `random` (0) to `theta` (1), per run, mean ± s.e.m.:", ""]
+    for row in ROWS[1:-1]:
+        scaled = [
+            measures.normalised_reach(
+                np.mean(r["figures"][row]["reach"]),
+                np.mean(r["figures"]["random"]["reach"]),
+                np.mean(r["figures"]["theta"]["reach"]),
+            )
+            for r in records
+        ]
+        mean, sem = measures.mean_sem(scaled)
+        lines.append(f"- `{row}`: {mean:.2f} ± {sem:.2f}")
     return "\n".join(lines) + "\n"
 
 

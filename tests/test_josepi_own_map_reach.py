@@ -59,3 +59,17 @@ def test_random_bases_have_unit_columns_and_differ_from_state_to_state(script):
     bases = script.random_unit_columns((3, 6, 4), np.random.default_rng(0))
     assert np.allclose(np.linalg.norm(bases, axis=1), 1.0)
     assert not np.allclose(bases[0], bases[1])
+
+
+def test_the_summary_scales_reach_from_random_to_theta(script):
+    def record(run, static):
+        reach = {"theta": -10.0, "theta-other": -11.0, "static": static, "random": -14.0}
+        figures = {
+            row: {"reach": [value] * 2, "saturated": [0.0] * 2} for row, value in reach.items()
+        }
+        return {"run": run, "states": 2, "figures": figures}
+
+    text = script.summary([record("a-s0", -12.0), record("a-s1", -13.0)], "cmd")
+    assert "- reach, `theta` − `static`: +2.500 ± 0.500 nats" in text
+    assert "- `theta-other`: 0.75 ± 0.00" in text
+    assert "- `static`: 0.38 ± 0.12" in text  # (0.5 + 0.25) / 2, s.e.m. 0.125
