@@ -17,10 +17,17 @@ the actor's Gaussian before it learns its own) for every basis:
 - ``saturated``: the fraction of muscle commands with ``|tanh(B z)| > 0.95``, where the squash
   has flattened the map.
 
+- ``volume``: ``1/2 logdet(B^T B)`` of the basis itself (0 for orthonormal columns, the more
+  negative the nearer its unit columns lie to one another): how evenly ``z`` spreads over the
+  muscles before any physics.
+
 Rows: ``theta`` (the model's precoder at the state), ``theta-other`` (the precoder of another
 state of the episode, :func:`jose_gym.check.measures.other_state_index`: what the state
 dependence adds), ``static`` (the static control's basis) and ``random`` (``k`` random unit
-columns at each state, the scale's zero: what any basis of this shape reaches).
+columns at each state, the scale's zero: what any basis of this shape reaches). Two screens
+(no agent has acted on them) turn a basis into an orthonormal one of the same span:
+``theta-orthonormal`` at each state and ``static-orthonormal``; they separate what the span
+reaches from what the columns' geometry costs.
 
 Output: ``--out/<run>.json`` per run and ``--out/summary.md``. The runs need their local
 checkpoints (:mod:`run_records`).
@@ -55,7 +62,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
-ROWS = ("theta", "theta-other", "static", "random")
+ROWS = ("theta", "theta-other", "static", "theta-orthonormal", "static-orthonormal", "random")
 SATURATED = 0.95
 """``|tanh(x)|`` above this counts as saturated (``|x| > 1.83``)."""
 
@@ -83,7 +90,7 @@ def own_map_figures(
     Returns:
         ``{name: {"reach": [S], "saturated": [S]}}``.
     """
-    found = {name: {"reach": [], "saturated": []} for name in bases}
+    found = {name: {"reach": [], "saturated": [], "volume": []} for name in bases}
     k = next(iter(bases.values())).shape[-1]
     for index in range(len(visited)):
         latents = measures.latent_generator(seed, index).standard_normal((samples, k))
@@ -94,7 +101,18 @@ def own_map_figures(
             reach = measures.reach_nats(measures.velocity_spectrum(targets))
             found[name]["reach"].append(float(reach))
             found[name]["saturated"].append(float(np.mean(np.abs(units) > SATURATED)))
+            found[name]["volume"].append(0.5 * float(np.linalg.slogdet(gram(basis[index]))[1]))
     return found
+
+
+def gram(basis: np.ndarray) -> np.ndarray:
+    """``B^T B`` of an ``[m, k]`` basis."""
+    return basis.T @ basis
+
+
+def orthonormal(bases: np.ndarray) -> np.ndarray:
+    """Each ``[..., m, k]`` basis replaced by an orthonormal one of the same span (QR)."""
+    return np.linalg.qr(bases)[0]
 
 
 def random_unit_columns(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
@@ -119,10 +137,13 @@ def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
     with torch.no_grad():
         theta = model.precoder(torch.as_tensor(visited.physics, dtype=model.dtype))
     theta = theta.double().numpy()
+    static = np.repeat(np.load(args.static_rows).astype(np.float64)[None], len(visited), 0)
     bases = {
         "theta": theta,
         "theta-other": theta[measures.other_state_index(len(visited))],
-        "static": np.repeat(np.load(args.static_rows)[None], len(visited), 0),
+        "static": static,
+        "theta-orthonormal": orthonormal(theta),
+        "static-orthonormal": orthonormal(static),
         "random": random_unit_columns(theta.shape, measures.random_generator(args.seed)),
     }
     figures = own_map_figures(
@@ -133,44 +154,45 @@ def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def summary(records: list[dict], command: str) -> str:
-    """Per run, each row's mean over its states; then the paired per-run differences."""
+    """Per run, each row's reach (mean over its states); then per row, over the runs: the
+    saturated fraction, the basis's volume, its reach paired against ``theta``'s, and its reach
+    on the scale of ``random`` (0) to ``theta`` (1)."""
+
+    def per_run(row: str, figure: str) -> np.ndarray:
+        return np.array([np.mean(record["figures"][row][figure]) for record in records])
+
     lines = [
         "# Reach through JoSEPi's own map `tanh(B z)`, gain 1, `z ~ N(0, I)`",
         "",
-        f"Command: `{command}`. Cells: reach in nats / fraction of saturated muscle commands, "
-        "mean over the episode's states.",
+        f"Command: `{command}`.",
+        "",
+        "Reach in nats, mean over the episode's states:",
         "",
         "| run | states | " + " | ".join(ROWS) + " |",
-        "|---|---:|" + "---|" * len(ROWS),
+        "|---|---:|" + "---:|" * len(ROWS),
     ]
     for record in records:
-        cells = [
-            f"{np.mean(record['figures'][row]['reach']):.2f} / "
-            f"{np.mean(record['figures'][row]['saturated']):.3f}"
-            for row in ROWS
-        ]
+        cells = [f"{np.mean(record['figures'][row]['reach']):.2f}" for row in ROWS]
         lines.append(f"| {record['run']} | {record['states']} | " + " | ".join(cells) + " |")
-    lines += ["", "Paired over the runs (mean ± s.e.m. of the per-run difference):", ""]
-    for fixed in ROWS[1:]:
-        for figure, unit in (("reach", " nats"), ("saturated", "")):
-            gaps = [
-                np.mean(r["figures"]["theta"][figure]) - np.mean(r["figures"][fixed][figure])
-                for r in records
-            ]
-            mean, sem = measures.mean_sem(gaps)
-            lines.append(f"- {figure}, `theta` − `{fixed}`: {mean:+.3f} ± {sem:.3f}{unit}")
-    lines += ["", "Reach on the scale of `random` (0) to `theta` (1), per run, mean ± s.e.m.:", ""]
-    for row in ROWS[1:-1]:
-        scaled = [
-            measures.normalised_reach(
-                np.mean(r["figures"][row]["reach"]),
-                np.mean(r["figures"]["random"]["reach"]),
-                np.mean(r["figures"]["theta"]["reach"]),
-            )
-            for r in records
+    lines += [
+        "",
+        f"Over the {len(records)} runs, mean ± s.e.m. of the per-run figures:",
+        "",
+        "| row | saturated | volume | reach − theta's (nats) | reach, random 0 to theta 1 |",
+        "|---|---|---|---|---|",
+    ]
+    theta, random = per_run("theta", "reach"), per_run("random", "reach")
+    for row in ROWS:
+        reach = per_run(row, "reach")
+        cells = [
+            "{:.3f} ± {:.3f}".format(*measures.mean_sem(per_run(row, "saturated"))),
+            "{:.2f} ± {:.2f}".format(*measures.mean_sem(per_run(row, "volume"))),
+            "{:+.3f} ± {:.3f}".format(*measures.mean_sem(reach - theta)),
+            "{:.2f} ± {:.2f}".format(
+                *measures.mean_sem(measures.normalised_reach(reach, random, theta))
+            ),
         ]
-        mean, sem = measures.mean_sem(scaled)
-        lines.append(f"- `{row}`: {mean:.2f} ± {sem:.2f}")
+        lines.append(f"| `{row}` | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

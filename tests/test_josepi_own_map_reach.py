@@ -61,15 +61,27 @@ def test_random_bases_have_unit_columns_and_differ_from_state_to_state(script):
     assert not np.allclose(bases[0], bases[1])
 
 
-def test_the_summary_scales_reach_from_random_to_theta(script):
+def test_the_orthonormal_screen_keeps_each_span_and_has_zero_volume(script):
+    bases = script.random_unit_columns((3, 6, 4), np.random.default_rng(1))
+    turned = script.orthonormal(bases)
+    for basis, screen in zip(bases, turned, strict=True):
+        assert np.allclose(screen.T @ screen, np.eye(4), atol=1e-12)
+        assert np.allclose(screen @ screen.T @ basis, basis, atol=1e-12)  # the same span
+        assert np.linalg.slogdet(script.gram(screen))[1] == pytest.approx(0.0, abs=1e-12)
+        assert np.linalg.slogdet(script.gram(basis))[1] < 0  # unit columns not orthogonal
+
+
+def test_the_summary_pairs_each_row_with_theta_and_scales_it_from_random_to_theta(script):
     def record(run, static):
-        reach = {"theta": -10.0, "theta-other": -11.0, "static": static, "random": -14.0}
+        reach = dict.fromkeys(script.ROWS, -11.0) | {"theta": -10.0, "random": -14.0}
+        reach["static"] = static
         figures = {
-            row: {"reach": [value] * 2, "saturated": [0.0] * 2} for row, value in reach.items()
+            row: {"reach": [value] * 2, "saturated": [0.0] * 2, "volume": [-1.0] * 2}
+            for row, value in reach.items()
         }
         return {"run": run, "states": 2, "figures": figures}
 
     text = script.summary([record("a-s0", -12.0), record("a-s1", -13.0)], "cmd")
-    assert "- reach, `theta` − `static`: +2.500 ± 0.500 nats" in text
-    assert "- `theta-other`: 0.75 ± 0.00" in text
-    assert "- `static`: 0.38 ± 0.12" in text  # (0.5 + 0.25) / 2, s.e.m. 0.125
+    # static: reach - theta's -2 and -3; on the random-to-theta scale 0.5 and 0.25
+    assert "| `static` | 0.000 ± 0.000 | -1.00 ± 0.00 | -2.500 ± 0.500 | 0.38 ± 0.12 |" in text
+    assert "| `theta-other` | 0.000 ± 0.000 | -1.00 ± 0.00 | -1.000 ± 0.000 | 0.75 ± 0.00 |" in text
