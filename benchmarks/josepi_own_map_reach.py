@@ -27,7 +27,10 @@ dependence adds), ``static`` (the static control's basis) and ``random`` (``k`` 
 columns at each state, the scale's zero: what any basis of this shape reaches). Two screens
 (no agent has acted on them) turn a basis into an orthonormal one of the same span:
 ``theta-orthonormal`` at each state and ``static-orthonormal``; they separate what the span
-reaches from what the columns' geometry costs.
+reaches from what the columns' geometry costs. A third screen, ``episode-static``, is the one
+fixed span fitted where the agent goes: per state, the chordal Fréchet mean of ``theta``'s spans
+at the episode's *other* states (:func:`jose_gym.check.measures.leave_one_out_static`), where
+the static control's span is that mean over play states.
 
 Output: ``--out/<run>.json`` per run and ``--out/summary.md``. The runs need their local
 checkpoints (:mod:`run_records`).
@@ -62,7 +65,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
 
 OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
-ROWS = ("theta", "theta-other", "static", "theta-orthonormal", "static-orthonormal", "random")
+ROWS = (
+    "theta",
+    "theta-other",
+    "static",
+    "theta-orthonormal",
+    "static-orthonormal",
+    "episode-static",
+    "random",
+)
 SATURATED = 0.95
 """``|tanh(x)|`` above this counts as saturated (``|x| > 1.83``)."""
 
@@ -144,6 +155,7 @@ def measure(policy, args: argparse.Namespace) -> dict[str, Any]:
         "static": static,
         "theta-orthonormal": orthonormal(theta),
         "static-orthonormal": orthonormal(static),
+        "episode-static": measures.leave_one_out_static(orthonormal(theta)),
         "random": random_unit_columns(theta.shape, measures.random_generator(args.seed)),
     }
     figures = own_map_figures(
