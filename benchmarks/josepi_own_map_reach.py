@@ -87,7 +87,8 @@ def own_map_figures(
     samples: int,
     seed: int,
 ) -> dict[str, dict[str, list[float]]]:
-    """Per basis, per state: ``reach`` and ``saturated`` of ``tanh(B(s) z)`` (module docs).
+    """Per basis, per state: ``reach`` and ``saturated`` of ``tanh(B(s) z)``, and the basis's
+    ``volume`` (module docs).
 
     Args:
         env: The muscle env the states belong to (it is moved to each state).
@@ -99,7 +100,7 @@ def own_map_figures(
             :func:`~jose_gym.check.measures.latent_generator` ``(seed, i)``).
 
     Returns:
-        ``{name: {"reach": [S], "saturated": [S]}}``.
+        ``{name: {"reach": [S], "saturated": [S], "volume": [S]}}``.
     """
     found = {name: {"reach": [], "saturated": [], "volume": []} for name in bases}
     k = next(iter(bases.values())).shape[-1]
