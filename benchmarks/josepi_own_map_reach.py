@@ -44,7 +44,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -54,7 +53,6 @@ import numpy as np
 import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
-from jose_gym.atomic import atomic_write_text
 from jose_gym.body.mujoco_access import BodyLayout
 from jose_gym.check import VisitedStates, measures, restore_state
 from jose_gym.dynamics import load_dynamics
@@ -62,7 +60,10 @@ from jose_gym.pretrained import pretrained_path
 from jose_gym.wrappers import find_jose_wrapper
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
+from run_records import (  # the helper beside this script
+    add_josepi_run_arguments,
+    summarise_josepi_runs,
+)
 
 OUT = Path(__file__).resolve().parent / "results" / "josepi_own_map_reach"
 ROWS = (
@@ -217,13 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    command = shlex.join(["python", "benchmarks/josepi_own_map_reach.py", *sys.argv[1:]])
-    records = measured_runs(
-        args.runs, args.out, lambda policy: measure(policy, args), task=args.task
-    )
-    text = summary(records, command)
-    atomic_write_text(args.out / "summary.md", text)
-    print(text)
+    summarise_josepi_runs(args, "josepi_own_map_reach.py", measure, summary)
     return 0
 
 

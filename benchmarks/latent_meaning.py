@@ -36,7 +36,6 @@ Example:
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 from pathlib import Path
 
@@ -46,7 +45,6 @@ import torch
 
 import jose_gym  # noqa: F401  (registers the ids)
 from jose_gym.analysis.trained import RunPolicy
-from jose_gym.atomic import atomic_write_text
 from jose_gym.body.play import collect_play_data
 from jose_gym.check import check_manifold
 from jose_gym.check.measures import mean_sem
@@ -54,7 +52,10 @@ from jose_gym.dynamics import load_dynamics
 from jose_gym.pretrained import load_static_basis, pretrained_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run_records import add_josepi_run_arguments, measured_runs  # the helper beside this script
+from run_records import (  # the helper beside this script
+    add_josepi_run_arguments,
+    summarise_josepi_runs,
+)
 
 OUT = Path(__file__).resolve().parent / "results" / "latent_meaning"
 BASES = {
@@ -175,13 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    command = shlex.join(["python", "benchmarks/latent_meaning.py", *sys.argv[1:]])
-    records = measured_runs(
-        args.runs, args.out, lambda policy: measure(policy, args), task=args.task
-    )
-    text = summary(records, command)
-    atomic_write_text(args.out / "summary.md", text)
-    print(text)
+    summarise_josepi_runs(args, "latent_meaning.py", measure, summary)
     return 0
 
 

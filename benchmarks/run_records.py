@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -29,6 +30,25 @@ def add_josepi_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dynamics", default="keyturn_rank15", help="the shipped model")
     parser.add_argument("--static-rows", type=Path, required=True, help="JoSEPi's static basis")
     parser.add_argument("--stride", type=int, default=20, help="steps between two states")
+
+
+def summarise_josepi_runs(
+    args: argparse.Namespace,
+    script: str,
+    measure: Callable[[RunPolicy, argparse.Namespace], dict[str, Any]],
+    summary: Callable[[list[dict[str, Any]], str], str],
+) -> str:
+    """The end of those scripts' ``main``: each run measured once (:func:`measured_runs`), then
+    ``summary(records, command)`` written atomically to ``args.out/summary.md``, printed and
+    returned (``command``: the line that reran it, ``python benchmarks/<script> ...``)."""
+    command = shlex.join(["python", f"benchmarks/{script}", *sys.argv[1:]])
+    records = measured_runs(
+        args.runs, args.out, lambda policy: measure(policy, args), task=args.task
+    )
+    text = summary(records, command)
+    atomic_write_text(args.out / "summary.md", text)
+    print(text)
+    return text
 
 
 def cell_and_seed(run: str) -> tuple[str, int]:
