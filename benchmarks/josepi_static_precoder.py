@@ -15,15 +15,24 @@ for ``jose train josepi --static-precoder``:
   DoF), so the latent Gaussian's coordinates mean what they mean on the manifold.
 
 The play is ``collect_play_data`` with pink noise, seed ``--seed``, as for the shipped static
-bases (``benchmarks/ship_static_bases.py``). It writes ``--out`` (``.npy``, float32
-``(m, k)``) and a JSON record beside it: the play, the mean normalised chordal distance of
-the manifold to the basis (and to the plain state average, unprojected), the smallest
-singular value of the basis, and the command.
+bases (``benchmarks/ship_static_bases.py``). With ``--states-of RUN ...`` the states are
+instead every ``--stride``-th state of each trained run's deterministic episode (the runs need
+their local checkpoints): the one fixed basis fitted where trained agents go, which
+``benchmarks/josepi_own_map_reach.py``'s ``episode-static`` screen found reaches as much as
+``theta(s)`` there, where the play-state basis reaches less. It writes ``--out`` (``.npy``,
+float32 ``(m, k)``) and a JSON record beside it: where the states came from, the mean
+normalised chordal distance of the manifold to the basis (and to the plain state average,
+unprojected), the smallest singular value of the basis, and the command.
 
-Example:
+Examples:
     ``python benchmarks/josepi_static_precoder.py --task JoSE-KeyTurnFixed-Muscles-v0
     --dynamics jose_gym/pretrained/keyturn_rank15.pt
     --out benchmarks/results/josepi_static/keyturn_rank15_frechet_rows.npy``
+
+    ``python benchmarks/josepi_static_precoder.py --task JoSE-KeyTurnFixed-Muscles-v0
+    --dynamics jose_gym/pretrained/keyturn_rank15.pt
+    --states-of benchmarks/runs/manipulation/keyturn_fixed/josepi-det-s12 ...
+    --out benchmarks/results/josepi_static/keyturn_rank15_agents_frechet_rows.npy``
 """
 
 from __future__ import annotations
@@ -76,6 +85,43 @@ def static_precoder(precoders: np.ndarray) -> np.ndarray:
     return basis
 
 
+def play_states(task: str, steps: int, states: int, seed: int) -> tuple[np.ndarray, dict]:
+    """``states`` physics states drawn from ``steps`` pink-noise play transitions, and a record
+    of the play."""
+    start = time.perf_counter()
+    env = gym.make(task)
+    play = collect_play_data(env, steps, seed=seed, progress=sys.stderr.isatty())
+    env.close()
+    rows = np.sort(np.random.default_rng(seed).choice(len(play), min(states, len(play)), False))
+    record = {
+        "play": {
+            "noise": "pink",
+            "seed": seed,
+            "transitions": len(play),
+            "seconds": time.perf_counter() - start,
+        }
+    }
+    return play.states[rows], record
+
+
+def agents_states(runs: list[Path], task: str, stride: int) -> tuple[np.ndarray, dict]:
+    """Every ``stride``-th physics state of each run's deterministic episode, and a record of
+    the runs.
+
+    Raises:
+        ValueError: If a run lacks its local checkpoint or was trained on another body.
+    """
+    from jose_gym.analysis.trained import load_run_policy
+
+    found, counts = [], {}
+    for run in runs:
+        with load_run_policy(run, task, device="cpu") as policy:
+            physics = policy.visit_states(stride=stride).physics
+        found.append(physics)
+        counts[run.name] = int(physics.shape[0])
+    return np.concatenate(found), {"agents": {"stride": stride, "states_per_run": counts}}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", required=True, help="a -Muscles-v0 id of the model's body")
@@ -84,30 +130,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=10_000, help="play transitions")
     parser.add_argument("--states", type=int, default=5_000, help="states of the mean")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--states-of", nargs="+", type=Path, help="fit at these trained runs' states, not play"
+    )
+    parser.add_argument("--stride", type=int, default=1, help="with --states-of: steps apart")
     args = parser.parse_args(argv)
     if args.out.suffix != ".npy":
         parser.error(f"--out must end in .npy, got {args.out}")
     torch.set_num_threads(1)
     model = load_dynamics(args.dynamics)
-    start = time.perf_counter()
-    env = gym.make(args.task)
-    play = collect_play_data(env, args.steps, seed=args.seed, progress=sys.stderr.isatty())
-    env.close()
-    play_s = time.perf_counter() - start
-    rows = np.sort(
-        np.random.default_rng(args.seed).choice(len(play), min(args.states, len(play)), False)
-    )
+    if args.states_of:
+        try:
+            physics, where = agents_states(args.states_of, args.task, args.stride)
+        except ValueError as error:  # no local checkpoint, a damaged one, another body
+            parser.error(f"--states-of: {' '.join(str(error).split())}")
+    else:
+        physics, where = play_states(args.task, args.steps, args.states, args.seed)
     with torch.no_grad():
-        states = torch.as_tensor(play.states[rows], dtype=model.dtype)
-        precoders = model.precoder(states).double().numpy()
+        precoders = model.precoder(torch.as_tensor(physics, dtype=model.dtype)).double().numpy()
     basis = static_precoder(precoders)
     spans = orthonormal(precoders)
     record = {
         "task": args.task,
         "dynamics": str(args.dynamics),
         "shape": list(basis.shape),
-        "play": {"noise": "pink", "seed": args.seed, "transitions": len(play), "seconds": play_s},
-        "states": int(rows.size),
+        **where,
+        "states": int(physics.shape[0]),
         "manifold_to_basis_distance": mean_distance(spans, basis),
         "manifold_to_state_average_distance": mean_distance(spans, precoders.mean(axis=0)),
         "smallest_singular_value": float(np.linalg.svd(basis, compute_uv=False)[-1]),

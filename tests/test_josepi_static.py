@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +18,7 @@ from jose_gym.agents import JoSEPi, PhysicsStateObservation
 from jose_gym.baselines.static_subspace import mean_subspace_basis
 from jose_gym.cli import main
 from jose_gym.math.grassmann import projection
+from jose_gym.pretrained import pretrained_path
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -195,3 +197,46 @@ def test_jose_train_refuses_a_static_basis_it_cannot_use(tmp_path, extra, messag
         *TRAIN, *(part.format(**paths) for part in extra), "--out", str(tmp_path / "run")
     )
     assert code != 0 and message in stderr
+
+
+@pytest.fixture(scope="module")
+def finger_run(tmp_path_factory):
+    """A tiny trained JoSEPi run on the finger, with its local checkpoint."""
+    out = tmp_path_factory.mktemp("finger") / "josepi-s0"
+    code, stdout, stderr = run_cli(*TRAIN, "--out", str(out))
+    assert code == 0, stdout + stderr
+    return out
+
+
+def test_the_static_precoder_fitted_at_a_run_s_states_takes_every_stride_th_state(
+    script, finger_run, tmp_path
+):
+    fitted = {}
+    for stride in (1, 2):
+        out = tmp_path / f"basis{stride}.npy"
+        code = script.main([
+            "--task", "JoSE-MuscleFinger-Muscles-v0",
+            "--dynamics", str(pretrained_path("musclefinger_rank3")),
+            "--states-of", str(finger_run), "--stride", str(stride), "--out", str(out),
+        ])  # fmt: skip
+        assert code == 0
+        fitted[stride] = json.loads(out.with_suffix(".json").read_text())
+        basis = np.load(out)
+        np.testing.assert_allclose(np.linalg.norm(basis, axis=0), 1.0, atol=1e-5)
+        assert "play" not in fitted[stride]
+    one, two = (fitted[s]["agents"]["states_per_run"]["josepi-s0"] for s in (1, 2))
+    assert one > 2 and two == one // 2  # the states at steps stride, 2 stride, ...
+    assert fitted[2]["states"] == two
+
+
+def test_the_static_precoder_refuses_a_run_without_its_checkpoint(script, tmp_path, capsys):
+    code, _, _ = run_cli(*TRAIN, "--steps", "50", "--out", str(tmp_path / "run"))
+    assert code == 0
+    shutil.rmtree(tmp_path / "run" / "checkpoint")
+    with pytest.raises(SystemExit):
+        script.main([
+            "--task", "JoSE-MuscleFinger-Muscles-v0",
+            "--dynamics", str(pretrained_path("musclefinger_rank3")),
+            "--states-of", str(tmp_path / "run"), "--out", str(tmp_path / "b.npy"),
+        ])  # fmt: skip
+    assert "--states-of" in capsys.readouterr().err
