@@ -61,6 +61,8 @@ class Contrast:
 
 _HANDREACH = "runs/handreach_fixed/comparison.json"
 _KEYTURN = "runs/manipulation/keyturn_fixed/comparison.json"
+_KEYTURN_JOSEPI = "results/josepi_det_20_seeds/comparison.json"
+"""The pre-registered 20-seed test of JoSEPi without its draws against its static control."""
 _OBJHOLD = "runs/manipulation/objhold_fixed/comparison.json"
 _BAODING = "runs/manipulation/baoding/comparison.json"
 
@@ -69,8 +71,10 @@ CONTRASTS = (
     Contrast("HandReachFixed", "SAC", _HANDREACH, "jose", "frechet", "fixed"),
     Contrast("KeyTurnFixed", "SAC", _KEYTURN, "jose", "raw", "raw"),
     Contrast("KeyTurnFixed", "SAC", _KEYTURN, "jose", "frechet", "fixed"),
-    Contrast("KeyTurnFixed", "JoSEPi, no draws", _KEYTURN, "josepi-det", "raw", "raw"),
-    Contrast("KeyTurnFixed", "JoSEPi, no draws", _KEYTURN, "josepi-det", "josepi-static", "fixed"),
+    Contrast("KeyTurnFixed", "JoSEPi, no draws", _KEYTURN_JOSEPI, "josepi-det", "raw", "raw"),
+    Contrast(
+        "KeyTurnFixed", "JoSEPi, no draws", _KEYTURN_JOSEPI, "josepi-det", "josepi-static", "fixed"
+    ),
     Contrast("ObjHoldFixed", "SAC", _OBJHOLD, "jose", "raw", "raw"),
     Contrast("ObjHoldFixed", "SAC", _OBJHOLD, "jose", "frechet", "fixed"),
     Contrast("Baoding", "SAC", _BAODING, "jose", "raw", "raw"),
