@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -235,6 +236,26 @@ def test_a_run_killed_before_its_first_checkpoint_starts_again(tmp_path, monkeyp
     assert steps == [100, 200]  # the new run's episodes only, once each
     code, _, err = run_cli(*command)  # now it holds a checkpoint: never replaced
     assert code == 2 and "already holds a run; continue it with --resume" in err
+
+
+def test_a_finished_run_kept_without_its_checkpoint_is_never_replaced(tmp_path):
+    """A clone has a committed run's results but not its git-ignored ``checkpoint/``: the
+    run is finished, not one that stopped before its first checkpoint, and neither ``jose
+    train`` with its command nor the advice of ``jose eval`` may replace it."""
+    out = tmp_path / "run"
+    command = [*SAC, "--out", str(out)]
+    code, stdout, stderr = run_cli(*command)
+    assert code == 0, stdout + stderr
+    shutil.rmtree(out / "checkpoint")
+    kept = {path.name: path.read_bytes() for path in out.iterdir() if path.is_file()}
+
+    code, _, err = run_cli(*command)
+    assert code == 2 and "holds a finished run's results without its checkpoint" in err
+    assert "choose another --out" in err
+    code, _, err = run_cli("eval", str(out))
+    assert code == 2 and "finished run's results without its checkpoint" in err
+    assert "which replaces it" not in err and "into another --out with its command: jose" in err
+    assert {path.name: path.read_bytes() for path in out.iterdir() if path.is_file()} == kept
 
 
 def test_rank_sets_the_k_of_a_latent_env_on_a_full_rank_manifold(tmp_path):

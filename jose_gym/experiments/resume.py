@@ -27,7 +27,7 @@ from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.experiments import checkpoint as ckpt
 from jose_gym.experiments import online_manifold
 from jose_gym.experiments.plan import RunPlan
-from jose_gym.experiments.run_directory import RUN_FILE
+from jose_gym.experiments.run_directory import RUN_FILE, kept_without_checkpoint
 from jose_gym.experiments.run_spec import RunError, RunSpec
 from jose_gym.experiments.run_synergies import saved_synergies
 
@@ -36,12 +36,20 @@ __all__ = ["open_checkpoint", "restore", "restore_normalizer_returns", "train_du
 
 def _checkpoint_folder(run_dir: Path, meta: dict[str, Any], files: Sequence[str], why: str) -> Path:
     """The checkpoint folder holding ``files``; a run without one gets a message saying how
-    to start it again (its recorded command)."""
+    to start it again (its recorded command), and a finished run kept without it (a clone's)
+    one saying where its results are and how to train it again beside them."""
     try:
         return ckpt.checkpoint_path(run_dir, files)
     except ckpt.NoCheckpointError as error:
         command = meta.get("command")
         again = f": {command}" if isinstance(command, str) and command else ""
+        if kept_without_checkpoint(run_dir):
+            raise RunError(
+                f"{run_dir} holds a finished run's results without its checkpoint (checkpoint/ "
+                f"is not committed, so a clone has none); {why}. Its evaluations and curves are "
+                "there to read; to get its agent, train it again into another --out with its "
+                f"command{again}"
+            ) from error
         raise RunError(
             f"{error}; {why}. Start it again with the same command, which replaces it{again}"
         ) from error

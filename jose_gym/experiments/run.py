@@ -97,6 +97,7 @@ from jose_gym.experiments.run_directory import (
     PLOT_FILE,
     RUN_FILE,
     SYNERGIES_FILE,
+    kept_without_checkpoint,
     write_json,
 )
 from jose_gym.experiments.run_logs import checked_logs, cut_back_logs, make_logger
@@ -136,9 +137,15 @@ _RUN_FOLDERS = frozenset({LOGS_DIR, DYNAMICS_SNAPSHOTS_DIR})
 
 def stopped_before_checkpoint(run_dir: str | os.PathLike[str]) -> bool:
     """Whether ``run_dir`` holds a run that has no checkpoint folder yet (killed before its
-    first, or still running): :func:`start_run` there starts it again, replacing it."""
+    first, or still running): :func:`start_run` there starts it again, replacing it. A
+    finished run kept without its checkpoint
+    (:func:`~jose_gym.experiments.run_directory.kept_without_checkpoint`) is not one."""
     run_dir = Path(run_dir)
-    return (run_dir / RUN_FILE).is_file() and not ckpt.has_checkpoint(run_dir)
+    return (
+        (run_dir / RUN_FILE).is_file()
+        and not ckpt.has_checkpoint(run_dir)
+        and not kept_without_checkpoint(run_dir)
+    )
 
 
 def _is_run_entry(path: Path) -> bool:
@@ -166,6 +173,12 @@ def _check_new_run_dir(run_dir: Path) -> list[Path]:
     if ckpt.has_checkpoint(run_dir):
         raise RunError(
             f"{run_dir} already holds a run; continue it with --resume, or choose another --out"
+        )
+    if kept_without_checkpoint(run_dir):
+        raise RunError(
+            f"{run_dir} holds a finished run's results without its checkpoint (checkpoint/ is "
+            "not committed, so a clone has none); starting again would replace them: choose "
+            "another --out"
         )
     foreign = [path.name for path in entries if not _is_run_entry(path)]
     if foreign:

@@ -78,6 +78,7 @@ __all__ = [
     "dynamics_snapshot_step",
     "dynamics_snapshots",
     "is_run_directory",
+    "kept_without_checkpoint",
     "log_records",
     "progress_file_name",
     "read_csv",
@@ -177,6 +178,39 @@ def dynamics_snapshots(run_dir: str | Path) -> list[tuple[int, Path]]:
 def is_run_directory(path: str | Path) -> bool:
     """Whether ``path`` holds a ``run.json``."""
     return (Path(path) / RUN_FILE).is_file()
+
+
+def kept_without_checkpoint(path: str | Path) -> bool:
+    """Whether ``path`` holds a finished run's results without its checkpoint folder.
+
+    ``checkpoint/`` is git-ignored, so a clone (or a copy of the results) has the run's
+    ``run.json``, evaluations and curves but no agent. Such a run is finished, not one that
+    stopped before its first checkpoint: its curves are drawn and its evaluations reach its
+    last step. Starting it again would replace those results.
+
+    Example:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> write_json(run / RUN_FILE, {"total_timesteps": 100})
+        >>> kept_without_checkpoint(run)  # no evaluation yet: stopped before its first checkpoint
+        False
+        >>> last = dict.fromkeys(EVALUATION_COLUMNS, 100)  # an evaluation at step 100
+        >>> append_row(run / EVALUATIONS_FILE, EVALUATION_COLUMNS, last)
+        >>> (run / PLOT_FILE).touch()
+        >>> kept_without_checkpoint(run)
+        True
+    """
+    path = Path(path)
+    if not (path / PLOT_FILE).is_file() or not (path / RUN_FILE).is_file():
+        return False
+    if any((path / name).exists() for name in (CHECKPOINT_DIR, OLD_CHECKPOINT_DIR)):
+        return False
+    try:
+        total = json.loads((path / RUN_FILE).read_text()).get("total_timesteps")
+        steps = read_csv(path / EVALUATIONS_FILE, EVALUATION_COLUMNS[:1])[0]
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(total, int) and len(steps) > 0 and int(steps.max()) >= total
 
 
 def run_directories_below(folder: str | Path) -> list[Path]:

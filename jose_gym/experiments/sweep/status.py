@@ -28,13 +28,11 @@ from typing import Any, Literal
 
 from jose_gym.experiments.run_directory import (
     CHECKPOINT_DIR,
-    EVALUATION_COLUMNS,
-    EVALUATIONS_FILE,
     MANIFEST_FILE,
     OLD_CHECKPOINT_DIR,
     PLOT_FILE,
     RUN_FILE,
-    read_csv,
+    kept_without_checkpoint,
 )
 from jose_gym.experiments.sweep.matrix import SweepError, Trial
 
@@ -105,11 +103,6 @@ def _other_settings(run_dir: Path, difference: str) -> SweepError:
     )
 
 
-def _last_evaluation_step(run_dir: Path) -> int:
-    steps = read_csv(run_dir / EVALUATIONS_FILE, EVALUATION_COLUMNS[:1])[0]
-    return int(steps.max()) if len(steps) else -1
-
-
 def trial_status(run_dir: str | os.PathLike[str], trial: Trial | None = None) -> Status:
     """What a trial's run directory holds, from its files alone (no torch, nothing loaded).
 
@@ -142,11 +135,7 @@ def trial_status(run_dir: str | os.PathLike[str], trial: Trial | None = None) ->
     drawn = (run_dir / PLOT_FILE).is_file()
     folders = [run_dir / name for name in (CHECKPOINT_DIR, OLD_CHECKPOINT_DIR)]
     if not any(folder.exists() for folder in folders):
-        try:
-            done = drawn and _last_evaluation_step(run_dir) >= total
-        except ValueError:
-            done = False
-        return FINISHED if done else RESTART
+        return FINISHED if kept_without_checkpoint(run_dir) else RESTART
     manifest = run_dir / CHECKPOINT_DIR / MANIFEST_FILE
     if drawn and manifest.is_file():
         try:
