@@ -60,6 +60,7 @@ from jose_gym.pretrained import pretrained_path
 from jose_gym.wrappers import find_jose_wrapper
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from josepi_static_precoder import orthonormal  # the static control's script, beside this one
 from run_records import (  # the helper beside this script
     add_josepi_run_arguments,
     summarise_josepi_runs,
@@ -121,11 +122,6 @@ def own_map_figures(
 def gram(basis: np.ndarray) -> np.ndarray:
     """``B^T B`` of an ``[m, k]`` basis."""
     return basis.T @ basis
-
-
-def orthonormal(bases: np.ndarray) -> np.ndarray:
-    """Each ``[..., m, k]`` basis replaced by an orthonormal one of the same span (QR)."""
-    return np.linalg.qr(bases)[0]
 
 
 def random_unit_columns(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:

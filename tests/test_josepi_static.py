@@ -229,10 +229,10 @@ def test_the_static_precoder_fitted_at_a_run_s_states_takes_every_stride_th_stat
     assert fitted[2]["states"] == two
 
 
-def test_the_static_precoder_refuses_a_run_without_its_checkpoint(script, tmp_path, capsys):
-    code, _, _ = run_cli(*TRAIN, "--steps", "50", "--out", str(tmp_path / "run"))
-    assert code == 0
-    shutil.rmtree(tmp_path / "run" / "checkpoint")
+def test_the_static_precoder_refuses_a_run_without_its_checkpoint(
+    script, finger_run, tmp_path, capsys
+):
+    shutil.copytree(finger_run, tmp_path / "run", ignore=shutil.ignore_patterns("checkpoint"))
     with pytest.raises(SystemExit):
         script.main([
             "--task", "JoSE-MuscleFinger-Muscles-v0",

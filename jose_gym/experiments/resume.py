@@ -27,7 +27,11 @@ from jose_gym.baselines.sdsar_synergies import SDSARSynergies
 from jose_gym.experiments import checkpoint as ckpt
 from jose_gym.experiments import online_manifold
 from jose_gym.experiments.plan import RunPlan
-from jose_gym.experiments.run_directory import RUN_FILE, kept_without_checkpoint
+from jose_gym.experiments.run_directory import (
+    KEPT_WITHOUT_CHECKPOINT,
+    RUN_FILE,
+    kept_without_checkpoint,
+)
 from jose_gym.experiments.run_spec import RunError, RunSpec
 from jose_gym.experiments.run_synergies import saved_synergies
 
@@ -45,8 +49,7 @@ def _checkpoint_folder(run_dir: Path, meta: dict[str, Any], files: Sequence[str]
         again = f": {command}" if isinstance(command, str) and command else ""
         if kept_without_checkpoint(run_dir):
             raise RunError(
-                f"{run_dir} holds a finished run's results without its checkpoint (checkpoint/ "
-                f"is not committed, so a clone has none); {why}. Its evaluations and curves are "
+                f"{run_dir} {KEPT_WITHOUT_CHECKPOINT}; {why}. Its evaluations and curves are "
                 "there to read; to get its agent, train it again into another --out with its "
                 f"command{again}"
             ) from error

@@ -92,6 +92,7 @@ from jose_gym.experiments.run_directory import (
     DYNAMICS_SNAPSHOTS_DIR,
     EPISODES_FILE,
     EVALUATIONS_FILE,
+    KEPT_WITHOUT_CHECKPOINT,
     LEGACY_SYNERGIES_FILE,
     LOGS_DIR,
     PLOT_FILE,
@@ -176,8 +177,7 @@ def _check_new_run_dir(run_dir: Path) -> list[Path]:
         )
     if kept_without_checkpoint(run_dir):
         raise RunError(
-            f"{run_dir} holds a finished run's results without its checkpoint (checkpoint/ is "
-            "not committed, so a clone has none); starting again would replace them: choose "
+            f"{run_dir} {KEPT_WITHOUT_CHECKPOINT}; starting again would replace them: choose "
             "another --out"
         )
     foreign = [path.name for path in entries if not _is_run_entry(path)]

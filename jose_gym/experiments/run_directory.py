@@ -59,6 +59,7 @@ __all__ = [
     "EPISODE_COLUMNS",
     "EVALUATIONS_FILE",
     "EVALUATION_COLUMNS",
+    "KEPT_WITHOUT_CHECKPOINT",
     "LEGACY_SYNERGIES_FILE",
     "LOGS_DIR",
     "LOG_FILES",
@@ -178,6 +179,13 @@ def dynamics_snapshots(run_dir: str | Path) -> list[tuple[int, Path]]:
 def is_run_directory(path: str | Path) -> bool:
     """Whether ``path`` holds a ``run.json``."""
     return (Path(path) / RUN_FILE).is_file()
+
+
+KEPT_WITHOUT_CHECKPOINT = (
+    "holds a finished run's results without its checkpoint (checkpoint/ is not committed, so "
+    "a clone has none)"
+)
+"""What the messages say of a run :func:`kept_without_checkpoint` finds, after its path."""
 
 
 def kept_without_checkpoint(path: str | Path) -> bool:
